@@ -1,0 +1,128 @@
+"""Interactive ARAP handle deformation (paper ch. 7.2): time per update at 5k, 20k, 100k.
+
+The interactive path is `solvers.deform.Deformer.update`: the handles move, k local/global
+rounds run warm-started from the previous state, reusing the factor of L_ff made once per set
+of fixed vertices. Target (issue 6): <= 33 ms per update (30 frames/s) at 20k vertices.
+
+Meshes: jittered triangulated grids (irregular triangles, the layout is the grid itself) at
+about each vertex count; with ``--face`` the face.obj ladder (`meshes.face_ladder`, cached in
+bench_out/meshes, Blender needed to build a missing rung) with our LSCM as the layout.
+Handles: the bottom row (anchored) and a cluster of about 0.2 % of the vertices near the top
+centre, dragged by a small offset per update like a mouse move.
+
+Reported per size: the factor time (once per handle set), the median time per update for
+k = 1, 3, 5 rounds, and the fraction of the 33 ms budget used at the default k.
+
+Run: ``.venv/bin/python benchmarks/deform_bench.py [--sizes 5000 20000 100000] [--face]``;
+prints a Markdown table and writes ``bench_out/deform.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+ROUNDS = (1, 3, 5)
+DEFAULT_ROUNDS = 3            # Deformer.update's default
+UPDATES = 15
+BUDGET_MS = 33.0
+
+
+def jittered_grid(n_vertices: int, seed: int = 0):
+    """(UV (n,2), F (m,3)) a triangulated square grid of about n_vertices, inner vertices
+    jittered by up to 0.3 of the spacing (irregular, never flipped)."""
+    k = max(2, int(round(np.sqrt(n_vertices))) - 1)
+    x, y = np.meshgrid(np.linspace(0, 1, k + 1), np.linspace(0, 1, k + 1))
+    P = np.column_stack([x.ravel(), y.ravel()])
+    inner = (P > 0).all(axis=1) & (P < 1).all(axis=1)
+    P[inner] += np.random.default_rng(seed).uniform(-0.3, 0.3, (inner.sum(), 2)) / k
+    idx = np.arange((k + 1) ** 2).reshape(k + 1, k + 1)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return P, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+
+
+def handles(UV: np.ndarray):
+    """(anchored vertices, dragged vertices): the lowest 1 % in v, and the 0.2 % nearest the
+    top centre."""
+    n = len(UV)
+    order = np.argsort(UV[:, 1])
+    anchored = order[: max(2, n // 100)]
+    top = np.array([np.median(UV[:, 0]), UV[:, 1].max()])
+    dragged = np.argsort(np.linalg.norm(UV - top, axis=1))[: max(1, n // 500)]
+    return anchored, np.setdiff1d(dragged, anchored)
+
+
+def measure(label: str, UV: np.ndarray, F: np.ndarray, V=None) -> dict:
+    from constrained_unwrap.solvers.deform import Deformer
+    anchored, dragged = handles(UV)
+    b = np.union1d(anchored, dragged)
+    t0 = time.perf_counter()
+    d = Deformer(UV, F, b, V)
+    setup = time.perf_counter() - t0
+    moving = np.isin(d.fixed, dragged)
+    step = np.array([0.004, -0.006]) * np.ptp(UV, axis=0).max()
+    row = dict(mesh=label, n=len(UV), m=len(F), handles=len(b), setup_s=setup,
+               factor_s=d.factor_time)
+    for k in ROUNDS:
+        d.reset()
+        T = UV[d.fixed].copy()
+        times = []
+        for _ in range(UPDATES):
+            T[moving] += step
+            t = time.perf_counter()
+            out = d.update(T, iterations=k)
+            times.append(time.perf_counter() - t)
+        if not np.isfinite(out).all():
+            raise RuntimeError(f"{label}: non-finite layout after updates")
+        row[f"update_ms_k{k}"] = 1000 * float(np.median(times))
+    row["budget_used"] = row[f"update_ms_k{DEFAULT_ROUNDS}"] / BUDGET_MS
+    return row
+
+
+def table(rows) -> str:
+    head = ["mesh", "n", "handles", "setup s", "factor s"] + \
+        [f"update ms (k={k})" for k in ROUNDS] + [f"of 33 ms (k={DEFAULT_ROUNDS})"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["mesh"], f"{r['n']}", f"{r['handles']}", f"{r['setup_s']:.3f}",
+                 f"{r['factor_s']:.3f}"] + [f"{r[f'update_ms_k{k}']:.1f}" for k in ROUNDS] + \
+            [f"{100 * r['budget_used']:.0f} %"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[5000, 20000, 100000])
+    parser.add_argument("--face", action="store_true",
+                        help="face.obj ladder with our LSCM layout instead of grids")
+    args = parser.parse_args(argv)
+    rows = []
+    if args.face:
+        from constrained_unwrap.solvers.lscm import lscm
+        from meshes import face_ladder
+        for label, (V, F) in face_ladder(args.sizes).items():
+            UV, _ = lscm(V, F)
+            rows.append(measure(label, UV, F, V))
+    else:
+        for size in args.sizes:
+            UV, F = jittered_grid(size)
+            rows.append(measure(f"grid-{size // 1000}k", UV, F))
+    print(table(rows))
+    out = ROOT / "bench_out"
+    out.mkdir(exist_ok=True)
+    (out / "deform.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

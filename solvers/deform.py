@@ -1,0 +1,520 @@
+"""ARAP deformation of an existing 2D layout and constraint enforcement on it (paper ch. 7).
+
+Deformation (ch. 7.2). The rest shape is the *current* layout: complex UVs z0 = u + iv, per
+face the reference edges E_k = z0_{k+2} - z0_{k+1} (opposite corner k) and the weights
+c_k = cot(angle k) / 2 of the UV triangle. The energy of a layout z with face rotations r_T,
+
+    E(z, r) = sum_T w_T sum_k c_k |z_{k+2} - z_{k+1} - r_T E_k|^2 = z^H L z - 2 Re(r^H B^H z) + K,
+
+is the ARAP energy of ch. 6.1 with the layout itself as the flat reference (L the weighted
+cotangent Laplacian of the layout, B (n,m) the divergence of the rotated reference edges,
+b = B r the right-hand side of ch. 6.1.2). Rotations start at identity, so the current layout
+is the minimiser (E = 0) until handles move. Vertices with prescribed positions (handles,
+constrained vertices) are constants removed from the global system (ch. 7.2):
+
+    L_ff z_f = (B r)_f - L_fb z_b,
+
+one real Cholesky-type factor of L_ff for both coordinates (complex right-hand side) and every
+update with the same fixed set. The local phase is the exact minimiser over unit r_T:
+r_T = S_T / |S_T| with S = B^H z (a weighted 2x2 Procrustes per face, ch. 6.1.1). Neither
+phase increases E.
+
+UV triangles of zero area have no cotangents; they take the 3D triangle's (when V is given),
+the best available statement of their intended shape, with their (degenerate) UV edges as
+reference. The weights are unsigned (|cross|), so a triangle already flipped in the layout
+keeps its flipped rest shape and the form stays positive semidefinite.
+
+Enforcement (ch. 7.1 then 7.2), `enforce_constraints`: target positions for the constrained
+vertices — lines and circles by the isometric curvature flow (`curve_flow`), kept shapes and
+regions by the Procrustes fit of their 3D shape projected on its best-fit plane
+(`procrustes.fit_shape`), pins at their UV — then the island follows by the deformation with
+those vertices fixed. Vertices shared by several constraints are handled in a fixed order
+(pins, regions, shapes, circles, lines): each later constraint is fitted rigidly through the
+vertices already placed (one shared vertex: rotation about it; two or more: they must agree,
+else ConstraintError naming both). Lines with a direction are rotated to it about their
+centre. Angle and rectangle constraints are not enforced here (reported in the warnings and
+residuals).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConstraintError, MeshError
+from .linalg import factor_positive_definite
+from .methods import SolveInfo
+
+# A UV triangle whose doubled area is below this fraction of the squared mean UV edge length
+# is degenerate for cotangent weights (cot would exceed ~1e12).
+DEGENERATE_AREA = 1e-12
+
+
+def _signed_double_areas(z: np.ndarray, F: np.ndarray) -> np.ndarray:
+    a, b, c = z[F[:, 0]], z[F[:, 1]], z[F[:, 2]]
+    return np.imag(np.conj(b - a) * (c - a))
+
+
+def _cotangents_2d(z: np.ndarray, F: np.ndarray):
+    """(m,3) cot of each corner angle of the UV triangles (unsigned) and (m,) bool degenerate."""
+    zf = z[F]
+    E = np.stack([zf[:, 2] - zf[:, 1], zf[:, 0] - zf[:, 2], zf[:, 1] - zf[:, 0]], axis=1)
+    dbl = np.abs(_signed_double_areas(z, F))
+    scale = np.abs(E).mean() ** 2 if len(E) else 1.0
+    bad = dbl <= DEGENERATE_AREA * scale
+    cots = np.empty((len(F), 3))
+    for k in range(3):
+        # angle at corner k between -E_{k+2} and E_{k+1}
+        cots[:, k] = np.real(np.conj(-E[:, (k + 2) % 3]) * E[:, (k + 1) % 3]) / \
+            np.where(bad, 1.0, dbl)
+    return cots, bad, E
+
+
+@dataclass
+class DeformInfo(SolveInfo):
+    """SolveInfo plus the deformation history: energies after each global phase,
+    iterations run, new flips (faces whose orientation reversed against the input layout)."""
+    energies: list[float] = field(default_factory=list)
+    iterations: int = 0
+    new_flips: int = 0
+    reweight_rounds: int = 0
+
+
+class Deformer:
+    """Precomputed ARAP deformation of one layout with a fixed set of prescribed vertices.
+
+    Parameters
+    ----------
+    UV : (n,2) float64 the current layout (rest shape)
+    F : (m,3) int triangles (one connected piece; every vertex used)
+    fixed : (k,) int vertices whose positions are prescribed in every update (handles and
+        constrained vertices), 1 <= k < n
+    V : (n,3) float64 optional 3D positions, for the weights of zero-area UV triangles
+    face_weight : (m,) float64 optional per-face factor w_T (overlap prevention)
+
+    Raises
+    ------
+    ConstraintError when no vertex or every vertex is fixed, or a part of the island has no
+    fixed vertex (it could drift freely); MeshError for unused vertices or zero-area UV
+    triangles without V.
+    """
+
+    def __init__(self, UV, F, fixed, V=None, face_weight=None):
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import connected_components
+        UV = np.asarray(UV, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64)
+        if UV.ndim != 2 or UV.shape[1] != 2:
+            raise MeshError(f"UV array must have shape (n,2), got {UV.shape}")
+        if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+            raise MeshError(f"face array must have shape (m,3), m > 0, got {F.shape}")
+        if not np.isfinite(UV).all():
+            raise MeshError("UVs contain NaN or infinity")
+        n = len(UV)
+        if F.min() < 0 or F.max() >= n:
+            raise MeshError(f"face indices out of range 0..{n - 1}")
+        fixed = np.unique(np.asarray(fixed, dtype=np.int64).ravel())
+        if len(fixed) == 0:
+            raise ConstraintError("no vertex is fixed: select handle vertices (or constrain "
+                                  "some) so the deformation has something to follow")
+        if fixed.min() < 0 or fixed.max() >= n:
+            raise ConstraintError(f"fixed vertex index out of range 0..{n - 1}")
+        if len(fixed) == n:
+            raise ConstraintError("every vertex is fixed: nothing is left to deform "
+                                  "(deselect some handles)")
+        used = np.zeros(n, dtype=bool)
+        used[F.ravel()] = True
+        if not used.all():
+            raise MeshError(f"{int((~used).sum())} vertices are not used by any triangle")
+        self.n, self.m = n, len(F)
+        self.F = F
+        self.z0 = UV[:, 0] + 1j * UV[:, 1]
+        cots, bad, E = _cotangents_2d(self.z0, F)
+        if bad.any():
+            if V is None:
+                raise MeshError(f"{int(bad.sum())} UV triangles have zero area; pass the 3D "
+                                "positions to weight them")
+            from .mesh import MeshGeometry
+            cots[bad] = MeshGeometry(V, F[bad]).cotangents
+        self.face_weight = np.ones(self.m) if face_weight is None else \
+            np.asarray(face_weight, dtype=np.float64).copy()
+        c = 0.5 * cots * self.face_weight[:, None]                       # (m,3)
+        self.E, self._c = E, c
+        # L: sum over faces of c_k on edge k (opposite corner k)
+        i = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+        j = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
+        w = c.T.ravel()
+        L = sp.coo_matrix((np.concatenate([-w, -w, w, w]),
+                           (np.concatenate([i, j, i, j]), np.concatenate([j, i, i, j]))),
+                          shape=(n, n)).tocsr()
+        # B (n,m): column T holds sum_k c_k E_k (e_{k+2} - e_{k+1}), so b = B r
+        rows = np.concatenate([F[:, (k + 2) % 3] for k in range(3)] +
+                              [F[:, (k + 1) % 3] for k in range(3)])
+        cE = c * E
+        vals = np.concatenate([cE[:, k] for k in range(3)] + [-cE[:, k] for k in range(3)])
+        cols = np.tile(np.arange(self.m), 6)
+        B = sp.coo_matrix((vals, (rows, cols)), shape=(n, self.m)).tocsr()
+        self.L = L
+        free_mask = np.ones(n, dtype=bool)
+        free_mask[fixed] = False
+        self.fixed, self.free = fixed, np.flatnonzero(free_mask)
+        # a component without a fixed vertex makes L_ff singular: say which problem it is
+        ncomp, label = connected_components(abs(L) > 0, directed=False)
+        if ncomp > 1 and len(np.setdiff1d(np.arange(ncomp), label[fixed])):
+            raise ConstraintError(f"the island has {ncomp} separate parts and "
+                                  f"{len(np.setdiff1d(np.arange(ncomp), label[fixed]))} of "
+                                  "them have no fixed vertex")
+        self.B_free = B[self.free].tocsr()
+        self.BH = B.conj().T.tocsr()
+        self.L_fb = L[self.free][:, fixed].tocsr()
+        t0 = time.perf_counter()
+        self._factor = factor_positive_definite(L[self.free][:, self.free].tocsc())
+        self.factor_time = time.perf_counter() - t0
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Back to the rest layout with identity rotations."""
+        self.z = self.z0.copy()
+        self.r = np.ones(self.m, dtype=np.complex128)
+
+    @property
+    def UV(self) -> np.ndarray:
+        """(n,2) float64 the current deformed layout."""
+        return np.column_stack([self.z.real, self.z.imag])
+
+    # ------------------------------------------------------------------ phases
+    def _targets(self, targets) -> np.ndarray:
+        T = np.asarray(targets, dtype=np.float64)
+        if T.shape != (len(self.fixed), 2):
+            raise ValueError(f"targets must have shape ({len(self.fixed)},2) (one per fixed "
+                             f"vertex, in sorted vertex order), got {T.shape}")
+        if not np.isfinite(T).all():
+            raise ConstraintError("handle positions contain NaN or infinity")
+        return T[:, 0] + 1j * T[:, 1]
+
+    def global_phase(self, r: np.ndarray, zb: np.ndarray) -> np.ndarray:
+        """(n,) complex z minimising E for rotations r (m,) with z_fixed = zb."""
+        rhs = self.B_free @ r - self.L_fb @ zb
+        zf = self._factor.solve(np.column_stack([rhs.real, rhs.imag]))
+        z = np.empty(self.n, dtype=np.complex128)
+        z[self.free] = zf[:, 0] + 1j * zf[:, 1]
+        z[self.fixed] = zb
+        return z
+
+    def local_phase(self, z: np.ndarray) -> np.ndarray:
+        """(m,) unit complex rotations minimising E for the layout z."""
+        S = self.BH @ z
+        mag = np.abs(S)
+        return np.where(mag > 0, S / np.where(mag > 0, mag, 1.0), 1.0)
+
+    def energy(self, z: np.ndarray, r: np.ndarray) -> float:
+        """E(z, r) (module docstring), summed per face (no cancellation: exactly 0 at the
+        rest layout)."""
+        zf = z[self.F]
+        dz = np.stack([zf[:, 2] - zf[:, 1], zf[:, 0] - zf[:, 2], zf[:, 1] - zf[:, 0]], axis=1)
+        return float((self._c * np.abs(dz - r[:, None] * self.E) ** 2).sum())
+
+    # ------------------------------------------------------------------ drivers
+    def update(self, targets, iterations: int = 3) -> np.ndarray:
+        """Interactive path: the fixed vertices move to `targets`, `iterations` global/local
+        rounds from the previous state's rotations (warm start), the factor reused.
+
+        targets : (k,2) float64 positions of `self.fixed` (sorted vertex order)
+        Returns (n,2) float64 the new layout (also kept as the state).
+        """
+        zb = self._targets(targets)
+        r = self.r
+        z = self.z
+        for _ in range(max(iterations, 1)):
+            z = self.global_phase(r, zb)
+            r = self.local_phase(z)
+        self.z, self.r = z, r
+        return self.UV
+
+    def solve(self, targets, iterations: int = 50, tolerance: float = 1e-8,
+              warm: bool = True):
+        """Iterate to convergence: stop when the relative energy decrease of a round is below
+        `tolerance` or after `iterations` rounds.
+
+        warm : start from the current state (else from the rest layout, identity rotations)
+        Returns (UV (n,2), energies after each global phase).
+        """
+        zb = self._targets(targets)
+        if not warm:
+            self.reset()
+        r = self.r
+        z = self.global_phase(r, zb)
+        energies = [self.energy(z, r)]
+        for _ in range(iterations):
+            r = self.local_phase(z)
+            z = self.global_phase(r, zb)
+            energies.append(self.energy(z, r))
+            if energies[-2] - energies[-1] <= tolerance * max(energies[-2], 1e-300):
+                break
+        self.z, self.r = z, self.local_phase(z)
+        return self.UV, energies
+
+
+def flipped_faces(UV: np.ndarray, F: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(m,) bool faces whose UV orientation is opposite to the reference layout's (faces
+    degenerate in either layout do not count)."""
+    z = UV[:, 0] + 1j * UV[:, 1]
+    z0 = reference[:, 0] + 1j * reference[:, 1]
+    return _signed_double_areas(z, F) * _signed_double_areas(z0, F) < 0
+
+
+def _prevent_flips(d: Deformer, out, bc, UV0, F, b, V, max_reweight, stiffen, iterations,
+                   tolerance, energies):
+    """Overlap prevention (ch. 6.3) after a solve: while faces are flipped against the input
+    layout, multiply their weight by `stiffen` (new factor) and solve again, warm started.
+    Returns (UV, new flips, rounds)."""
+    rounds = 0
+    bad = flipped_faces(out, d.F, UV0)
+    while bad.any() and rounds < max_reweight:
+        weight = d.face_weight
+        weight[bad] *= stiffen
+        r = d.r
+        d = Deformer(UV0, F, b, V, face_weight=weight)
+        d.r = r
+        out, e = d.solve(bc, iterations, tolerance)
+        energies += e
+        rounds += 1
+        bad = flipped_faces(out, d.F, UV0)
+    return out, int(bad.sum()), rounds
+
+
+def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
+           max_reweight: int = 40, stiffen: float = 4.0, reweight_iterations: int = 10):
+    """One-shot ARAP deformation of a layout with vertices b moved to bc.
+
+    Parameters
+    ----------
+    UV : (n,2) float64 current layout, F : (m,3) int triangles
+    b : (k,) int prescribed vertices, bc : (k,2) float64 their new positions
+    V : (n,3) optional 3D positions (weights of zero-area UV triangles)
+    iterations, tolerance : see `Deformer.solve`
+    max_reweight, stiffen, reweight_iterations : overlap prevention (ch. 6.3): while faces
+        are flipped against the input layout, multiply their weight by `stiffen` and solve
+        again (new factor, `reweight_iterations` rounds, warm started), at most
+        `max_reweight` times; 0 disables it. Measured on lion (an interior chain
+        straightened, boundary made round): x4 with 10 rounds removes every flip in 1.1 s,
+        x2 with 50 rounds needs 7 s
+
+    Returns
+    -------
+    UV : (n,2) float64, info : DeformInfo
+    """
+    t0 = time.perf_counter()
+    b = np.asarray(b, dtype=np.int64).ravel()
+    bc = np.asarray(bc, dtype=np.float64).reshape(-1, 2)
+    if len(b) != len(bc):
+        raise ValueError("b and bc must have the same length")
+    if len(np.unique(b)) != len(b):
+        raise ConstraintError("a vertex is prescribed twice")
+    order = np.argsort(b)
+    b, bc = b[order], bc[order]
+    UV0 = np.asarray(UV, dtype=np.float64)
+    d = Deformer(UV0, F, b, V)
+    out, energies = d.solve(bc, iterations, tolerance)
+    timings = {"factor": d.factor_time}
+    out, new_flips, rounds = _prevent_flips(d, out, bc, UV0, F, b, V, max_reweight, stiffen,
+                                            reweight_iterations, tolerance, energies)
+    if not np.isfinite(out).all():
+        raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
+    info = DeformInfo("ARAP deform", time.perf_counter() - t0, b, [], timings,
+                      energies=energies, iterations=len(energies) - 1,
+                      new_flips=new_flips, reweight_rounds=rounds)
+    if info.new_flips:
+        info.warnings.append(f"{info.new_flips} triangles flipped by the deformation")
+    return out, info
+
+
+# ---------------------------------------------------------------------------- enforcement
+# the order in which constraints sharing vertices are placed (earlier ones win, later ones
+# are fitted rigidly through what is already placed)
+_ORDER = {"pin": 0, "keep_region": 1, "keep_shape": 2, "circle": 3, "line": 4}
+# the types `enforce_constraints` moves; the others are only reported
+ENFORCED_TYPES = tuple(_ORDER)
+# shared vertices must agree to this fraction of the constraint's size (rounding of the fits)
+SHARED_TOLERANCE = 1e-9
+
+
+def _chain(c):
+    """(path, closed) of an island-level chain constraint (keep_shape repeats its first
+    vertex at the end when closed, circles never do)."""
+    v = np.asarray(c.vertices, dtype=np.int64)
+    if c.type == "circle":
+        return v, True
+    if c.type == "keep_shape" and len(v) > 2 and v[0] == v[-1]:
+        return v[:-1], True
+    return v, False
+
+
+def _schedule(c, V, F, UV, steps):
+    """Vertices of constraint c and their target positions after each gradual step.
+
+    Returns idx (k,), positions (steps, k, 2), weights for refitting through shared vertices.
+    """
+    from ..constraints.reduce import face_normals, loop_orientation
+    from .curve_flow import curve_flow
+    from .procrustes import curve_mass, curve_centre, fit_shape
+    frac = (np.arange(1, steps + 1) / steps)[:, None, None]
+    if c.type == "pin":
+        idx = np.array([c.vertex], dtype=np.int64)
+        return idx, np.broadcast_to(np.asarray(c.uv, float), (steps, 1, 2)).copy(), None
+    if c.type == "keep_region":
+        faces = np.asarray(c.faces, dtype=np.int64)
+        idx = np.unique(F[faces])
+        local = np.searchsorted(idx, F[faces])
+        area = 0.5 * np.linalg.norm(face_normals(V, F[faces]), axis=1)
+        w = np.bincount(local.ravel(), np.repeat(area / 3, 3), minlength=len(idx))
+        fit = fit_shape(V[idx], UV[idx], w, face_normals(V, F[faces]).sum(axis=0),
+                        scale=c.mode != "exact")
+        # ch. 7.1: gradual steps interpolate linearly between the old and the fitted positions
+        return idx, UV[idx] + frac * (fit - UV[idx]), w
+    idx, closed = _chain(c)
+    if c.type == "keep_shape":
+        touching = np.isin(F, idx).any(axis=1)
+        w = curve_mass(UV[idx], closed)
+        fit = fit_shape(V[idx], UV[idx], w, face_normals(V, F[touching]).sum(axis=0),
+                        scale=c.mode != "exact")
+        return idx, UV[idx] + frac * (fit - UV[idx]), w
+    if c.type == "circle":
+        seq = curve_flow(UV[idx], True, steps, orientation=loop_orientation(V, F, idx),
+                         name=c.name)
+        return idx, seq, curve_mass(UV[idx], True)
+    seq = curve_flow(UV[idx], False, steps, name=c.name)
+    if c.direction != "FREE":
+        theta = {"U": 0.0, "V": np.pi / 2}.get(c.direction, np.radians(c.direction_degrees))
+        for s in range(steps):
+            z = seq[s, :, 0] + 1j * seq[s, :, 1]
+            d = z[-1] - z[0]
+            # lines are undirected: turn to theta or theta + pi, whichever is nearer
+            turn = np.angle(np.exp(1j * theta) / d * abs(d))
+            turn = (turn + np.pi / 2) % np.pi - np.pi / 2
+            m = curve_centre(seq[s], False)
+            zc = m[0] + 1j * m[1]
+            z = zc + (z - zc) * np.exp(1j * turn * (s + 1) / steps)
+            seq[s] = np.column_stack([z.real, z.imag])
+    return idx, seq, curve_mass(UV[idx], False)
+
+
+def _place(c, idx, P, weights, placed, owner, UV):
+    """Fit proposal P (k,2) of constraint c rigidly through its vertices already placed."""
+    from .procrustes import apply, procrustes
+    have = np.array([int(v) in placed for v in idx])
+    if not have.any():
+        return P
+    A = np.flatnonzero(have)
+    Q = np.array([placed[int(idx[a])] for a in A])
+    size = max(np.ptp(P, axis=0).max(), np.ptp(UV[idx], axis=0).max(), 1e-300)
+    if len(A) == 1:
+        a = A[0]
+        if len(idx) == 1:
+            return Q
+        # rotate about the shared vertex, fitting the rest to where it was
+        out = apply(P, *procrustes(P, UV[idx], weights, centre=(P[a], Q[0])))
+    else:
+        out = apply(P, *procrustes(P[A], Q))
+        gap = np.abs(out[A] - Q).max()
+        if gap > SHARED_TOLERANCE * size:
+            others = sorted({owner[int(idx[a])] for a in A})
+            raise ConstraintError(
+                f"'{c.name}' shares {len(A)} vertices with {', '.join(map(repr, others))}; "
+                f"both cannot hold at once (they disagree by {gap / size:.2g} of its size)",
+                [c.name, *others])
+    out[A] = Q
+    return out
+
+
+def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int = 50,
+                        tolerance: float = 1e-8, max_reweight: int = 40, stiffen: float = 4.0,
+                        reweight_iterations: int = 10):
+    """Enforce constraints on an existing layout by deforming it (paper ch. 7).
+
+    Parameters
+    ----------
+    V : (n,3) float64, F : (m,3) int the island
+    UV : (n,2) float64 its current layout
+    constraints : island-level `constraints.model.Constraint` list (`constraints.chains`);
+        lines, circles, keep_shape, keep_region and pins are enforced, angle and rectangle
+        constraints only reported
+    steps : gradual steps; each moves the constrained vertices a step further (curve flow
+        steps, linear interpolation for fitted shapes) and deforms the island
+    iterations, tolerance : local/global rounds per step (`Deformer.solve`)
+    max_reweight, stiffen, reweight_iterations : overlap prevention after the last step
+        (`deform`); max_reweight=0 disables it
+
+    Returns
+    -------
+    UV : (n,2) float64 the new layout
+    info : DeformInfo with one residual per constraint (`constraints.residuals`)
+
+    Raises
+    ------
+    ConstraintError for constraints that cannot be reduced or reached (a loop whose longest
+    edge is at least half its length, zero-length chain edges), constraints that share
+    vertices and disagree, or nothing to enforce; MeshError for a bad mesh or layout.
+    """
+    from ..constraints.reduce import reduce_island
+    from ..constraints.residuals import constraint_residuals
+    from .mesh import as_mesh
+    t0 = time.perf_counter()
+    V, F = as_mesh(V, F)
+    UV = np.asarray(UV, dtype=np.float64)
+    if UV.shape != (len(V), 2):
+        raise MeshError(f"UV array must have shape ({len(V)},2), got {UV.shape}")
+    if not np.isfinite(UV).all():
+        raise MeshError("UVs contain NaN or infinity")
+    if steps < 1:
+        raise ValueError("steps must be at least 1")
+    active = [c for c in constraints if c.enabled]
+    red = reduce_island(V, F, active)          # validates every constraint, names the bad one
+    todo = sorted((c for c in active if c.type in _ORDER), key=lambda c: _ORDER[c.type])
+    if not todo:
+        raise ConstraintError("no line, circle, kept shape, kept region or pin to enforce "
+                              "on this island")
+    warnings = list(red.warnings)
+    skipped = [c.name for c in active if c.type not in _ORDER]
+    if skipped:
+        warnings.append(f"not enforced on an existing layout (reported only): "
+                        f"{', '.join(skipped)}")
+    timings = {}
+    plans = [(c, *_schedule(c, V, F, UV, steps)) for c in todo]
+    timings["targets"] = time.perf_counter() - t0
+    per_step = []
+    for s in range(steps):
+        placed, owner = {}, {}
+        for c, idx, seq, w in plans:
+            P = _place(c, idx, seq[s], w, placed, owner, UV)
+            for v, p in zip(idx, P):
+                placed.setdefault(int(v), p)
+                owner.setdefault(int(v), c.name)
+        per_step.append(placed)
+    b = np.array(sorted(per_step[-1]), dtype=np.int64)
+    bcs = [np.array([placed[int(v)] for v in b]) for placed in per_step]
+    if len(b) == len(V):
+        out = bcs[-1]
+        energies, rounds, new_flips = [], 0, int(flipped_faces(out, F, UV).sum())
+    else:
+        t1 = time.perf_counter()
+        d = Deformer(UV, F, b, V)
+        energies = []
+        for bc in bcs:
+            out, e = d.solve(bc, iterations, tolerance)
+            energies += e
+        out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
+                                                stiffen, reweight_iterations, tolerance,
+                                                energies)
+        timings["deformation"] = time.perf_counter() - t1
+    if not np.isfinite(out).all():
+        raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
+    info = DeformInfo("Enforce", time.perf_counter() - t0, b, warnings, timings,
+                      constraint_residuals(out, F, active, red), energies=energies,
+                      iterations=max(len(energies) - 1, 0), new_flips=new_flips,
+                      reweight_rounds=rounds)
+    if new_flips:
+        info.warnings.append(f"{new_flips} triangles flipped by the deformation")
+    return out, info
