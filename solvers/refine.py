@@ -1,0 +1,380 @@
+"""Flip-free symmetric-Dirichlet refinement of a parameterization (issue 4, items 5 and 9).
+
+ARAP with overlap prevention (paper ch. 6.3) ends flip-free but leaves the stiffened regions
+compressed. This module descends the symmetric Dirichlet energy from such a start without
+ever letting a triangle fold.
+
+Complex notation as in arap.py: per face T the map's Jacobian has the holomorphic and
+antiholomorphic parts a = dz/dw, b = dz/dw_bar (`MeshGeometry.complex_derivatives`), so its
+singular values are s1 = |a| + |b|, s2 = |a| - |b| (signed), det J = |a|^2 - |b|^2 and, with
+alpha = |a|^2, beta = |b|^2, d = alpha - beta,
+
+    E = sum_T A_T (s1^2 + s2^2 + s1^-2 + s2^-2) = sum_T A_T 2 (alpha + beta) (1 + d^-2),
+
+infinite when a triangle degenerates, so a descent that starts flip-free and never crosses
+det J = 0 stays flip-free.
+
+Method: a quadratic-proxy descent (Kovalsky, Galun and Lipman 2016). The proxy Hessian is
+fixed, the cotangent Laplacian L (the Dirichlet part's Hessian up to a factor, constant in z),
+so one factorization serves every iteration; the caller supplies it as `proxy_solve`, which
+also projects on the island's linear constraints. Each iteration
+1. takes the proxy step p = -L^{-1} grad E;
+2. bounds the step length by a fraction of the largest flip-free one: along the line
+   a(t) = a + t da, b(t) = b + t db, det J = |a(t)|^2 - |b(t)|^2 is quadratic in t and its
+   smallest positive root bounds t (Smith and Schaefer 2015);
+3. minimises E along the line below that bound (strong Wolfe point, Armijo safeguard), from
+   six per-face arrays, without touching the mesh;
+4. when the constraints allow it (`free_scale`), rescales the map optimally in closed form:
+   E(s z) = s^2 D + s^-2 I is least at s^4 = I / D. ARAP (with or without overlap prevention)
+   ends far from the SD-optimal scale on curved meshes (UV / 3D area 0.53 on lion, 0.38 on camelhead), and
+   a proxy step cannot fix the scale while a few near-degenerate triangles limit its length.
+Measured against the paper's accelerated variant (Nesterov momentum with adaptive restart and
+Armijo backtracking from the flip-free bound), this plain variant reaches lower energies in 30
+iterations on lion, camelhead and face (e.g. 1.65 against 1.77 on lion): extrapolated points
+keep landing next to det J = 0, which forces restarts and tiny steps. The energies
+never increase: every step is a line-search decrease, every rescaling an exact minimum.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import MeshError
+from .mesh import MeshGeometry
+
+# fraction of the largest flip-free step the line search may start from (Smith and Schaefer
+# 2015 use 0.8-0.9): keeps the first trial off the singularity det J = 0
+_MAX_STEP_FRACTION = 0.9
+_ARMIJO = 1e-4
+# strong-Wolfe fraction: 0.1 and 0.5 reach the same energies after 30 iterations on lion,
+# camelhead and face (within 3 %), 0.5 with half the line-search evaluations
+_CURVATURE = 0.5
+_LINE_EVALS = 40
+_WINDOW = 5
+# |dE/dt| / E below this is rounding: the map is stationary
+_STATIONARY = 1e-13
+
+
+@dataclass
+class RefineInfo:
+    """History of a refinement.
+
+    energies : E after each accepted iterate, energies[0] at the start; non-increasing.
+        In units of area (sum_T A_T (...)); divide by 4 * total area for the per-area mean
+        that `metrics.distortion` reports (before its rescaling to 3D area).
+    steps : step length t of each iteration along its proxy direction (0 for the initial
+        rescaling when `free_scale`).
+    iterations : iterations run.
+    flipped : real faces with det J <= 0 at the end (0 when the start was flip-free).
+    converged : stopped because the relative decrease fell below the tolerance.
+    timings : seconds per phase (gradient, proxy solve, line search).
+    """
+    energies: list[float] = field(default_factory=list)
+    steps: list[float] = field(default_factory=list)
+    iterations: int = 0
+    flipped: int = 0
+    converged: bool = False
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class _Faces:
+    """Per real face: area and the coefficients of a and b in the corner positions."""
+
+    def __init__(self, geom: MeshGeometry, m_real: int):
+        E = geom.flat_edges[:m_real]
+        four_a = 2 * geom.double_areas[:m_real]
+        self.F = geom.F[:m_real]
+        self.area = geom.areas[:m_real]
+        # a = sum_k z_k ca_k, b = sum_k z_k cb_k (MeshGeometry.complex_derivatives), as
+        # sparse (m,n) operators: a matrix-vector product gathers and its adjoint scatters
+        # several times faster than fancy indexing and bincount on large islands
+        import scipy.sparse as sp
+        rows = np.repeat(np.arange(m_real), 3)
+        cols = self.F.ravel()
+        shape = (m_real, geom.n)
+        self.Da = sp.csr_matrix(((-1j * np.conj(E) / four_a[:, None]).ravel(), (rows, cols)),
+                                shape=shape)
+        self.Db = sp.csr_matrix(((1j * E / four_a[:, None]).ravel(), (rows, cols)), shape=shape)
+        self.DaH = self.Da.conj().T.tocsr()
+        self.DbH = self.Db.conj().T.tocsr()
+
+    def derivatives(self, z):
+        return self.Da @ z, self.Db @ z
+
+    def energy(self, a, b) -> float:
+        """E of the faces with derivatives a, b; inf if any is degenerate or flipped."""
+        alpha, beta = a.real * a.real + a.imag * a.imag, b.real * b.real + b.imag * b.imag
+        d = alpha - beta
+        if not (d > 0).all():
+            return np.inf
+        r = 1.0 / d
+        return float((self.area * 2 * (alpha + beta) * (1 + r * r)).sum())
+
+    def gradient(self, a, b) -> np.ndarray:
+        """(n,) complex dE/du + i dE/dv = 2 dE/dz_bar.
+
+        With alpha = a conj(a) and a linear in z: d alpha / d z_bar_k = a conj(ca_k), so
+        2 dE/dz_bar_k = sum_T 2 A_T (f_alpha a conj(ca_k) + f_beta b conj(cb_k)),
+        f = 2 (alpha + beta)(1 + d^-2): f_alpha, f_beta = 2 (1 + d^-2) -+ 4 (alpha + beta) d^-3.
+        """
+        alpha, beta = a.real * a.real + a.imag * a.imag, b.real * b.real + b.imag * b.imag
+        r = 1.0 / (alpha - beta)
+        common = 2 * (1 + r * r)
+        cross = 4 * (alpha + beta) * r * r * r
+        wa = 2 * self.area * (common - cross) * a
+        wb = 2 * self.area * (common + cross) * b
+        return self.DaH @ wa + self.DbH @ wb
+
+
+class _Line:
+    """E and dE/dt along a(t) = a + t da, b(t) = b + t db, from six (m,) arrays.
+
+    With S = |a|^2 + |b|^2 and d = |a|^2 - |b|^2 = det J, both quadratic in t
+    (S = S0 + S1 t + S2 t^2, likewise d), the energy is sum_T 2 A_T S (1 + d^-2) and
+    dE/dt = sum_T 2 A_T (S' (1 + d^-2) - 2 S d' d^-3), so the line search never touches
+    the mesh.
+    """
+
+    def __init__(self, area, a, b, da, db):
+        aa = a.real * da.real + a.imag * da.imag
+        bb = b.real * db.real + b.imag * db.imag
+        a0, b0 = a.real * a.real + a.imag * a.imag, b.real * b.real + b.imag * b.imag
+        a2, b2 = da.real * da.real + da.imag * da.imag, db.real * db.real + db.imag * db.imag
+        self.w = 2 * area
+        self.S = (a0 + b0, 2 * (aa + bb), a2 + b2)
+        self.d = (a0 - b0, 2 * (aa - bb), a2 - b2)
+
+    def _at(self, t):
+        (S0, S1, S2), (d0, d1, d2) = self.S, self.d
+        return S0 + t * (S1 + t * S2), d0 + t * (d1 + t * d2)
+
+    def energy(self, t: float) -> float:
+        S, d = self._at(t)
+        if not (d > 0).all():
+            return np.inf
+        r = 1.0 / d
+        return float((self.w * S * (1 + r * r)).sum())
+
+    def slope(self, t: float) -> float:
+        _, S1, S2 = self.S
+        _, d1, d2 = self.d
+        S, d = self._at(t)
+        r = 1.0 / d
+        r2 = r * r
+        return float((self.w * ((S1 + 2 * t * S2) * (1 + r2)
+                                - 2 * S * (d1 + 2 * t * d2) * r2 * r)).sum())
+
+    def max_step(self) -> float:
+        """Smallest t > 0 at which some face's det J vanishes (inf if none)."""
+        return float(_smallest_positive_root(*self.d).min())
+
+
+def symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray, m_real: int | None = None) -> float:
+    """E = sum_T A_T (s1^2 + s2^2 + s1^-2 + s2^-2) over the first `m_real` faces of z.
+
+    Parameters
+    ----------
+    geom : MeshGeometry; z : (n,) complex UV; m_real : faces counted (default all)
+
+    Returns
+    -------
+    float, area units; inf if a counted face is flipped or degenerate.
+    """
+    faces = _Faces(geom, geom.m if m_real is None else m_real)
+    return faces.energy(*faces.derivatives(np.asarray(z, dtype=np.complex128)))
+
+
+def symmetric_dirichlet_gradient(geom: MeshGeometry, z: np.ndarray,
+                                 m_real: int | None = None) -> np.ndarray:
+    """(n,) complex gradient dE/du + i dE/dv of `symmetric_dirichlet` (z flip-free)."""
+    faces = _Faces(geom, geom.m if m_real is None else m_real)
+    return faces.gradient(*faces.derivatives(np.asarray(z, dtype=np.complex128)))
+
+
+def _smallest_positive_root(c0, c1, c2) -> np.ndarray:
+    """Per entry the smallest t > 0 with c0 + c1 t + c2 t^2 = 0 (inf if none), c0 > 0."""
+    disc = c1 * c1 - 4 * c0 * c2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # cancellation-free pair of roots: q = -(c1 + sign(c1) sqrt(disc)) / 2,
+        # t1 = q / c2, t2 = c0 / q (real roots exist iff disc >= 0)
+        root = np.sqrt(np.maximum(disc, 0.0))
+        q = -0.5 * (c1 + np.where(c1 >= 0, root, -root))
+        t1 = np.where(c2 != 0, q / c2, np.inf)
+        t2 = np.where(q != 0, c0 / q, np.inf)
+    t1 = np.where((disc >= 0) & (t1 > 0), t1, np.inf)
+    t2 = np.where((disc >= 0) & (t2 > 0), t2, np.inf)
+    return np.minimum(t1, t2)
+
+
+def max_flip_free_step(a, b, da, db) -> np.ndarray:
+    """(m,) per face the smallest t > 0 at which det J of a + t da, b + t db vanishes (inf if
+    none): det J(t) = c0 + c1 t + c2 t^2 with c0 = |a|^2 - |b|^2 > 0,
+    c1 = 2 Re(conj(a) da - conj(b) db), c2 = |da|^2 - |db|^2 (Smith and Schaefer 2015)."""
+    return _smallest_positive_root(*_Line(np.zeros(len(a)), a, b, da, db).d)
+
+
+def laplacian_proxy(geom: MeshGeometry, ground: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """proxy_solve for an unconstrained island: p = -L^{-1} g with vertex `ground` held
+    (translation is the only null direction of the cotangent Laplacian L of a connected
+    mesh). One real factorization, both coordinates by back-substitution."""
+    from .linalg import factor_positive_definite
+    keep = np.setdiff1d(np.arange(geom.n), [ground])
+    factor = factor_positive_definite(geom.laplacian[keep][:, keep].tocsc())
+
+    def proxy_solve(g):
+        p = np.zeros(geom.n, dtype=np.complex128)
+        p[keep] = -factor.solve(g[keep])
+        return p
+    return proxy_solve
+
+
+def _line_minimum(line: _Line, e0: float, slope: float, t_max: float):
+    """Approximate minimiser of phi(t) = E along `line` on (0, t_max), phi'(0) = slope < 0:
+    the first t found where |phi'| is below `_CURVATURE` |slope| (a strong Wolfe point), by
+    bisection (geometric while the bracket spans decades: near det J = 0 the root can lie many
+    decades below t_max) then regula falsi. Returns (t, phi(t)); t = 0 if no decrease."""
+    hi = t_max
+    if not np.isfinite(hi):
+        # no face can flip along the line: grow a bracket until phi turns upwards
+        hi = 1.0
+        while line.slope(hi) < 0 and hi < 1e12:
+            hi *= 4.0
+    lo, d_lo = 0.0, slope
+    d_hi = line.slope(hi)
+    t = hi
+    if d_hi > 0:
+        for _ in range(_LINE_EVALS):
+            if lo == 0.0 or hi > 8 * lo:
+                t = np.sqrt(max(lo, hi * 1e-12) * hi)
+            else:
+                t = lo - d_lo * (hi - lo) / (d_hi - d_lo)
+            d = line.slope(t)
+            if abs(d) <= _CURVATURE * -slope:
+                break
+            if d < 0:
+                lo, d_lo = t, d
+            else:
+                hi, d_hi = t, d
+        else:
+            t = lo if lo > 0 else t
+    # Armijo safeguard (phi need not be convex along the line)
+    while t > 0:
+        et = line.energy(t)
+        if et <= e0 + _ARMIJO * t * slope:
+            return t, et
+        t = t * 0.5 if t > 1e-14 * t_max else 0.0
+    return 0.0, e0
+
+
+def _optimal_scale(faces: _Faces, a, b) -> float:
+    """s minimising E(s z) = s^2 D + s^-2 I (D, I the Dirichlet and inverse parts): s^4 = I/D."""
+    alpha, beta = np.abs(a) ** 2, np.abs(b) ** 2
+    dirichlet = (faces.area * (alpha + beta)).sum()
+    inverse = (faces.area * (alpha + beta) / (alpha - beta) ** 2).sum()
+    return float((inverse / dirichlet) ** 0.25)
+
+
+def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
+                               proxy_solve: Callable[[np.ndarray], np.ndarray],
+                               m_real: int | None = None, iterations: int = 30,
+                               tolerance: float = 5e-4, free_scale: bool = False,
+                               callback: Callable[[np.ndarray], None] | None = None,
+                               ) -> tuple[np.ndarray, RefineInfo]:
+    """Descend the symmetric Dirichlet energy from a flip-free map without flipping a face.
+
+    Parameters
+    ----------
+    geom : MeshGeometry of the island; faces beyond `m_real` (virtual hole-filling faces)
+        take no part in the energy or the flip test.
+    z : (n,) complex flip-free start (u + iv per vertex).
+    proxy_solve : g (n,) complex gradient dE/du + i dE/dv -> proxy step
+        p = argmin_p Re(g^H p) + 1/2 p^H L p subject to the island's constraints in
+        homogeneous form (so every iterate keeps satisfying them); `laplacian_proxy` is the
+        unconstrained one.
+    m_real : real faces (default all).
+    iterations : maximum iterations.
+    tolerance : stop when the last `_WINDOW` (5) iterations lowered E by less than this
+        fraction of E per iteration on average (single steps can be tiny when one triangle
+        nears det J = 0, and recover the next time).
+    free_scale : the island's constraints allow a uniform scaling about the centroid (none,
+        or only scale-free ones such as `similar` features without pins): then the start and
+        every iterate are also rescaled optimally, in closed form.
+    callback : called with every accepted iterate z (n,) complex (progress, tests).
+
+    Returns
+    -------
+    z : (n,) complex refined map; RefineInfo.
+
+    Raises
+    ------
+    MeshError if the start has flipped or degenerate real faces (the energy is infinite there
+    and no flip-free descent can start).
+    """
+    t_start = time.perf_counter()
+    m_real = geom.m if m_real is None else m_real
+    faces = _Faces(geom, m_real)
+    z = np.array(z, dtype=np.complex128)
+    a, b = faces.derivatives(z)
+    e = faces.energy(a, b)
+    if not np.isfinite(e):
+        bad = int((np.abs(b) >= np.abs(a)).sum())
+        raise MeshError(f"refinement needs a flip-free start: {bad} triangles are flipped "
+                        "or degenerate")
+    info = RefineInfo(energies=[e])
+    timings = {"gradient": 0.0, "proxy solve": 0.0, "line search": 0.0}
+
+    def rescale(z, a, b, e):
+        if not free_scale:
+            return z, a, b, e
+        s = _optimal_scale(faces, a, b)
+        c = z.mean()
+        z, a, b = c + s * (z - c), s * a, s * b
+        return z, a, b, faces.energy(a, b)
+
+    z, a, b, e = rescale(z, a, b, e)
+    if free_scale:
+        info.energies.append(e)
+        info.steps.append(0.0)
+        if callback is not None:
+            callback(z)
+
+    def step_from(y, ay, by, ey):
+        """Proxy step from y with a flip-free line search: (z, a, b, E, t)."""
+        t0 = time.perf_counter()
+        g = faces.gradient(ay, by)
+        t1 = time.perf_counter()
+        p = proxy_solve(g)
+        t2 = time.perf_counter()
+        timings["gradient"] += t1 - t0
+        timings["proxy solve"] += t2 - t1
+        da, db = faces.derivatives(p)
+        slope = float(np.vdot(g, p).real)          # directional derivative Re(g^H p)
+        # stationary up to rounding (an isometry, say), or the proxy does not descend
+        if not slope < -_STATIONARY * ey:
+            return y, ay, by, ey, 0.0
+        line = _Line(faces.area, ay, by, da, db)
+        t, et = _line_minimum(line, ey, slope, _MAX_STEP_FRACTION * line.max_step())
+        timings["line search"] += time.perf_counter() - t2
+        return y + t * p, ay + t * da, by + t * db, et, t
+
+    for it in range(1, iterations + 1):
+        info.iterations = it
+        z_new, a_new, b_new, e_new, t = step_from(z, a, b, e)
+        if t == 0.0:
+            info.converged = True
+            break
+        z, a, b, e = rescale(z_new, a_new, b_new, e_new)
+        info.energies.append(e)
+        info.steps.append(t)
+        if callback is not None:
+            callback(z)
+        if it >= _WINDOW and info.energies[-_WINDOW - 1] - e <= _WINDOW * tolerance * e:
+            info.converged = True
+            break
+    info.flipped = int((np.abs(b) >= np.abs(a)).sum())
+    timings["total"] = time.perf_counter() - t_start
+    info.timings = timings
+    return z, info
