@@ -13,7 +13,8 @@ High level (paper ch. 3, DESIGN.md table), one `Constraint` per marked feature:
 | pin          | one vertex                           | uv                                      |
 
 Every constraint has a name, `enabled`, `mode` ("similar": shape up to scale, the default;
-"exact": lengths kept, honoured by ARAP and reported as unsupported by conformal methods) and
+"exact": lengths kept, times `scale`, honoured by ARAP and reported as unsupported by
+conformal methods) and
 `hard` (else soft, with `weight`).
 
 Low level (what `reduce` produces, in island-vertex indices):
@@ -59,6 +60,9 @@ class Constraint:
         ANGLE (`direction_degrees` from the U axis)
     axis_aligned : a rectangle's sides along U and V
     vertex, uv : a pin
+    scale : mode exact: lengths are the 3D lengths times this factor (ARAP, ch. 6.2.2)
+    size : rectangle (width, height) in 3D units, or () for the means of opposite sides
+        (ch. 8.4)
     """
     type: str
     name: str
@@ -78,6 +82,8 @@ class Constraint:
     axis_aligned: bool = False
     vertex: int = -1
     uv: tuple = (0.0, 0.0)
+    scale: float = 1.0
+    size: tuple = ()
 
 
 @dataclass(frozen=True)

@@ -310,6 +310,19 @@ def angle_relation(V, c: Constraint, a_path, b_path) -> EdgeRelation:
                         float(s), c.name, c.hard, c.weight)
 
 
+def rectangle_size(V, c: Constraint) -> tuple[float, float]:
+    """(width, height) of a rectangle's target: user-given `size`, or the means of the 3D
+    lengths of opposite sides (ch. 8.4), so that the rectangle closes exactly."""
+    if len(c.size):
+        w, h = map(float, c.size)
+        if not (w > 0 and h > 0 and np.isfinite(w) and np.isfinite(h)):
+            raise ConstraintError(f"rectangle '{c.name}': size must be two positive numbers, "
+                                  f"got {tuple(c.size)}", [c.name])
+        return w, h
+    L = [_lengths(V, np.asarray(s, dtype=np.int64), False).sum() for s in c.sides]
+    return (L[0] + L[2]) / 2, (L[1] + L[3]) / 2
+
+
 def rectangle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
     """Four lines, right-angle corners and opposite sides parallel.
 
@@ -322,7 +335,8 @@ def rectangle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
     loop = np.concatenate([s[:-1] for s in sides])
     sign = loop_orientation(V, F, loop)
     L = np.array([_lengths(V, s, False).sum() for s in sides])
-    T = np.array([(L[0] + L[2]) / 2, (L[1] + L[3]) / 2] * 2)
+    T = rectangle_size(V, c)
+    T = np.array([T[0], T[1]] * 2)
     target = [_lengths(V, s, False) * T[k] / L[k] for k, s in enumerate(sides)]
     direction = sign * np.arange(4) * np.pi / 2
     rel = []

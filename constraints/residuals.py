@@ -107,8 +107,48 @@ def region_deviation(UV, F, faces, targets) -> float:
     return float(ratio.max())
 
 
+def target_length(V, c: Constraint, reduction) -> float:
+    """Length the chain of an exact constraint must have in UV: its 3D length (line,
+    circle), its projected length (keep_shape) or the target perimeter (rectangle), times
+    the constraint's `scale`."""
+    from .reduce import rectangle_size
+    if c.type == "keep_shape":
+        q = reduction.targets[c.name]
+        v = np.asarray(c.vertices)
+        closed = len(v) > 2 and v[0] == v[-1]
+        return c.scale * _poly_length(q, closed)
+    if c.type == "rectangle":
+        w, h = rectangle_size(V, c)
+        return c.scale * 2 * (w + h)
+    P = V[np.asarray(c.vertices, dtype=np.int64)]
+    closed = c.type == "circle"
+    D = np.diff(np.vstack([P, P[:1]]) if closed else P, axis=0)
+    return c.scale * float(np.linalg.norm(D, axis=1).sum())
+
+
+def _uv_length(UV, c: Constraint) -> float:
+    if c.type == "rectangle":
+        return float(sum(_poly_length(_z(UV, s)) for s in c.sides))
+    v = np.asarray(c.vertices)
+    closed = c.type == "circle"
+    if c.type == "keep_shape" and len(v) > 2 and v[0] == v[-1]:
+        v, closed = v[:-1], True
+    return _poly_length(_z(UV, v), closed)
+
+
+def region_scale(UV, F, V, c: Constraint, reduction) -> float:
+    """sqrt(UV area / target area) of a kept region (1 when its size is exact)."""
+    mine = [t for t in reduction.triangles if t.source == c.name]
+    T = np.stack([t.target for t in mine])
+    P = UV[F[np.array([t.face for t in mine])]]
+
+    def area(X):
+        return np.abs(np.cross(X[:, 1] - X[:, 0], X[:, 2] - X[:, 0])).sum() / 2
+    return float(np.sqrt(area(P) / area(T)))
+
+
 def constraint_residuals(UV: np.ndarray, F: np.ndarray, constraints: list[Constraint],
-                         reduction) -> list[Residual]:
+                         reduction, V=None) -> list[Residual]:
     """One Residual per high-level constraint of an island.
 
     Parameters
@@ -117,6 +157,9 @@ def constraint_residuals(UV: np.ndarray, F: np.ndarray, constraints: list[Constr
     F : (m,3) int64 island triangles
     constraints : island-level constraints (as passed to the solver)
     reduction : the `constraints.reduce.Reduction` of those constraints (flat targets, locks)
+    V : (n,3) float64 island vertices; when given, hard constraints in mode exact also count
+        their relative length error |UV length / (scale * target length) - 1| (regions:
+        the square root of the area ratio), noted as "scale"
     """
     UV = np.asarray(UV, dtype=np.float64)
     lines = {c.name: c for c in constraints if c.type == "line"}
@@ -158,6 +201,14 @@ def constraint_residuals(UV: np.ndarray, F: np.ndarray, constraints: list[Constr
             r = float(np.linalg.norm(UV[c.vertex] - np.asarray(c.uv)) / size)
         else:
             continue
+        if V is not None and c.mode == "exact" and c.hard and c.type in (
+                "line", "circle", "keep_shape", "rectangle", "keep_region"):
+            if c.type == "keep_region":
+                ratio = region_scale(UV, F, V, c, reduction) / c.scale
+            else:
+                ratio = _uv_length(UV, c) / target_length(V, c, reduction)
+            note = (note + "; " if note else "") + f"scale {ratio:.6g}"
+            r = max(r, abs(ratio - 1))
         r = float(r) if np.isfinite(r) else float("inf")
         tol = TOLERANCE_DEGREES if c.type == "angle" else TOLERANCE
         out.append(Residual(c.name, c.type, r, bool(r <= tol), note))

@@ -7,22 +7,26 @@ E_k = w_{k+2} - w_{k+1} (opposite corner k), a frame rotation r_T = exp(i theta_
       = sum_T w_T A_T ||J_T - R_T||_F^2
 
 (w_T = 1 except for overlap prevention) is minimised alternately over
-- the global phase (6.1.2): z, for fixed rotations: L_w z = b, a Poisson equation with the
-  weighted cotangent Laplacian, one real factorization reused for u and v and for every
-  iteration (refactored only when overlap prevention changes the weights);
+- the global phase (6.1.2, 6.2.2): z, for fixed rotations: the Poisson equation L_w z = b with
+  the weighted cotangent Laplacian, under the constraint rows of `arap_constraints` (Schur
+  complement or KKT, `constrained.ConstrainedQuadratic`); one factorization reused for u and v
+  and every iteration, refactored only when overlap prevention changes the weights;
 - the local phase (6.1.1): the rotations, for fixed z: the rotation closest to J_T in the
   Frobenius norm is a / |a| with a = dz/dw the holomorphic part of J_T (the closed-form 2x2
   polar decomposition), vectorised over all faces.
-Neither phase increases E. Initialisation by the rotation field (6.1.3, rotation_field.py).
+Neither phase increases E (the constraint rows are fixed after the initialisation, so the
+previous iterate is always feasible). Initialisation by the rotation field with the
+constraint rows (6.1.3, 6.2.1, `rotation_field.py`).
+
+Local phase and constraints (6.2.3). The paper keeps the initial rotations of constrained
+triangles because its global rows are written with those rotations. Here the rows carry
+their own directions (taken from the field once), so every face takes its closest rotation:
+for a triangle of a kept region that is the region's own rotation anyway (its Jacobian is a
+similarity), and for the others it can only lower the energy.
 
 Overlap prevention (6.3): after a global solve, triangles that flipped get their weight
 multiplied and the global phase is solved again, until none is flipped or a bound is hit.
-
-Status (issue 4): this is the unconstrained core, not yet offered as a method. Measured on
-lion / camelhead / face with 10 iterations: plain ARAP flips 278 / 492 / 404 triangles
-(DESIGN.md reports the same folding for libigl); with overlap prevention (x2 per round) 0 flips,
-symmetric Dirichlet 4.0 / 3.4 / 7.4 — short of SLIM's 1.64 / 1.87 / 1.76, the quality bar,
-because weights only grow and stiffened regions stay stiff.
+Boundary self-overlap (a region spilling over a concave boundary) is detected and reported.
 """
 from __future__ import annotations
 
@@ -31,56 +35,106 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import MeshError
-from .linalg import factor_positive_definite
+from .errors import ConstraintError, MeshError
 from .mesh import MeshGeometry
 from .methods import SolveInfo
 from .rotation_field import rotation_field
 
+# Rows hold when they miss by at most this times the UV diameter (the rows have unit norm);
+# direct solves reach 1e-13 on the shared meshes, contradictions 1e-3 and more.
+CONSISTENCY_TOL = 1e-9
+# A hard constraint whose UV size falls below this fraction of its size without the rows has
+# collapsed (homogeneous rows always admit the collapsed solution: contradictory angles).
+COLLAPSE_TOL = 1e-6
+
 
 @dataclass
 class ARAPInfo(SolveInfo):
-    """SolveInfo plus the ARAP history: energies after every global phase, iterations run,
-    reweighting rounds of overlap prevention and the flips left at the end."""
+    """SolveInfo plus the ARAP history: energies after every global phase (with the weights
+    of that phase), iterations run, reweighting rounds of overlap prevention, the flips left,
+    whether the boundary overlaps itself (spill), and the refinement's record."""
     energies: list[float] = field(default_factory=list)
     iterations: int = 0
     reweight_rounds: int = 0
     flipped: int = 0
+    spill: bool = False
+    energy: float = 0.0
+    refine: object = None
 
 
 class ARAPSolver:
-    """Precomputed ARAP problem of one island: geometry, flat edges, factor of L_w.
+    """Precomputed ARAP problem of one island: geometry, flat edges, constraints, factor.
 
     Parameters
     ----------
     V : (n,3) float64, F : (m,3) int, one connected island with a boundary
+    b : (k,) int pinned vertices (UV pins), bc : (k,2) their UVs; none: translation free
+    constraints : island-level `constraints.model.Constraint` list, or None
     fill_holes : close inner loops by virtual fans (weighted as one average face) so the
         rotation field closes around holes; the virtual faces are dropped from the result
+
+    Raises MeshError for an island that cannot be unwrapped, ConstraintError for constraints
+    that cannot be reduced (naming them).
     """
 
-    def __init__(self, V, F, fill_holes: bool = True):
+    def __init__(self, V, F, b=None, bc=None, constraints=None, fill_holes: bool = True):
         geom = MeshGeometry(V, F)
         geom.check_disc_like()
+        self.V = geom.V
         self.n_real, self.m_real = geom.n, geom.m
+        self.F_real = geom.F
         mean_area = geom.areas.mean()
+        self.boundary_halfedges = geom.boundary_halfedges
         if fill_holes and len(geom.boundary_loops) > 1:
             geom = MeshGeometry(*geom.filled_holes())
         self.geom = geom
         self.E = geom.flat_edges
         self.weight = np.ones(geom.m)
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
-        self._factor = None
+        self.warnings: list[str] = []
+        self.constraints = list(constraints or [])
+        self.reduction = None
+        b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
+        bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
+        if len(b) != len(bc):
+            raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
+        if self.constraints:
+            from ..constraints.reduce import reduce_island
+            from .lscm import _check_indices, _merge_pins
+            _check_indices(self.constraints, self.n_real, self.m_real)
+            self.reduction = reduce_island(self.V, self.F_real, self.constraints)
+            self.warnings += self.reduction.warnings
+            b, bc = _merge_pins(b, bc, self.reduction.fixed)
+        if len(b) and (b.min() < 0 or b.max() >= self.n_real):
+            raise MeshError("pinned vertex index out of range")
+        if not np.isfinite(bc).all():
+            raise MeshError("pin positions contain NaN or infinity")
+        b, first = np.unique(b, return_index=True)
+        self.n_user_pins = len(b)
+        zc = bc[first, 0] + 1j * bc[first, 1]
+        if len(b) == 0:
+            # ARAP fixes rotation and scale by itself; only the translation is free
+            b, zc = np.array([0]), np.array([0j])
+        self.b, self.zc = b, zc
+        self.rows = None
+        self._system = None
 
     # --------------------------------------------------------------- phases
-    def _factorize(self):
-        L = self.geom.edge_matrix(self.geom.cotangent_edge_weights(self.weight))
-        # translation is free: ground vertex 0 (the rotations fix orientation and scale)
-        self._factor = factor_positive_definite(L[1:, 1:].tocsc())
+    def _build_system(self):
+        from .constrained import ConstrainedQuadratic
+        geom = self.geom
+        L = geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
+        free = np.ones(geom.n, dtype=bool)
+        free[self.b] = False
+        rows = self.rows
+        if rows is None:
+            self._system = ConstrainedQuadratic(L, free)
+            return
+        H = L if rows.penalty is None else (L + rows.penalty).tocsr()
+        self._system = ConstrainedQuadratic(H, free, rows.C, rows.W, rows.sources)
 
-    def global_phase(self, r: np.ndarray) -> np.ndarray:
-        """(n,) complex z minimising E for the face rotations r (m,) (z_0 = 0)."""
-        if self._factor is None:
-            self._factorize()
+    def divergence(self, r: np.ndarray) -> np.ndarray:
+        """(n,) complex right-hand side b of the global phase for rotations r (m,)."""
         geom = self.geom
         c = 0.5 * geom.cotangents * self.weight[:, None]          # (m,3)
         t = c * r[:, None] * self.E                                # target edge terms
@@ -89,9 +143,15 @@ class ARAPSolver:
         for k in range(3):
             np.add.at(b, F[:, (k + 2) % 3], t[:, k])
             np.add.at(b, F[:, (k + 1) % 3], -t[:, k])
-        z = np.zeros(geom.n, dtype=np.complex128)
-        z[1:] = self._factor.solve(b[1:])
-        return z
+        return b
+
+    def global_phase(self, r: np.ndarray) -> np.ndarray:
+        """(n,) complex z minimising E for the face rotations r (m,) under the constraint
+        rows and pins."""
+        if self._system is None:
+            self._build_system()
+        d = None if self.rows is None else self.rows.d
+        return self._system.solve(self.divergence(r), self.zc, d)
 
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations closest to each face's Jacobian."""
@@ -119,15 +179,75 @@ class ARAPSolver:
         a, b = self.geom.complex_derivatives(z)
         return (np.abs(b) > np.abs(a))[: self.m_real]
 
+    # --------------------------------------------------------------- constraints
+    def initial_rotations(self) -> np.ndarray:
+        """The rotation field with the constraint rows (ch. 6.1.3, 6.2.1), turned so the
+        first direction lock holds; builds the global-phase rows from it."""
+        from .arap_constraints import (GlobalRows, init_rows, lock_rotation, region_turns)
+        from .rotation_field import _DualGraph
+        geom = self.geom
+        if self.reduction is None:
+            return rotation_field(geom)
+        red = self.reduction
+        dual = _DualGraph(geom)
+        r = rotation_field(geom, init_rows(red, self.constraints),
+                           region_turns(geom, red, dual))
+        by_name = {c.name: c for c in self.constraints}
+        r = r * lock_rotation(dual, r, red, by_name)
+        mu = float(np.abs(geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
+                          .diagonal()).mean())
+        self.rows = GlobalRows(geom, self.V, red, self.constraints, r, mu)
+        for c in self.constraints:
+            if c.mode == "exact" and c.type in ("angle", "pin"):
+                continue
+            if c.mode == "exact" and not c.hard:
+                self.warnings.append(f"{c.type} '{c.name}': mode exact applies to hard "
+                                     "constraints; this soft one keeps its shape only")
+        self._system = None
+        return r
+
+    def check_rows(self, z: np.ndarray, z_free: np.ndarray) -> None:
+        """Raise ConstraintError naming the hard constraints whose rows do not hold (they
+        contradict each other or the pins) or that only hold collapsed to a point."""
+        if self.rows is None:
+            return
+        diam = float(np.abs(z[: self.n_real] - z[: self.n_real].mean()).max()) or 1.0
+        res = self._system.row_residuals(z, self.rows.d) / diam
+        bad = sorted(set(self.rows.sources[res > CONSISTENCY_TOL]))
+        if bad:
+            raise ConstraintError(
+                f"hard constraints {', '.join(map(repr, bad))} cannot hold together (worst "
+                f"row misses by {res.max():.2g} of the island size): they contradict each "
+                "other or the UV pins; with mode exact, lengths that cannot close (try "
+                "similar)", bad)
+        from .lscm import _support
+        by_name = {c.name: c for c in self.constraints}
+        collapsed = []
+        for c in self.constraints:
+            vs = _support(c, by_name, self.geom.F)
+            if len(vs) < 2 or not c.hard:
+                continue
+            before = np.abs(z_free[vs] - z_free[vs].mean()).max()
+            after = np.abs(z[vs] - z[vs].mean()).max()
+            if after <= COLLAPSE_TOL * before:
+                collapsed.append(c.name)
+        collapsed += [c.name for c in self.constraints if c.type == "angle" and c.hard
+                      and (c.a in collapsed or c.b in collapsed)]
+        if collapsed:
+            raise ConstraintError(
+                f"hard constraints {', '.join(map(repr, collapsed))} can only hold by "
+                "collapsing to a point: they contradict each other", collapsed)
+
     # --------------------------------------------------------------- driver
     def solve(self, iterations: int = 10, tolerance: float = 1e-6, max_reweight: int = 30,
-              stiffen: float = 2.0):
-        """Rotation-field init, then `iterations` local-global rounds (stopping early when the
-        relative energy decrease is below `tolerance`), with overlap prevention after every
-        global phase. Returns (UV (n_real,2), ARAPInfo)."""
+              stiffen: float = 2.0, refine: bool = True):
+        """Initialisation, `iterations` local-global rounds (stopping early when the relative
+        energy decrease is below `tolerance`), overlap prevention after every global phase,
+        then (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
+        (UV (n_real,2), ARAPInfo)."""
         t0 = time.perf_counter()
         timings = {}
-        r = rotation_field(self.geom)
+        r = self.initial_rotations()
         timings["rotation field"] = time.perf_counter() - t0
         rounds = 0
 
@@ -139,36 +259,76 @@ class ARAPSolver:
                 if not bad.any():
                     break
                 self.weight[: self.m_real][bad] *= stiffen
-                self._factor = None
+                self._system = None
                 rounds += 1
                 z = self.global_phase(r)
             return z
 
-        z = global_no_flips(r)
+        t1 = time.perf_counter()
+        z = self.global_phase(r)
+        if self.rows is not None:
+            self.check_rows(z, self._system.unconstrained(self.divergence(r), self.zc))
         energies = [self.energy(z, r)]
         it = 0
         for it in range(1, iterations + 1):
             r = self.local_phase(z)
-            z_new = global_no_flips(r)
+            z_new = self.global_phase(r)
             e = self.energy(z_new, r)
             converged = energies[-1] - e <= tolerance * energies[-1]
             z = z_new
             energies.append(e)
             if converged:
                 break
-        timings["iterations"] = time.perf_counter() - t0 - timings["rotation field"]
+        if self.flipped(z).any():
+            z = global_no_flips(r)
+        timings["iterations"] = time.perf_counter() - t1
+        refine_info = None
+        if refine and not self.flipped(z).any():
+            t2 = time.perf_counter()
+            z, refine_info = self.refine(z)
+            timings["refinement"] = time.perf_counter() - t2
         UV = np.column_stack([z.real, z.imag])[: self.n_real]
         if not np.isfinite(UV).all():
             raise MeshError("ARAP produced non-finite coordinates (degenerate island)")
-        info = ARAPInfo("ARAP", time.perf_counter() - t0, np.zeros(0, dtype=np.int64), [],
-                        timings, energies=energies, iterations=it, reweight_rounds=rounds,
-                        flipped=int(self.flipped(z).sum()))
+        from .metrics import boundary_self_intersects
+        spill = boundary_self_intersects(UV, self.boundary_halfedges)
+        warnings = list(self.warnings)
+        residuals = []
+        if self.reduction is not None:
+            from ..constraints.residuals import constraint_residuals
+            residuals = constraint_residuals(UV, self.F_real, self.constraints,
+                                             self.reduction, V=self.V)
+            by_name = {c.name: c for c in self.constraints}
+            for res in residuals:
+                if not res.satisfied and by_name[res.name].hard:
+                    warnings.append(f"{res.type} '{res.name}' not satisfied: residual "
+                                    f"{res.residual:.3g}")
+        info = ARAPInfo("ARAP", time.perf_counter() - t0, self.b[: self.n_user_pins],
+                        warnings, timings, residuals, energies=energies, iterations=it,
+                        reweight_rounds=rounds, flipped=int(self.flipped(z).sum()),
+                        spill=bool(spill), energy=self.energy(z, self.local_phase(z), False),
+                        refine=refine_info)
         if info.flipped:
             info.warnings.append(f"{info.flipped} triangles still flipped after "
                                  f"{rounds} reweighting rounds")
+        if spill:
+            info.warnings.append("the island's boundary overlaps itself in UV (a region "
+                                 "spills over a concave boundary)")
         return UV, info
 
+    def refine(self, z: np.ndarray):
+        """Flip-free descent of the symmetric Dirichlet energy from z, with the global
+        phase's matrix and rows as the proxy (`refine.refine_symmetric_dirichlet`): every
+        step keeps the constraints and pins."""
+        from .refine import refine_symmetric_dirichlet
+        system = self._system
 
-def arap(V, F, iterations: int = 10, tolerance: float = 1e-6):
+        def proxy_solve(g):
+            return system.solve(r=-np.asarray(g))
+        return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real)
+
+
+def arap(V, F, b=None, bc=None, constraints=None, iterations: int = 10,
+         tolerance: float = 1e-6, refine: bool = True):
     """One-shot ARAP parameterization; see ARAPSolver.solve. Returns (UV, ARAPInfo)."""
-    return ARAPSolver(V, F).solve(iterations, tolerance)
+    return ARAPSolver(V, F, b, bc, constraints).solve(iterations, tolerance, refine=refine)

@@ -44,7 +44,16 @@ def _lscm(V, F, b, bc, constraints=None):
     return lscm(V, F, b=b, bc=bc, constraints=constraints)
 
 
+def _arap(V, F, b, bc, constraints=None):
+    from .arap import arap
+    return arap(V, F, b=b, bc=bc, constraints=constraints)
+
+
+# The first entry is the default of the operator and the batch command.
 METHODS: dict[str, MethodInfo] = {
+    "ARAP": MethodInfo("ARAP", "Isometric (ARAP)",
+                       "As-rigid-as-possible with constraints, rotation-field start, overlap "
+                       "prevention and a flip-free distortion refinement (paper ch. 6)", _arap),
     "LSCM": MethodInfo("LSCM", "Conformal (LSCM)",
                        "Least-squares conformal map with free boundary (paper ch. 4.1)", _lscm),
 }

@@ -58,24 +58,110 @@ def dual_edges(geom: MeshGeometry):
     return f, g, H[first, 0], H[first, 1], inverse[first], delta
 
 
-def rotation_field(geom: MeshGeometry) -> np.ndarray:
-    """(m,) complex unit numbers exp(i theta_T): per-face frame rotations (ch. 6.1.3).
+class InitRow:
+    """One constraint of the initialisation (paper ch. 6.2.1): the UV direction of the
+    directed edge (k -> l) minus that of (i -> j) equals `angle` (modulo pi if `modulo_pi`,
+    for undirected lines). `source` names the high-level constraint."""
+    __slots__ = ("i", "j", "k", "l", "angle", "modulo_pi", "source")
+
+    def __init__(self, i, j, k, l, angle, modulo_pi=False, source=""):
+        self.i, self.j, self.k, self.l = int(i), int(j), int(k), int(l)
+        self.angle, self.modulo_pi, self.source = float(angle), bool(modulo_pi), source
+
+
+class _DualGraph:
+    """Faces as nodes, interior edges as dual edges; lookups the constraint rows need."""
+
+    def __init__(self, geom: MeshGeometry):
+        import scipy.sparse as sp
+        self.geom = geom
+        self.f, self.g, self.tail, self.head, _, self.delta = dual_edges(geom)
+        k = len(self.f)
+        ids = np.arange(1, k + 1, dtype=np.float64)     # edge id + 1: never an explicit 0
+        self.adj = sp.csr_matrix((np.concatenate([ids, -ids]),
+                                  (np.concatenate([self.f, self.g]),
+                                   np.concatenate([self.g, self.f]))), shape=(geom.m,) * 2)
+        H = geom.halfedges
+        n = geom.n
+        self.hkey = H[:, 0].astype(np.int64) * n + H[:, 1]
+        self.horder = np.argsort(self.hkey)
+        W = geom.local_coordinates
+        m = geom.m
+        face_of = np.tile(np.arange(m), 3)
+        corner = np.repeat(np.arange(3), m)
+        vec = W[face_of, (corner + 2) % 3] - W[face_of, (corner + 1) % 3]
+        self.hface, self.hangle = face_of, np.angle(vec)
+
+    def halfedge(self, a: int, b: int):
+        """(face, local angle of a -> b in that face) for the face holding a -> b, or the
+        one holding b -> a (angle + pi) on the boundary; None if (a, b) is not an edge."""
+        n = self.geom.n
+        for key, extra in ((a * n + b, 0.0), (b * n + a, np.pi)):
+            pos = np.searchsorted(self.hkey, key, sorter=self.horder)
+            if pos < len(self.horder) and self.hkey[self.horder[pos]] == key:
+                h = self.horder[pos]
+                return int(self.hface[h]), float(self.hangle[h] + extra)
+        return None
+
+    def path(self, f1: int, f2: int, around: int | None = None):
+        """Signed dual edges (ids, signs +1 when crossed f -> g) of a shortest path of faces
+        from f1 to f2; restricted to the faces around vertex `around` when given (two edges
+        sharing that vertex: the split vertex equation of ch. 6.2.1)."""
+        from scipy.sparse.csgraph import breadth_first_order
+        if f1 == f2:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        A = self.adj
+        if around is not None:
+            faces = np.flatnonzero((self.geom.F == around).any(axis=1))
+            A = A[faces][:, faces]
+            local = {int(x): t for t, x in enumerate(faces)}
+            s, t = local[f1], local[f2]
+        else:
+            faces, s, t = None, f1, f2
+        _, pred = breadth_first_order(abs(A), s, directed=True, return_predecessors=True)
+        if pred[t] < 0:
+            return None
+        ids, signs, u = [], [], t
+        while u != s:
+            p = pred[u]
+            e = A[p, u]
+            ids.append(int(abs(e)) - 1)
+            signs.append(1.0 if e > 0 else -1.0)
+            u = p
+        return np.array(ids[::-1], dtype=np.int64), np.array(signs[::-1])
+
+
+def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None) -> np.ndarray:
+    """(m,) complex unit numbers exp(i theta_T): per-face frame rotations (ch. 6.1.3, 6.2.1).
 
     `geom` must be connected; holes should be filled beforehand (see module docstring).
+
+    rows : `InitRow` constraints. The UV direction of an edge of face T with local angle a is
+        theta_T + a, and theta_f2 - theta_f1 is the sum of the turns delta_e + omega_e along
+        a dual path from f1 to f2, so each row is linear in omega:
+        sum_path s_e omega_e = angle - b + a - sum_path s_e delta_e (ch. 6.2.1, Fig. 6.3),
+        the right-hand side taken in (-pi, pi] (or (-pi/2, pi/2] modulo pi). Two edges
+        sharing a vertex use a path around that vertex: the split vertex equation.
+    fixed_turns : (dual edge ids (k,), turns (k,)) prescribed field turns theta_g - theta_f
+        (kept regions: the turns of their flat target), removed from the unknowns; vertex
+        equations left without unknowns are dropped (ch. 6.2.1, regions).
+
+    Raises ConstraintError when a row's edges are not edges of this mesh.
     """
     import scipy.sparse as sp
     from scipy.sparse.csgraph import breadth_first_order
 
-    f, g, tail, head, _, delta = dual_edges(geom)
+    dual = _DualGraph(geom)
+    f, g, tail, head, delta = dual.f, dual.g, dual.tail, dual.head, dual.delta
     k = len(f)
     boundary = np.zeros(geom.n, dtype=bool)
     boundary[geom.boundary_vertices] = True
     interior = np.flatnonzero(~boundary)
     # d0^T restricted to interior vertices: -1 at the tail, +1 at the head of each edge
-    rows = np.concatenate([tail, head])
+    rows_d = np.concatenate([tail, head])
     cols = np.concatenate([np.arange(k), np.arange(k)])
     vals = np.concatenate([-np.ones(k), np.ones(k)])
-    D = sp.csr_matrix((vals, (rows, cols)), shape=(geom.n, k))[interior]
+    D = sp.csr_matrix((vals, (rows_d, cols)), shape=(geom.n, k))[interior]
     # Around each interior vertex the unfolding turns add up to its angle defect K_v, up to
     # whole turns (each delta is only known mod 2 pi) and a sign fixed by the orientation
     # convention: take the sign that matches, then cancel exactly K_v, never the whole turns.
@@ -85,24 +171,83 @@ def rotation_field(geom: MeshGeometry) -> np.ndarray:
     sign = min((1.0, -1.0), key=lambda s: np.abs(_wrap(turns - s * K)).sum())
     holonomy = sign * K
     omega = np.zeros(k)
-    if len(interior):
-        # d0^T d0 is the graph Laplacian of the interior vertices with the boundary grounded
-        factor = factor_positive_definite((D @ D.T).tocsc())
-        omega = -(D.T @ factor.solve(holonomy))
+    fixed = np.zeros(k, dtype=bool)
+    if fixed_turns is not None and len(fixed_turns[0]):
+        ids, t = fixed_turns
+        fixed[ids] = True
+        omega[ids] = _wrap(np.asarray(t) - delta[ids])
+    # constraint rows: coefficients over dual edges and right-hand sides
+    r_rows, r_cols, r_vals, r_rhs, r_src = [], [], [], [], []
+    for row in rows:
+        a = dual.halfedge(row.i, row.j)
+        b = dual.halfedge(row.k, row.l)
+        if a is None or b is None:
+            from .errors import ConstraintError
+            raise ConstraintError(f"constraint '{row.source}' refers to an edge that is not "
+                                  "an edge of its island", [row.source])
+        shared = {row.i, row.j} & {row.k, row.l}
+        around = next(iter(shared)) if shared else None
+        p = dual.path(a[0], b[0], around)
+        if p is None:
+            p = dual.path(a[0], b[0])
+        ids, s = p
+        if len(ids) == 0:
+            continue          # both edges in one face: nothing the field can change
+        target = row.angle - b[1] + a[1] - float((s * delta[ids]).sum())
+        target = ((target + np.pi / 2) % np.pi - np.pi / 2) if row.modulo_pi else _wrap(target)
+        r_rows += [len(r_rhs)] * len(ids)
+        r_cols += list(ids)
+        r_vals += list(s)
+        r_rhs.append(target)
+        r_src.append(row.source)
+    R = sp.csr_matrix((r_vals, (r_rows, r_cols)), shape=(len(r_rhs), k))
+    free = ~fixed
+    M = sp.vstack([D, R]).tocsr()
+    rhs = np.concatenate([-holonomy, np.asarray(r_rhs, dtype=np.float64)])
+    rhs = rhs - M[:, np.flatnonzero(fixed)] @ omega[fixed]
+    Mf = M[:, np.flatnonzero(free)]
+    live = np.diff(Mf.indptr) > 0
+    Mf, rhs = Mf[live], rhs[live]
+    if Mf.shape[0]:
+        N = (Mf @ Mf.T).tocsc()
+        if not len(r_rhs) and not fixed.any():
+            # d0^T d0: the graph Laplacian of the interior vertices, boundary grounded
+            y = factor_positive_definite(N).solve(rhs)
+        else:
+            y = _least_norm(N, rhs)
+        omega[free] = Mf.T @ y
     turn = delta + omega
     # propagate frames over a BFS tree of the dual graph (face 0 as root)
-    A = sp.csr_matrix((np.concatenate([turn, -turn]),
-                       (np.concatenate([f, g]), np.concatenate([g, f]))), shape=(geom.m,) * 2)
-    order, pred = breadth_first_order(A, 0, directed=True, return_predecessors=True)
+    A = dual.adj
+    order, pred = breadth_first_order(abs(A), 0, directed=True, return_predecessors=True)
     if len(order) != geom.m:
         raise ValueError("rotation field needs a connected mesh")
     # theta(face) = sum of the turns on its tree path from the root, by pointer jumping:
     # log2(depth) vectorised rounds instead of a Python walk over the tree
+    eid = np.asarray(A[pred[order[1:]], order[1:]]).ravel()
     step = np.zeros(geom.m)
-    step[order[1:]] = np.asarray(A[pred[order[1:]], order[1:]]).ravel()
+    step[order[1:]] = np.sign(eid) * turn[np.abs(eid).astype(np.int64) - 1]
     anc = np.where(pred < 0, order[0], pred)
     theta = step.copy()
     while (anc != order[0]).any():
         theta = theta + np.where(anc != order[0], theta[anc], 0.0)
         anc = np.where(anc != order[0], anc[anc], anc)
     return np.exp(1j * theta)
+
+
+def _least_norm(N, rhs):
+    """Solve N y = rhs for N = M M^T positive semidefinite: constraint rows may depend on the
+    vertex equations (a closed loop's turns add up to what the enclosed vertices fix), so N
+    is regularised by a tiny multiple of its mean diagonal and the bias removed by iterative
+    refinement (the proximal point iteration; it converges to a solution when the rows are
+    consistent and to the least-squares compromise otherwise)."""
+    import scipy.sparse as sp
+    eps = 1e-10 * float(N.diagonal().mean())
+    fac = factor_positive_definite((N + eps * sp.eye(N.shape[0])).tocsc())
+    y = fac.solve(rhs)
+    for _ in range(30):
+        res = rhs - N @ y
+        if np.abs(res).max() <= 1e-13 * max(np.abs(rhs).max(), 1.0):
+            break
+        y = y + fac.solve(res)
+    return y
