@@ -40,7 +40,7 @@ from .mesh import MeshGeometry
 from .methods import SolveInfo
 
 
-def conformal_energy_matrix(geom: MeshGeometry, face_weight=None):
+def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=None):
     """(n,n) complex Hermitian scipy.sparse.csr_matrix H with E_C = z^H H z.
 
     Face T contributes w_T/(8A_T) conj(e_j) e_k at (j,k): real part -w_T cot(theta_l)/4 (a
@@ -50,6 +50,9 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None):
 
     face_weight : (m,) w_T, default 1. The Mullen et al. weighting of ch. 4.1 is
         w_T = mean(A)/A_T.
+    cotangents : (m,3) cotangents of prescribed corner angles, default the mesh's own. The
+        energy depends on each face's shape only (its angles), so this is the conformal
+        energy towards flattened angles: the position rebuild of LinABF (paper ch. 5.1.1).
     """
     w = np.ones(geom.m) if face_weight is None else np.asarray(face_weight, dtype=np.float64)
     H = geom.halfedges
@@ -57,7 +60,13 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None):
     along = np.where(H[:, 0] < H[:, 1], 1.0, -1.0)        # halfedge runs min -> max
     area_term = np.bincount(inverse, weights=along * np.tile(w, 3) / 4,
                             minlength=len(geom.edges))
-    weights = geom.cotangent_edge_weights(w) / 2 - 1j * area_term
+    if cotangents is None:
+        cot_weights = geom.cotangent_edge_weights(w)
+    else:   # as MeshGeometry.cotangent_edge_weights, from the given cotangents
+        cot = np.asarray(cotangents, dtype=np.float64) * w[:, None]
+        cot_weights = np.bincount(inverse, weights=0.5 * cot.T.ravel(),
+                                  minlength=len(geom.edges))
+    weights = cot_weights / 2 - 1j * area_term
     return geom.edge_matrix(weights).tocsr()
 
 
