@@ -51,11 +51,13 @@ COLLAPSE_TOL = 1e-6
 @dataclass
 class ARAPInfo(SolveInfo):
     """SolveInfo plus the ARAP history: energies after every global phase (with the weights
-    of that phase), iterations run, reweighting rounds of overlap prevention, the flips left,
+    of that phase), iterations run, reweighting rounds of overlap prevention and the
+    conjugate-gradient iterations they took, the flips left,
     whether the boundary overlaps itself (spill), and the refinement's record."""
     energies: list[float] = field(default_factory=list)
     iterations: int = 0
     reweight_rounds: int = 0
+    cg_iterations: int = 0
     flipped: int = 0
     spill: bool = False
     energy: float = 0.0
@@ -133,17 +135,19 @@ class ARAPSolver:
         H = L if rows.penalty is None else (L + rows.penalty).tocsr()
         self._system = ConstrainedQuadratic(H, free, rows.C, rows.W, rows.sources)
 
-    def divergence(self, r: np.ndarray) -> np.ndarray:
-        """(n,) complex right-hand side b of the global phase for rotations r (m,)."""
+    def divergence(self, r: np.ndarray, weight=None) -> np.ndarray:
+        """(n,) complex right-hand side b of the global phase for rotations r (m,) (with the
+        face weights `weight`, default the current ones)."""
         geom = self.geom
-        c = 0.5 * geom.cotangents * self.weight[:, None]          # (m,3)
+        weight = self.weight if weight is None else weight
+        c = 0.5 * geom.cotangents * weight[:, None]               # (m,3)
         t = c * r[:, None] * self.E                                # target edge terms
         F = geom.F
-        b = np.zeros(geom.n, dtype=np.complex128)
-        for k in range(3):
-            np.add.at(b, F[:, (k + 2) % 3], t[:, k])
-            np.add.at(b, F[:, (k + 1) % 3], -t[:, k])
-        return b
+        # corner k+2 gets +t_k, corner k+1 gets -t_k (bincount: np.add.at is 10x slower)
+        idx = np.concatenate([F[:, [2, 0, 1]].T.ravel(), F[:, [1, 2, 0]].T.ravel()])
+        val = np.concatenate([t.T.ravel(), -t.T.ravel()])
+        return (np.bincount(idx, weights=val.real, minlength=geom.n)
+                + 1j * np.bincount(idx, weights=val.imag, minlength=geom.n))
 
     def global_phase(self, r: np.ndarray) -> np.ndarray:
         """(n,) complex z minimising E for the face rotations r (m,) under the constraint
@@ -249,21 +253,6 @@ class ARAPSolver:
         timings = {}
         r = self.initial_rotations()
         timings["rotation field"] = time.perf_counter() - t0
-        rounds = 0
-
-        def global_no_flips(r):
-            nonlocal rounds
-            z = self.global_phase(r)
-            for _ in range(max_reweight):
-                bad = self.flipped(z)
-                if not bad.any():
-                    break
-                self.weight[: self.m_real][bad] *= stiffen
-                self._system = None
-                rounds += 1
-                z = self.global_phase(r)
-            return z
-
         t1 = time.perf_counter()
         z = self.global_phase(r)
         if self.rows is not None:
@@ -279,14 +268,20 @@ class ARAPSolver:
             energies.append(e)
             if converged:
                 break
-        if self.flipped(z).any():
-            z = global_no_flips(r)
         timings["iterations"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
+        timings["overlap prevention"] = time.perf_counter() - t2
         refine_info = None
-        if refine and not self.flipped(z).any():
-            t2 = time.perf_counter()
+        soft = self.rows is not None and self.rows.penalty is not None
+        if refine and soft:
+            # the refinement descends the distortion only and would drift soft rows
+            self.warnings.append("distortion refinement skipped: the island has soft "
+                                 "constraints")
+        if refine and not soft and not self.flipped(z).any():
+            t3 = time.perf_counter()
             z, refine_info = self.refine(z)
-            timings["refinement"] = time.perf_counter() - t2
+            timings["refinement"] = time.perf_counter() - t3
         UV = np.column_stack([z.real, z.imag])[: self.n_real]
         if not np.isfinite(UV).all():
             raise MeshError("ARAP produced non-finite coordinates (degenerate island)")
@@ -305,16 +300,108 @@ class ARAPSolver:
                                     f"{res.residual:.3g}")
         info = ARAPInfo("ARAP", time.perf_counter() - t0, self.b[: self.n_user_pins],
                         warnings, timings, residuals, energies=energies, iterations=it,
-                        reweight_rounds=rounds, flipped=int(self.flipped(z).sum()),
+                        reweight_rounds=rounds, cg_iterations=cg_its, flipped=int(self.flipped(z).sum()),
                         spill=bool(spill), energy=self.energy(z, self.local_phase(z), False),
                         refine=refine_info)
         if info.flipped:
+            held = self._frozen()[self.geom.F[: self.m_real][self.flipped(z)]].all(axis=1)
+            note = (f" ({int(held.sum())} of them have every corner on a constraint or "
+                    "pin: the constraints force them)" if held.any() else "")
             info.warnings.append(f"{info.flipped} triangles still flipped after "
-                                 f"{rounds} reweighting rounds")
+                                 f"{rounds} reweighting rounds{note}")
         if spill:
             info.warnings.append("the island's boundary overlaps itself in UV (a region "
                                  "spills over a concave boundary)")
         return UV, info
+
+    def _frozen(self) -> np.ndarray:
+        """(n,) bool: pins and every vertex a constraint row touches (held by windowed
+        overlap prevention, so the rows keep holding)."""
+        frozen = np.zeros(self.geom.n, dtype=bool)
+        frozen[self.b] = True
+        rows = self.rows
+        if rows is not None:
+            frozen[np.unique(rows.C.tocoo().col)] = True
+            if rows.W.shape[1]:
+                frozen[np.flatnonzero(np.abs(rows.W).sum(axis=1))] = True
+            if rows.penalty is not None:
+                frozen[np.unique(rows.penalty.tocoo().col)] = True
+        return frozen
+
+    def prevent_overlaps(self, z: np.ndarray, r: np.ndarray, max_rounds: int = 30,
+                         stiffen: float = 2.0, cg_tolerance: float = 1e-5):
+        """Overlap prevention (ch. 6.3): while triangles are flipped, multiply their weights by
+        `stiffen` and solve the global phase again (at most `max_rounds` rounds).
+
+        Two departures from re-solving the constrained global phase, both for speed (each
+        round would cost a factorization of the whole island and, with constraints, a Schur
+        complement: 13-18 rounds took 80 % of the solve on camelhead, face and a 200k-vertex
+        face):
+        - the pins and every vertex of a constraint row stay where the constrained solve put
+          them, so the rows keep holding exactly and the reweighted problem is a plain
+          Dirichlet problem on the other vertices;
+        - that problem L_w x = b is solved by conjugate gradients preconditioned with the
+          unweighted factor: L_w = L + Delta with Delta positive semidefinite and of rank at
+          most 2 per stiffened triangle, so L^-1 L_w has few eigenvalues away from 1 and CG
+          needs few back-substitutions (counted in the report). A relative residual of
+          1e-5 is enough: the rounds only decide which triangles to stiffen, and the result
+          is checked for flips as it is (measured: 1e-8 takes 1.7x the iterations for the
+          same flips and energies on camelhead, face and 200k).
+        Known limit: flips pinned by the constrained vertices stay. Measured: an exact-mode
+        interior line across 24 rings of lion or camelhead keeps 80-160 flipped triangles
+        (its 3D length is far more than the compressed ARAP map around it allows); the
+        paper's form, re-solving the constrained phase per round and even restarting the
+        iterations with it, was tried and left as many; so did it for the 1-2 flips left
+        next to kept boundary chains on halftunnel. They are reported, with how many have
+        every corner constrained.
+
+        Returns (z, rounds, cg_iterations).
+        """
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+        from .linalg import factor_positive_definite
+        geom = self.geom
+        bad = self.flipped(z)
+        if not bad.any():
+            return z, 0, 0
+        frozen = self._frozen()
+        mi = np.flatnonzero(~frozen)
+        hold = np.flatnonzero(frozen)
+        if self.rows is None and self.n_user_pins == 0 and self._system is not None:
+            factor = self._system.factor           # same free set: reuse
+        else:
+            L0 = geom.edge_matrix(geom.cotangent_edge_weights(self.weight)).tocsr()
+            factor = factor_positive_definite(L0[mi][:, mi].tocsc())
+        nm = len(mi)
+        precond = spla.LinearOperator((nm, nm), matvec=factor.solve, dtype=np.complex128)
+        # L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence: products
+        # with it cost two sparse products, no matrix is assembled per round
+        E = geom.edges
+        ne = len(E)
+        D = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)],
+                           (np.r_[np.arange(ne), np.arange(ne)], np.r_[E[:, 0], E[:, 1]])),
+                          shape=(ne, geom.n))
+        Dm, Dh = D[:, mi].tocsr(), D[:, hold].tocsr()
+        DmT = Dm.T.tocsr()
+        z = z.copy()
+        rounds = cg_iterations = 0
+        while bad.any() and rounds < max_rounds:
+            self.weight[: self.m_real][bad] *= stiffen
+            rounds += 1
+            ew = geom.cotangent_edge_weights(self.weight)
+            A = spla.LinearOperator((nm, nm), matvec=lambda x, ew=ew: DmT @ (ew * (Dm @ x)),
+                                    dtype=np.complex128)
+            rhs = self.divergence(r)[mi] - DmT @ (ew * (Dh @ z[hold]))
+            count = [0]
+
+            def tick(_):
+                count[0] += 1
+            x, _ = spla.cg(A, rhs, x0=z[mi], rtol=cg_tolerance, maxiter=200, M=precond,
+                           callback=tick)
+            cg_iterations += count[0]
+            z[mi] = x
+            bad = self.flipped(z)
+        return z, rounds, cg_iterations
 
     def refine(self, z: np.ndarray):
         """Flip-free descent of the symmetric Dirichlet energy from z, with the global
@@ -325,7 +412,24 @@ class ARAPSolver:
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
-        return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real)
+        return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
+                                          free_scale=self.scale_free(z))
+
+    def scale_free(self, z: np.ndarray) -> bool:
+        """True when scaling the map about its centroid keeps every row and pin: no UV pins,
+        and rows that are homogeneous in vertex differences (similar-mode features; exact
+        lengths and fixed positions are not). Tested on z itself: twice the map about its
+        centroid must satisfy the rows as well as z does."""
+        if self.n_user_pins:
+            return False
+        if self.rows is None:
+            return True
+        if self.rows.penalty is not None:
+            return False                       # soft rows: no scale claim made
+        c = z.mean()
+        diam = float(np.abs(z - c).max()) or 1.0
+        res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
+        return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
 
 
 def arap(V, F, b=None, bc=None, constraints=None, iterations: int = 10,

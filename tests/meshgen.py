@@ -82,3 +82,39 @@ def real_mesh(name: str):
     from constrained_unwrap.bridge.meshio import read_mesh
     mesh = read_mesh(path)
     return mesh.V, triangulate(mesh.V, mesh.face_sizes, mesh.corner_verts)[0]
+
+
+def cut_open(V, F, seam):
+    """The island of a closed triangle mesh cut along the vertex path `seam` (a slit: the
+    path's inner vertices split in two), by the add-on's own seam splitting."""
+    from constrained_unwrap.bridge.islands import build_islands
+    F = np.asarray(F, dtype=np.int64)
+    n = len(V)
+    start = F.ravel()
+    end = F[:, [1, 2, 0]].ravel()
+    key = np.minimum(start, end) * n + np.maximum(start, end)
+    ukey, corner_edges = np.unique(key, return_inverse=True)
+    seam = np.asarray(seam, dtype=np.int64)
+    cut_keys = np.minimum(seam[:-1], seam[1:]) * n + np.maximum(seam[:-1], seam[1:])
+    islands = build_islands(V, np.full(len(F), 3), start, corner_edges.ravel(),
+                            np.isin(ukey, cut_keys), np.ones(len(F), dtype=bool))
+    assert len(islands.islands) == 1
+    isl = islands.islands[0]
+    return isl.V, isl.F
+
+
+def seam_path(V, F):
+    """A shortest edge path between two far-apart vertices (double sweep): a seam that opens
+    a closed genus-0 mesh into a disc."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    G = sp.coo_matrix((w, (E[:, 0], E[:, 1])), (len(V), len(V))).tocsr()
+    a = int(np.argmax(dijkstra(G, directed=False, indices=0)))
+    d, pred = dijkstra(G, directed=False, indices=a, return_predecessors=True)
+    b = int(np.argmax(d))
+    path = [b]
+    while path[-1] != a:
+        path.append(int(pred[path[-1]]))
+    return np.array(path[::-1])
