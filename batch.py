@@ -2,9 +2,9 @@
 
 Usage::
 
-    python -m constrained_unwrap.batch INPUT... --out DIR [--method lscm]
+    python -m constrained_unwrap.batch INPUT... --out DIR [--method arap|lscm|abf]
         [--baseline xatlas] [--seams auto] [--placement pack|in_place] [--margin M]
-        [--constraints FILE.json]
+        [--constraints FILE.json] [--enforce [--steps N]]
     blender -b --python tools/blender_batch.py -- INPUT... --out DIR ...
 
 For every input ``path/NAME.EXT`` (``.obj``, ``.ply``, ``.off`` or ``.blend``; folders are
@@ -29,6 +29,13 @@ object of a .blend input in place of the constraints stored on its mesh. Without
 the constraints stored on a .blend's meshes (marked in Blender) are used. A constraints file
 that does not fit an input (bad JSON, unknown type, index out of range, an angle between
 non-lines, a chain that is not a path of mesh edges) fails that input with its message.
+
+Enforce (``--enforce``, paper ch. 7): instead of unwrapping, the constraints (stored, or
+``--constraints``) are applied to the UVs the input already has (``.obj`` ``vt`` or the
+.blend's active UV map): lines and circles by the isometric curve flow, kept shapes and
+regions by Procrustes fits, the rest of each island following by ARAP (``enforce``).
+Islands without constraints keep their UVs; ``--steps N`` takes N gradual steps. The JSON
+then also holds ``before``: the metrics and residuals of the input layout.
 
 One progress line per object (with the worst constraint residual). Exit status 0 when every
 object unwrapped, 1 when any failed (its JSON still written, with ``error``; its UVs never
@@ -71,6 +78,8 @@ class ObjectReport:
     constraints: list | None = None
     # Layout for the picture: (V, F, UV) of all islands, not written to JSON.
     layout: tuple | None = field(default=None, repr=False)
+    # --enforce: {"metrics", "constraints"} of the input layout
+    before: dict | None = None
 
     def to_json(self, with_baseline: bool) -> dict:
         out = {"name": self.name, "islands": self.islands, "method": self.method,
@@ -78,6 +87,8 @@ class ObjectReport:
                "constraints": self.constraints, "error": self.error}
         if with_baseline:
             out["baseline"] = self.baseline
+        if self.before is not None:
+            out["before"] = self.before
         return out
 
 
@@ -94,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="mesh or .blend files, or folders searched recursively")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    p.add_argument("--method", default="LSCM", type=str.upper, choices=sorted(METHODS),
-                   help="unwrap method (default LSCM; case-insensitive)")
+    default = next(iter(METHODS))
+    p.add_argument("--method", default=default, type=str.upper, choices=sorted(METHODS),
+                   help=f"unwrap method (default {default}; case-insensitive)")
     p.add_argument("--baseline", choices=["xatlas"], default=None,
                    help="also parameterize the same islands with xatlas and report its metrics")
     p.add_argument("--seams", choices=["auto"], default=None,
@@ -112,6 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "one file applies to EVERY mesh input, and to every mesh object of a "
                         ".blend instead of its stored constraints. Without this option the "
                         "constraints stored on a .blend's meshes are used.")
+    p.add_argument("--enforce", action="store_true",
+                   help="enforce the constraints on the existing UVs (.obj vt or the "
+                        ".blend's UV map) instead of unwrapping (paper ch. 7)")
+    p.add_argument("--steps", type=int, default=1, metavar="N",
+                   help="with --enforce: gradual steps (default 1)")
     return p
 
 
@@ -164,6 +181,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     files = collect_inputs(args.inputs, parser)
+    if args.enforce and (args.baseline or args.seams):
+        parser.error("--enforce keeps the existing layout: it does not combine with "
+                     "--baseline or --seams")
+    if args.steps < 1:
+        parser.error(f"--steps must be at least 1, got {args.steps}")
     out_dir = Path(args.out)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -298,6 +320,8 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
     mesh = obj = None
     try:
         mesh, obj = mesh_object_from_arrays(name, poly)
+        if getattr(args, "enforce", False) and not _load_file_uvs(path, mesh, poly, report):
+            return report
         corner_uv, baseline_uv = unwrap_object(obj, settings, args, report)
         if report.error is None:
             header = f"{name}: unwrapped by constrained_unwrap ({settings.method})"
@@ -313,6 +337,27 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
         if mesh is not None:
             bpy.data.meshes.remove(mesh)
     return report
+
+
+def _load_file_uvs(path: Path, mesh, poly: meshio.PolyMesh, report: ObjectReport) -> bool:
+    """--enforce: the input's own corner UVs into the mesh's UV map (False + report.error
+    when the file has none)."""
+    from .bridge import mesh_data
+    from .bridge.obj_uv import read_obj_corner_uv
+    report.method = "ENFORCE"
+    if path.suffix.lower() != ".obj":
+        report.error = f"{path}: --enforce needs the file's UVs: use .obj with vt or .blend"
+        return False
+    try:
+        uv = read_obj_corner_uv(path)
+    except UnwrapError as exc:
+        report.error = str(exc)
+        return False
+    if uv is None or len(uv) != len(poly.corner_verts):
+        report.error = f"{path}: no UVs (vt) to enforce constraints on: unwrap it first"
+        return False
+    mesh_data.write_uv(mesh, uv)
+    return True
 
 
 def mesh_object_from_arrays(name: str, poly: meshio.PolyMesh):
@@ -406,6 +451,11 @@ def unwrap_object(obj, settings, args, report: ObjectReport, baseline_to_uv_map:
     mesh = obj.data
     face_mask = np.ones(len(mesh.polygons), dtype=bool)
     t0 = time.perf_counter()
+    enforcing = getattr(args, "enforce", False)
+    if enforcing:
+        from . import enforce as unwrap          # same solve_mesh / write_solution shape
+        report.method = "ENFORCE"
+        settings = unwrap.EnforceSettings(steps=args.steps)
     try:
         constraints = file_constraints(mesh, args)
         if args.seams == "auto":
@@ -416,6 +466,9 @@ def unwrap_object(obj, settings, args, report: ObjectReport, baseline_to_uv_map:
     except UnwrapError as exc:
         report.error = str(exc)
         return None, None
+    if enforcing:
+        report.before = {"metrics": _metrics_subset(solution.metrics_before),
+                         "constraints": _residuals_json(solution.residuals_before)}
     ours_s = time.perf_counter() - t0     # our time excludes the xatlas baseline
     report.islands = len(solution.islands)
     report.constraints = _residuals_json(solution.residuals)

@@ -15,6 +15,12 @@ k = 1, 3, 5 rounds, and the fraction of the 33 ms budget used at the default k.
 
 Run: ``.venv/bin/python benchmarks/deform_bench.py [--sizes 5000 20000 100000] [--face]``;
 prints a Markdown table and writes ``bench_out/deform.json``.
+
+``--enforce``: Enforce Constraints on real meshes instead (lion, camelhead from
+../shared/meshes, our LSCM layout as the existing UVs): an interior chain (the longest deep
+shortest path, `straighten.interior_chain`) straightened and the outer boundary made round,
+in 1 and 5 gradual steps. Reported: worst residual before / after, flips, conformal mean
+before / after, time; written to ``bench_out/enforce.json``.
 """
 from __future__ import annotations
 
@@ -100,12 +106,74 @@ def table(rows) -> str:
     return "\n".join(lines)
 
 
+def enforce_rows(names=("lion.off", "camelhead.off"), steps=(1, 5)) -> list[dict]:
+    """Enforce a straight interior chain and a round boundary on the LSCM layout of real
+    meshes (module docstring)."""
+    from constrained_unwrap.constraints.model import Constraint
+    from constrained_unwrap.constraints.reduce import reduce_island
+    from constrained_unwrap.constraints.residuals import constraint_residuals
+    from constrained_unwrap.solvers.deform import enforce_constraints
+    from constrained_unwrap.solvers.lscm import lscm
+    from constrained_unwrap.solvers.mesh import MeshGeometry
+    from constrained_unwrap.solvers.metrics import distortion
+    from meshes import load_real
+    from straighten import interior_chain
+    rows = []
+    for name in names:
+        V, F = load_real(name)
+        UV, _ = lscm(V, F)
+        geom = MeshGeometry(V, F)
+        cons = [Constraint("line", "chain", vertices=interior_chain(V, F)),
+                Constraint("circle", "boundary", vertices=geom.boundary_loops[geom.outer_loop])]
+        before = constraint_residuals(UV, F, cons, reduce_island(V, F, cons))
+        m0 = distortion(V, F, UV)
+        for k in steps:
+            t = time.perf_counter()
+            out, info = enforce_constraints(V, F, UV, cons, steps=k)
+            dt = time.perf_counter() - t
+            m1 = distortion(V, F, out)
+            res = {r.name: r.residual for r in info.residuals}
+            rows.append(dict(mesh=name.split(".")[0], n=len(V), steps=k,
+                             chain_before=next(r.residual for r in before if r.name == "chain"),
+                             circle_before=next(r.residual for r in before
+                                                if r.name == "boundary"),
+                             chain_after=res["chain"], circle_after=res["boundary"],
+                             flips_before=int(m0["flipped"]), flips_after=int(m1["flipped"]),
+                             conformal_before=float(m0["conformal_mean"]),
+                             conformal_after=float(m1["conformal_mean"]),
+                             reweight_rounds=info.reweight_rounds, time_s=dt))
+    return rows
+
+
+def enforce_table(rows) -> str:
+    head = ["mesh", "n", "steps", "line before", "line after", "circle before",
+            "circle after", "flips before/after", "conformal before/after", "time s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join([
+            r["mesh"], f"{r['n']}", f"{r['steps']}", f"{r['chain_before']:.2e}",
+            f"{r['chain_after']:.1e}", f"{r['circle_before']:.2e}", f"{r['circle_after']:.1e}",
+            f"{r['flips_before']} / {r['flips_after']}",
+            f"{r['conformal_before']:.4f} / {r['conformal_after']:.4f}",
+            f"{r['time_s']:.2f}"]) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[5000, 20000, 100000])
     parser.add_argument("--face", action="store_true",
                         help="face.obj ladder with our LSCM layout instead of grids")
+    parser.add_argument("--enforce", action="store_true",
+                        help="Enforce Constraints on lion and camelhead instead")
     args = parser.parse_args(argv)
+    if args.enforce:
+        rows = enforce_rows()
+        print(enforce_table(rows))
+        out = ROOT / "bench_out"
+        out.mkdir(exist_ok=True)
+        (out / "enforce.json").write_text(json.dumps(rows, indent=1))
+        return 0
     rows = []
     if args.face:
         from constrained_unwrap.solvers.lscm import lscm

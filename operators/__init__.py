@@ -1,7 +1,8 @@
-"""Blender operators (thin): the unwrap, and marking / managing constraints."""
-from . import constraints, unwrap
+"""Blender operators (thin): the unwrap, marking / managing constraints, enforcing them on
+the current layout, and ARAP handles."""
+from . import constraints, enforce, handles, unwrap
 
-_modules = [unwrap, constraints]
+_modules = [unwrap, constraints, enforce, handles]
 
 
 def register():

@@ -46,6 +46,11 @@ class _UnwrapPanel:
         op.placement = settings.placement
         op.margin = settings.margin
         op.use_pins = settings.use_pins
+        # keep the layout, change it (ch. 7): steps and pins in the redo panel
+        row = col.row(align=True)
+        row.operator("uv.cu_enforce", text="Enforce")
+        if getattr(context.space_data, "type", None) == 'IMAGE_EDITOR':
+            row.operator("uv.cu_arap_handles", text="Handles")
         if settings.last_report:
             box = layout.box()
             for line in settings.last_report.split("; "):

@@ -34,6 +34,26 @@ vertices already placed (one shared vertex: rotation about it; two or more: they
 else ConstraintError naming both). Lines with a direction are rotated to it about their
 centre. Angle and rectangle constraints are not enforced here (reported in the warnings and
 residuals).
+
+Modes. `similar` (the default) keeps the layout's own scale: lines and circles keep their UV
+edge lengths (the flow is isometric in UV), kept shapes and regions are fitted with a scale.
+`exact` means what it means for the unwrap (ch. 6.2.2): the feature gets its 3D size times
+`Constraint.scale` -- every chain edge its 3D length times `scale` (a straight line or the
+cyclic polygon of those lengths; gradual steps interpolate the edge lengths linearly and
+project the flow's angles onto the closed curves of those lengths), shapes and regions the
+rigid fit of their planar 3D shape scaled by `scale`. On a layout packed into 0-1 an exact
+feature is therefore usually far from the island's scale: choose `scale` accordingly or use
+`similar`. The residuals then also count the relative length error (`constraints.residuals`).
+
+Every vertex of the island prescribed (by constraints or handles) leaves nothing to deform:
+ConstraintError, not a silent copy of the targets (issue 6, bad input).
+
+Interactive handles (ch. 7.2), `HandleDeformer`: the selected vertices are handles moved by
+a similarity-or-affine transform about their centre; the other enforced constraints are held
+at their enforced positions, and a constraint that shares a vertex with the handles moves
+with them as a whole (so G/R/uniform S keep it exactly satisfied). Each update reuses one
+factor (`Deformer.update`); `finish` is the one-shot `deform` of the rest layout with the
+final targets, i.e. exactly what the Python/batch path computes for the same targets.
 """
 from __future__ import annotations
 
@@ -352,6 +372,32 @@ def _chain(c):
     return v, False
 
 
+def _exact_lengths(seq, P, target, closed, orientation, name):
+    """Mode exact for a line or circle: the flow's curves `seq` (steps,k,2) of the UV curve P
+    rebuilt with edge lengths moving linearly from P's to `target` (e,), the last step exactly
+    the straight line / cyclic polygon of `target`, each aligned to P (ch. 7.1 Procrustes).
+    Closed intermediate curves are the closed curves of those lengths nearest the flow's
+    turning angles in the flow metric (`curve_flow.project_closed`)."""
+    from .curve_flow import project_closed, rebuild, target_turning, turning_angles
+    from .procrustes import align_curve
+    lengths0, _, _ = turning_angles(P, closed, name)
+    final = target_turning(target, closed, orientation, name)   # unreachable: raises here
+    steps = len(seq)
+    out = np.empty_like(seq)
+    for s in range(steps):
+        t = (s + 1) / steps
+        lt = lengths0 + t * (target - lengths0)
+        if s == steps - 1:
+            phi = final
+        else:
+            _, phi, _ = turning_angles(seq[s], closed, name)
+            if closed:
+                phi = project_closed(lt, phi, target_turning(lt, True, orientation, name),
+                                     orientation, name)
+        out[s] = align_curve(rebuild(lt, phi, closed), P, closed)
+    return out
+
+
 def _schedule(c, V, F, UV, steps):
     """Vertices of constraint c and their target positions after each gradual step.
 
@@ -361,6 +407,10 @@ def _schedule(c, V, F, UV, steps):
     from .curve_flow import curve_flow
     from .procrustes import curve_mass, curve_centre, fit_shape
     frac = (np.arange(1, steps + 1) / steps)[:, None, None]
+    exact = c.mode == "exact"
+    if exact and not (np.isfinite(c.scale) and c.scale > 0):
+        raise ConstraintError(f"'{c.name}': mode exact needs a positive scale, got {c.scale}",
+                              [c.name])
     if c.type == "pin":
         idx = np.array([c.vertex], dtype=np.int64)
         return idx, np.broadcast_to(np.asarray(c.uv, float), (steps, 1, 2)).copy(), None
@@ -370,22 +420,28 @@ def _schedule(c, V, F, UV, steps):
         local = np.searchsorted(idx, F[faces])
         area = 0.5 * np.linalg.norm(face_normals(V, F[faces]), axis=1)
         w = np.bincount(local.ravel(), np.repeat(area / 3, 3), minlength=len(idx))
-        fit = fit_shape(V[idx], UV[idx], w, face_normals(V, F[faces]).sum(axis=0),
-                        scale=c.mode != "exact")
+        # exact: the 3D shape times c.scale, fitted rigidly (module docstring, modes)
+        fit = fit_shape(V[idx] * (c.scale if exact else 1.0), UV[idx], w,
+                        face_normals(V, F[faces]).sum(axis=0), scale=not exact)
         # ch. 7.1: gradual steps interpolate linearly between the old and the fitted positions
         return idx, UV[idx] + frac * (fit - UV[idx]), w
     idx, closed = _chain(c)
     if c.type == "keep_shape":
         touching = np.isin(F, idx).any(axis=1)
         w = curve_mass(UV[idx], closed)
-        fit = fit_shape(V[idx], UV[idx], w, face_normals(V, F[touching]).sum(axis=0),
-                        scale=c.mode != "exact")
+        fit = fit_shape(V[idx] * (c.scale if exact else 1.0), UV[idx], w,
+                        face_normals(V, F[touching]).sum(axis=0), scale=not exact)
         return idx, UV[idx] + frac * (fit - UV[idx]), w
-    if c.type == "circle":
-        seq = curve_flow(UV[idx], True, steps, orientation=loop_orientation(V, F, idx),
-                         name=c.name)
+    closed = c.type == "circle"
+    orientation = loop_orientation(V, F, idx) if closed else None
+    seq = curve_flow(UV[idx], closed, steps, orientation=orientation, name=c.name)
+    if exact:
+        nxt = np.roll(idx, -1) if closed else idx[1:]
+        cur = idx if closed else idx[:-1]
+        target = c.scale * np.linalg.norm(V[nxt] - V[cur], axis=1)
+        seq = _exact_lengths(seq, UV[idx], target, closed, orientation or 1, c.name)
+    if closed:
         return idx, seq, curve_mass(UV[idx], True)
-    seq = curve_flow(UV[idx], False, steps, name=c.name)
     if c.direction != "FREE":
         theta = {"U": 0.0, "V": np.pi / 2}.get(c.direction, np.radians(c.direction_degrees))
         for s in range(steps):
@@ -421,12 +477,91 @@ def _place(c, idx, P, weights, placed, owner, UV):
         gap = np.abs(out[A] - Q).max()
         if gap > SHARED_TOLERANCE * size:
             others = sorted({owner[int(idx[a])] for a in A})
+            why = (": its target cannot be reached keeping its edge lengths"
+                   if c.type in ("line", "circle") else "")
             raise ConstraintError(
                 f"'{c.name}' shares {len(A)} vertices with {', '.join(map(repr, others))}; "
-                f"both cannot hold at once (they disagree by {gap / size:.2g} of its size)",
-                [c.name, *others])
+                f"both cannot hold at once (they disagree by {gap / size:.2g} of its size)"
+                f"{why}", [c.name, *others])
     out[A] = Q
     return out
+
+
+def _prepare(V, F, UV):
+    from .mesh import as_mesh
+    V, F = as_mesh(V, F)
+    UV = np.asarray(UV, dtype=np.float64)
+    if UV.shape != (len(V), 2):
+        raise MeshError(f"UV array must have shape ({len(V)},2), got {UV.shape}")
+    if not np.isfinite(UV).all():
+        raise MeshError("UVs contain NaN or infinity")
+    return V, F, UV
+
+
+@dataclass
+class EnforcedTargets:
+    """Where `enforce_constraints` puts the constrained vertices (ch. 7.1).
+
+    b : (k,) int64 constrained vertices, sorted
+    steps : list of (k,2) float64 their positions after each gradual step (last: the targets)
+    owner : {vertex: name of the constraint that placed it}
+    groups : {constraint name: (k_c,) its vertices}
+    active : the enabled island-level constraints, reduction : their `Reduction`
+    warnings : notes (planarity, constraints only reported)
+    """
+    b: np.ndarray
+    steps: list
+    owner: dict
+    groups: dict
+    active: list
+    reduction: object
+    warnings: list
+
+
+def constraint_targets(V, F, UV, constraints, steps: int = 1,
+                       require: bool = True) -> EnforcedTargets:
+    """Target positions of the constrained vertices of a layout (paper ch. 7.1).
+
+    V : (n,3), F : (m,3), UV : (n,2) the island and its layout; constraints : island-level
+    constraints; steps : gradual steps; require : raise when nothing is enforceable (else an
+    empty `b`).
+
+    Raises ConstraintError as `enforce_constraints`.
+    """
+    from ..constraints.reduce import reduce_island
+    V, F, UV = _prepare(V, F, UV)
+    if steps < 1:
+        raise ValueError("steps must be at least 1")
+    active = [c for c in constraints if c.enabled]
+    red = reduce_island(V, F, active)          # validates every constraint, names the bad one
+    todo = sorted((c for c in active if c.type in _ORDER), key=lambda c: _ORDER[c.type])
+    if not todo and require:
+        raise ConstraintError("no line, circle, kept shape, kept region or pin to enforce "
+                              "on this island")
+    warnings = list(red.warnings)
+    skipped = [c.name for c in active if c.type not in _ORDER]
+    if skipped:
+        warnings.append(f"not enforced on an existing layout (reported only): "
+                        f"{', '.join(skipped)}")
+    plans = [(c, *_schedule(c, V, F, UV, steps)) for c in todo]
+    per_step, owner = [], {}
+    for s in range(steps):
+        placed, owner = {}, {}
+        for c, idx, seq, w in plans:
+            P = _place(c, idx, seq[s], w, placed, owner, UV)
+            for v, p in zip(idx, P):
+                placed.setdefault(int(v), p)
+                owner.setdefault(int(v), c.name)
+        per_step.append(placed)
+    b = np.array(sorted(per_step[-1]) if per_step else [], dtype=np.int64)
+    bcs = [np.array([placed[int(v)] for v in b]).reshape(-1, 2) for placed in per_step]
+    groups = {c.name: np.asarray(idx, dtype=np.int64) for c, idx, _, _ in plans}
+    return EnforcedTargets(b, bcs, owner, groups, active, red, warnings)
+
+
+def _everything_fixed(what: str) -> ConstraintError:
+    return ConstraintError(f"every vertex of the island is {what}: nothing is left to deform "
+                           "(remove a constraint or deselect some handles)")
 
 
 def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int = 50,
@@ -440,7 +575,7 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     UV : (n,2) float64 its current layout
     constraints : island-level `constraints.model.Constraint` list (`constraints.chains`);
         lines, circles, keep_shape, keep_region and pins are enforced, angle and rectangle
-        constraints only reported
+        constraints only reported; mode exact: 3D size times `scale` (module docstring)
     steps : gradual steps; each moves the constrained vertices a step further (curve flow
         steps, linear interpolation for fitted shapes) and deforms the island
     iterations, tolerance : local/global rounds per step (`Deformer.solve`)
@@ -450,71 +585,144 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     Returns
     -------
     UV : (n,2) float64 the new layout
-    info : DeformInfo with one residual per constraint (`constraints.residuals`)
+    info : DeformInfo with one residual per constraint (`constraints.residuals`, exact
+        constraints with their length error)
 
     Raises
     ------
     ConstraintError for constraints that cannot be reduced or reached (a loop whose longest
-    edge is at least half its length, zero-length chain edges), constraints that share
-    vertices and disagree, or nothing to enforce; MeshError for a bad mesh or layout.
+    edge is at least half its length, zero-length chain edges, an exact loop whose 3D edge
+    lengths have no inscribed polygon), constraints that share vertices and disagree,
+    nothing to enforce, or every vertex constrained; MeshError for a bad mesh or layout.
     """
-    from ..constraints.reduce import reduce_island
     from ..constraints.residuals import constraint_residuals
-    from .mesh import as_mesh
     t0 = time.perf_counter()
-    V, F = as_mesh(V, F)
-    UV = np.asarray(UV, dtype=np.float64)
-    if UV.shape != (len(V), 2):
-        raise MeshError(f"UV array must have shape ({len(V)},2), got {UV.shape}")
-    if not np.isfinite(UV).all():
-        raise MeshError("UVs contain NaN or infinity")
-    if steps < 1:
-        raise ValueError("steps must be at least 1")
-    active = [c for c in constraints if c.enabled]
-    red = reduce_island(V, F, active)          # validates every constraint, names the bad one
-    todo = sorted((c for c in active if c.type in _ORDER), key=lambda c: _ORDER[c.type])
-    if not todo:
-        raise ConstraintError("no line, circle, kept shape, kept region or pin to enforce "
-                              "on this island")
-    warnings = list(red.warnings)
-    skipped = [c.name for c in active if c.type not in _ORDER]
-    if skipped:
-        warnings.append(f"not enforced on an existing layout (reported only): "
-                        f"{', '.join(skipped)}")
-    timings = {}
-    plans = [(c, *_schedule(c, V, F, UV, steps)) for c in todo]
-    timings["targets"] = time.perf_counter() - t0
-    per_step = []
-    for s in range(steps):
-        placed, owner = {}, {}
-        for c, idx, seq, w in plans:
-            P = _place(c, idx, seq[s], w, placed, owner, UV)
-            for v, p in zip(idx, P):
-                placed.setdefault(int(v), p)
-                owner.setdefault(int(v), c.name)
-        per_step.append(placed)
-    b = np.array(sorted(per_step[-1]), dtype=np.int64)
-    bcs = [np.array([placed[int(v)] for v in b]) for placed in per_step]
+    V, F, UV = _prepare(V, F, UV)
+    tg = constraint_targets(V, F, UV, constraints, steps)
+    timings = {"targets": time.perf_counter() - t0}
+    b, bcs = tg.b, tg.steps
     if len(b) == len(V):
-        out = bcs[-1]
-        energies, rounds, new_flips = [], 0, int(flipped_faces(out, F, UV).sum())
-    else:
-        t1 = time.perf_counter()
-        d = Deformer(UV, F, b, V)
-        energies = []
-        for bc in bcs:
-            out, e = d.solve(bc, iterations, tolerance)
-            energies += e
-        out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
-                                                stiffen, reweight_iterations, tolerance,
-                                                energies)
-        timings["deformation"] = time.perf_counter() - t1
+        raise _everything_fixed("constrained")
+    t1 = time.perf_counter()
+    d = Deformer(UV, F, b, V)
+    energies = []
+    for bc in bcs:
+        out, e = d.solve(bc, iterations, tolerance)
+        energies += e
+    out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
+                                            stiffen, reweight_iterations, tolerance, energies)
+    timings["deformation"] = time.perf_counter() - t1
     if not np.isfinite(out).all():
         raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
-    info = DeformInfo("Enforce", time.perf_counter() - t0, b, warnings, timings,
-                      constraint_residuals(out, F, active, red), energies=energies,
-                      iterations=max(len(energies) - 1, 0), new_flips=new_flips,
-                      reweight_rounds=rounds)
+    info = DeformInfo("Enforce", time.perf_counter() - t0, b, tg.warnings, timings,
+                      constraint_residuals(out, F, tg.active, tg.reduction, V),
+                      energies=energies, iterations=max(len(energies) - 1, 0),
+                      new_flips=new_flips, reweight_rounds=rounds)
     if new_flips:
         info.warnings.append(f"{new_flips} triangles flipped by the deformation")
     return out, info
+
+
+# ---------------------------------------------------------------------------- handles
+def similarity_targets(P, pivot, offset=(0.0, 0.0), angle: float = 0.0,
+                       scale=(1.0, 1.0)) -> np.ndarray:
+    """(k,2) pivot + offset + R(angle) diag(scale) (P - pivot): the handle transform
+    (Blender's G / R / S about the handles' centre; a per-axis scale is an axis-locked S)."""
+    P = np.asarray(P, dtype=np.float64)
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]]) * np.asarray(scale, dtype=np.float64)[None, :]
+    pivot = np.asarray(pivot, dtype=np.float64)
+    return (P - pivot) @ R.T + pivot + np.asarray(offset, dtype=np.float64)
+
+
+class HandleDeformer:
+    """Interactive ARAP handles on one island with its other constraints enforced (ch. 7.2).
+
+    Parameters
+    ----------
+    V : (n,3), F : (m,3), UV : (n,2) the island and its current layout (the rest shape)
+    handles : (h,) int the vertices the user drags (at least one)
+    constraints : island-level constraints; the enforceable ones are placed once
+        (`constraint_targets`) and held there; one that shares a vertex with the handles
+        joins them and moves with the transform as a whole
+    iterations : local/global rounds per interactive update
+
+    Attributes
+    ----------
+    b : (k,) int64 all prescribed vertices (sorted), moving : (k,) bool those that follow
+        the transform, base : (k,2) their positions before any transform (enforced
+        positions for constrained vertices, the layout elsewhere), pivot : (2,) the centre
+        of the handles (mean of their base positions)
+
+    Raises
+    ------
+    ConstraintError: no handle, a handle index out of range, every vertex a handle or
+    constrained (nothing left to deform), constraints that cannot be enforced.
+    """
+
+    def __init__(self, V, F, UV, handles, constraints=(), iterations: int = 3):
+        V, F, UV = _prepare(V, F, UV)
+        handles = np.unique(np.asarray(handles, dtype=np.int64).ravel())
+        if len(handles) == 0:
+            raise ConstraintError("no handle selected: select the UVs to drag")
+        if handles.min() < 0 or handles.max() >= len(V):
+            raise ConstraintError(f"handle index out of range 0..{len(V) - 1}")
+        tg = constraint_targets(V, F, UV, constraints, require=False)
+        self.warnings = list(tg.warnings)
+        base = {int(v): UV[v] for v in handles}
+        base.update({int(v): p for v, p in zip(tg.b, tg.steps[-1])} if len(tg.b) else {})
+        moving = set(map(int, handles))
+        self.carried = []
+        for name, idx in tg.groups.items():
+            if np.isin(idx, handles).any():
+                moving.update(map(int, idx))
+                self.carried.append(name)
+        b = np.array(sorted(base), dtype=np.int64)
+        if len(b) == len(V):
+            raise _everything_fixed("a handle or constrained" if len(tg.b) else "a handle")
+        self.V, self.F, self.UV0 = V, F, UV
+        self.handles, self.b = handles, b
+        self.base = np.array([base[int(v)] for v in b])
+        self.moving = np.isin(b, np.fromiter(moving, dtype=np.int64))
+        self.pivot = UV[handles].mean(axis=0)
+        self.iterations = iterations
+        self.active, self.reduction = tg.active, tg.reduction
+        self.deformer = Deformer(UV, F, b, V)
+
+    def targets(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:
+        """(k,2) positions of `b` for a transform of the handles (`similarity_targets`)."""
+        T = self.base.copy()
+        T[self.moving] = similarity_targets(self.base[self.moving], self.pivot, offset,
+                                            angle, scale)
+        return T
+
+    def update(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:
+        """One interactive frame: (n,2) layout with the handles transformed, `iterations`
+        warm-started rounds on the reused factor."""
+        return self.deformer.update(self.targets(offset, angle, scale), self.iterations)
+
+    def update_offsets(self, offsets) -> np.ndarray:
+        """One interactive frame with a per-handle offset (h,2) (or one (2,) for all)
+        added to the handles' base positions; constrained vertices that are not handles
+        stay where they are."""
+        off = np.broadcast_to(np.asarray(offsets, dtype=np.float64),
+                              (len(self.handles), 2))
+        T = self.base.copy()
+        T[np.searchsorted(self.b, self.handles)] += off
+        return self.deformer.update(T, self.iterations)
+
+    def finish(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0), targets=None,
+               **options):
+        """The converged result for the final transform (or explicit `targets` (k,2)):
+        exactly `deform(UV, F, b, targets, V, **options)` of the rest layout, overlap
+        prevention included, with the residuals of the island's constraints.
+        Returns (UV (n,2), DeformInfo)."""
+        from ..constraints.residuals import constraint_residuals
+        T = self.targets(offset, angle, scale) if targets is None else targets
+        out, info = deform(self.UV0, self.F, self.b, T, self.V, **options)
+        info.method = "ARAP handles"
+        info.warnings = self.warnings + info.warnings
+        if self.active:
+            info.residuals = constraint_residuals(out, self.F, self.active, self.reduction,
+                                                  self.V)
+        return out, info

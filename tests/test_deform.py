@@ -207,10 +207,10 @@ def test_enforce_bad_input():
         enforce_constraints(V, F, UVc, [Constraint("circle", "c", vertices=tri)])
     with pytest.raises(ConstraintError, match="nothing|no line"):
         enforce_constraints(V, F, UV, [])
-    # every vertex constrained: the result is the fitted shape itself
-    out, info = enforce_constraints(V, F, UV, [Constraint("keep_region", "all",
-                                                          faces=np.arange(len(F)))])
-    assert residuals(info)["all"] <= 1e-9
+    # every vertex constrained: nothing is left to deform (issue 6, bad input)
+    with pytest.raises(ConstraintError, match="every vertex of the island is constrained"):
+        enforce_constraints(V, F, UV, [Constraint("keep_region", "all",
+                                                  faces=np.arange(len(F)))])
 
 
 def test_line_locked_to_a_direction_is_turned_to_it():
