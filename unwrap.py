@@ -38,7 +38,7 @@ _DEGENERATE_SPREAD = 1e-10
 
 @dataclass
 class UnwrapSettings:
-    method: str = "LSCM"          # key of solvers.methods.METHODS
+    method: str = "ARAP"          # key of solvers.methods.METHODS (the first: the default)
     placement: str = "PACK"       # "PACK" | "IN_PLACE"
     margin: float = 0.001         # PACK margin in UV units
     use_pins: bool = True         # Blender UV pins -> fixed vertices

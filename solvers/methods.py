@@ -49,6 +49,11 @@ def _arap(V, F, b, bc, constraints=None):
     return arap(V, F, b=b, bc=bc, constraints=constraints)
 
 
+def _abf(V, F, b, bc, constraints=None):
+    from .linabf import linabf
+    return linabf(V, F, b=b, bc=bc, constraints=constraints)
+
+
 # The first entry is the default of the operator and the batch command.
 METHODS: dict[str, MethodInfo] = {
     "ARAP": MethodInfo("ARAP", "Isometric (ARAP)",
@@ -56,6 +61,10 @@ METHODS: dict[str, MethodInfo] = {
                        "prevention and a flip-free distortion refinement (paper ch. 6)", _arap),
     "LSCM": MethodInfo("LSCM", "Conformal (LSCM)",
                        "Least-squares conformal map with free boundary (paper ch. 4.1)", _lscm),
+    "ABF": MethodInfo("ABF", "Angle based (LinABF)",
+                      "Linearised angle-based flattening with angle constraints, positions by "
+                      "an LSCM rebuild; lengths along chains are not controlled (paper ch. 5)",
+                      _abf),
 }
 
 

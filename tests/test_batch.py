@@ -13,6 +13,7 @@ pytest.importorskip("bpy")
 
 from constrained_unwrap import batch  # noqa: E402
 from constrained_unwrap.bridge import meshio  # noqa: E402
+from constrained_unwrap.solvers.methods import METHODS  # noqa: E402
 
 from meshgen import SHARED_MESHES, cylinder_patch, disc  # noqa: E402
 
@@ -51,7 +52,7 @@ def check_object_json(entry: dict, baseline: bool) -> None:
     assert set(entry) == keys
     assert entry["error"] is None
     assert isinstance(entry["name"], str) and isinstance(entry["islands"], int)
-    assert entry["islands"] >= 1 and entry["method"] == "LSCM"
+    assert entry["islands"] >= 1 and entry["method"] == next(iter(METHODS))
     assert isinstance(entry["time_s"], float)
     for key, typ in METRIC_TYPES.items():
         assert type(entry["metrics"][key]) is typ, key
@@ -80,7 +81,12 @@ def check_mesh_output(src: Path, out: Path, baseline: bool) -> dict:
     check_object_json(entry, baseline)
     assert entry["name"] == name
     assert entry["metrics"]["flipped"] == 0
-    assert entry["metrics"]["conformal_mean"] < 1.1
+    if entry["method"] == "LSCM":
+        assert entry["metrics"]["conformal_mean"] < 1.1
+    else:
+        # ARAP + refinement (the default): Blender's SLIM reaches 1.64 on lion, the issue's
+        # bar is SLIM + 10 % (1.8); developable inputs unroll isometrically (SD = 1)
+        assert entry["metrics"]["symmetric_dirichlet_mean"] < 1.8
     if baseline:
         xv, xvt, xrefs = read_obj_output(out / f"{name}.xatlas.obj")
         assert np.array_equal(xv, ref.V) and len(xvt) == ref.corner_verts.size

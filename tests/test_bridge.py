@@ -187,12 +187,19 @@ def _pinned_grid(pinned_vertices):
 def test_single_pin_stays_and_warns(scene):
     me, pins = _pinned_grid([(0, 0)])
     before = uv_bytes(me)
-    sol = solve_mesh(me, UnwrapSettings(placement="PACK"))
+    # LSCM needs two pins (scale and rotation are free): it picks a second one and says so
+    sol = solve_mesh(me, UnwrapSettings(method="LSCM", placement="PACK"))
     write_solution(me, sol)
     after = uv_bytes(me)
     assert after[pins].tobytes() == before[pins].tobytes()
     assert any("one UV pin" in w for w in sol.warnings)
     assert sol.islands[0].info.pins.size == 2 and sol.metrics["flipped"] == 0
+    # ARAP fixes rotation and scale itself: the one pin is all it holds
+    sol = solve_mesh(me, UnwrapSettings(method="ARAP", placement="PACK"))
+    write_solution(me, sol)
+    assert uv_bytes(me)[pins].tobytes() == before[pins].tobytes()
+    assert not any("one UV pin" in w for w in sol.warnings)
+    assert sol.islands[0].info.pins.size == 1 and sol.metrics["flipped"] == 0
 
 
 def test_use_pins_off_ignores_pins(scene):
