@@ -68,6 +68,9 @@ class CU_ConstraintItem(bpy.types.PropertyGroup):
     enabled: BoolProperty(name="Enabled", default=True,
                           description="Use this constraint when unwrapping")
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="similar")
+    scale: FloatProperty(name="Scale", default=1.0, min=1e-6, soft_min=0.01, soft_max=100.0,
+                         description="Mode Exact: lengths are the 3D lengths times this "
+                         "factor (ARAP)")
     hard: BoolProperty(name="Hard", default=True,
                        description="Enforce exactly; otherwise a weighted soft term")
     weight: FloatProperty(name="Weight", default=1.0, min=0.0, soft_max=100.0,
@@ -81,6 +84,12 @@ class CU_ConstraintItem(bpy.types.PropertyGroup):
     b: StringProperty(name="Line B", description="Attribute name of the second line")
     axis_aligned: BoolProperty(name="Axis Aligned", default=False,
                                description="Rectangle sides along U and V")
+    use_size: BoolProperty(name="Custom Size", default=False,
+                           description="Give the rectangle's width and height; otherwise the "
+                           "means of the 3D lengths of opposite sides")
+    size: FloatVectorProperty(name="Size", size=2, default=(1.0, 1.0), min=1e-6,
+                              description="Rectangle width (bottom, top) and height (left, "
+                              "right) in 3D units")
     side_bottom: StringProperty(name="Bottom", description="Edge attribute of the bottom side")
     side_right: StringProperty(name="Right", description="Edge attribute of the right side")
     side_top: StringProperty(name="Top", description="Edge attribute of the top side")
@@ -385,7 +394,7 @@ def read_item(mesh, it, ev: np.ndarray | None = None, by_attr: dict | None = Non
     """
     ev = edge_vertices(mesh) if ev is None else ev
     c = Constraint(type=it.type, name=it.name, enabled=bool(it.enabled), mode=it.mode,
-                   hard=bool(it.hard), weight=float(it.weight))
+                   hard=bool(it.hard), weight=float(it.weight), scale=float(it.scale))
     domain = DOMAINS[it.type]
     if domain:
         mask = _members(mesh, it, it.attribute, domain)
@@ -407,6 +416,8 @@ def read_item(mesh, it, ev: np.ndarray | None = None, by_attr: dict | None = Non
                  for p, side in zip(SIDE_PROPERTIES, RECTANGLE_SIDES)]
         c.sides = orient_sides(paths, it.name)
         c.axis_aligned = bool(it.axis_aligned)
+        if it.use_size:
+            c.size = (float(it.size[0]), float(it.size[1]))
     elif it.type == "angle":
         if by_attr is None:
             by_attr = {x.attribute: x for x in mesh.constrained_unwrap.constraints if x.attribute}

@@ -13,10 +13,12 @@ The format (issue 3, item 9), vertex indices and face indices of the input mesh:
     ]}
 
 Every entry may carry ``name`` (default ``"<type> <index>"``, e.g. ``"line 0"``), ``enabled``
-(default true), ``mode`` (``"similar"``, the default, or ``"exact"``) and ``weight`` (a
+(default true), ``mode`` (``"similar"``, the default, or ``"exact"``), ``scale`` (mode exact:
+lengths are the 3D lengths times this, default 1; ARAP, paper ch. 6.2.2) and ``weight`` (a
 weight given makes the constraint soft with that weight; without one it is hard).
 Type-specific options: ``direction`` of a line (``"FREE"``, ``"U"``, ``"V"``, ``"ANGLE"``
-with ``direction_degrees``, or a number of degrees from the U axis); ``axis_aligned`` of a
+with ``direction_degrees``, or a number of degrees from the U axis); ``axis_aligned`` and
+``size`` (``[width, height]`` in 3D units; default the means of opposite sides, ch. 8.4) of a
 rectangle. ``a`` and ``b`` of an angle index this list and must be lines; they become the
 lines' names. A circle's vertices form a closed loop (the first vertex is not repeated;
 a repeated first vertex at the end is accepted and dropped). A keep_shape chain is closed
@@ -38,14 +40,14 @@ import numpy as np
 from ..solvers.errors import ConstraintError
 from .model import DIRECTIONS, MODES, TYPES, Constraint
 
-_COMMON_KEYS = {"type", "name", "enabled", "mode", "weight"}
+_COMMON_KEYS = {"type", "name", "enabled", "mode", "weight", "scale"}
 _TYPE_KEYS = {
     "line": {"vertices", "direction", "direction_degrees"},
     "circle": {"vertices"},
     "keep_shape": {"vertices"},
     "keep_region": {"faces"},
     "angle": {"a", "b", "degrees"},
-    "rectangle": {"sides", "axis_aligned"},
+    "rectangle": {"sides", "axis_aligned", "size"},
     "pin": {"vertex", "uv"},
 }
 # Fewest vertices of a chain that can carry the constraint: a line needs an inner vertex to
@@ -184,6 +186,9 @@ def _check_entry_shape(index: int, entry, entries: list) -> None:
     if "mode" in entry and entry["mode"] not in MODES:
         raise ConstraintError(f"{label}: unknown mode {entry['mode']!r}; use "
                               f"{' or '.join(MODES)}")
+    if "scale" in entry and not (_is_number(entry["scale"]) and entry["scale"] > 0):
+        raise ConstraintError(f"{label}: \"scale\" must be a finite number > 0, got "
+                              f"{entry['scale']!r}")
     if "weight" in entry and not (_is_number(entry["weight"]) and entry["weight"] > 0):
         raise ConstraintError(f"{label}: \"weight\" must be a finite number > 0, got "
                               f"{entry['weight']!r}")
@@ -209,6 +214,12 @@ def _check_entry_shape(index: int, entry, entries: list) -> None:
             _check_index_list(label, f"side {side_name}", side)
         if "axis_aligned" in entry and not isinstance(entry["axis_aligned"], bool):
             raise ConstraintError(f"{label}: \"axis_aligned\" must be true or false")
+        size = entry.get("size", [])
+        if not (isinstance(size, list) and len(size) in (0, 2)
+                and all(_is_number(x) and x > 0 for x in size)):
+            raise ConstraintError(f"{label}: \"size\" must be [width, height], two finite "
+                                  "numbers > 0 (3D units), or left out for the means of "
+                                  "opposite sides")
     elif ctype == "pin":
         if not _is_int(entry["vertex"]):
             raise ConstraintError(f"{label}: \"vertex\" must be an integer vertex index")
@@ -307,6 +318,7 @@ def _build(index: int, entry: dict, names: list[str], n_vertices: int,
     if "weight" in entry:
         c.hard = False
         c.weight = float(entry["weight"])
+    c.scale = float(entry.get("scale", 1.0))
     if ctype in ("line", "circle"):
         c.vertices = _chain(label, "vertices", entry["vertices"], n_vertices,
                             closed=ctype == "circle", min_vertices=_MIN_VERTICES[ctype])
@@ -349,6 +361,7 @@ def _build(index: int, entry: dict, names: list[str], n_vertices: int,
                                   "more than once; the four sides must form one simple loop")
         c.sides = sides
         c.axis_aligned = bool(entry.get("axis_aligned", False))
+        c.size = tuple(float(x) for x in entry.get("size", []))
     elif ctype == "pin":
         c.vertex = int(_indices(label, "vertex", [entry["vertex"]], n_vertices, "vertex")[0])
         c.uv = (float(entry["uv"][0]), float(entry["uv"][1]))

@@ -60,6 +60,8 @@ class _ConstraintsPanel:
             item = store.constraints[store.active_index]
             box = layout.box()
             box.prop(item, "mode")
+            if item.mode == 'exact' and item.type not in ("angle", "pin"):
+                box.prop(item, "scale")
             row = box.row()
             row.prop(item, "hard")
             sub = row.row()
@@ -73,6 +75,9 @@ class _ConstraintsPanel:
                 box.prop(item, "degrees")
             elif item.type == "rectangle":
                 box.prop(item, "axis_aligned")
+                box.prop(item, "use_size")
+                if item.use_size:
+                    box.prop(item, "size")
             elif item.type == "pin":
                 box.prop(item, "uv")
         if settings is not None and len(settings.last_residuals):

@@ -90,6 +90,10 @@ def test_mark_creates_attribute_and_entry(scene):
     line.name = "Horizon"
     assert line.attribute == before and me.attributes.get(before) is not None
     assert storage.read_constraints(me)[0][0].name == "Horizon"
+    # mode exact's scale reaches the solver's constraint
+    line.mode, line.scale = 'exact', 1.75
+    c = storage.read_constraints(me)[0][0]
+    assert (c.mode, c.scale) == ("exact", 1.75)
 
 
 def test_blend_round_trip(scene, tmp_path):

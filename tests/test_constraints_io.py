@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -187,3 +188,22 @@ def test_unreadable_and_invalid_files(tmp_path):
     bad.write_text('{"constraints": [')
     with pytest.raises(ConstraintError, match=r"is not valid JSON: .* \(line 1, column 18\)"):
         load_constraints_json(bad)
+
+
+def test_scale_and_rectangle_size():
+    sides = [[40, 41, 42], [42, 43], [43, 44, 45], [45, 46, 40]]
+    cs = parse({"constraints": [
+        {"type": "circle", "vertices": [20, 21, 22, 23], "mode": "exact", "scale": 2.5},
+        {"type": "rectangle", "sides": sides, "size": [3, 1.5]},
+        {"type": "rectangle", "sides": sides}]})
+    assert cs[0].scale == 2.5 and cs[0].mode == "exact"
+    assert cs[1].size == (3.0, 1.5) and cs[1].scale == 1.0
+    assert cs[2].size == ()
+    for bad, message in [({"type": "circle", "vertices": [20, 21, 22], "scale": 0},
+                          '"scale" must be a finite number > 0'),
+                         ({"type": "rectangle", "sides": sides, "size": [1]},
+                          '"size" must be [width, height]'),
+                         ({"type": "rectangle", "sides": sides, "size": [1, -2]},
+                          '"size" must be [width, height]')]:
+        with pytest.raises(ConstraintError, match=re.escape(message)):
+            parse({"constraints": [bad]})
