@@ -224,7 +224,9 @@ def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None) -> np.ndarray:
         raise ValueError("rotation field needs a connected mesh")
     # theta(face) = sum of the turns on its tree path from the root, by pointer jumping:
     # log2(depth) vectorised rounds instead of a Python walk over the tree
-    eid = np.asarray(A[pred[order[1:]], order[1:]]).ravel()
+    # (a single-face island has no tree edges: scipy returns an empty sparse matrix then)
+    eid = (np.asarray(A[pred[order[1:]], order[1:]]).ravel() if len(order) > 1
+           else np.zeros(0))
     step = np.zeros(geom.m)
     step[order[1:]] = np.sign(eid) * turn[np.abs(eid).astype(np.int64) - 1]
     anc = np.where(pred < 0, order[0], pred)

@@ -62,3 +62,13 @@ def test_overlap_prevention_removes_all_flips_on_lion():
     m = distortion(V, F, UV)
     assert m["flipped"] == 0 and info.flipped == 0
     assert not m["boundary_overlap"]
+
+
+def test_one_and_two_face_islands_are_isometric():
+    """Smart UV Project leaves islands of one or two faces: no dual tree edges to walk."""
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0], [1, 1, 0.3]])
+    for F in (np.array([[0, 1, 2]]), np.array([[0, 1, 2], [1, 3, 2]])):
+        UV, info = arap(V[: F.max() + 1], F)
+        sv = singular_values(jacobians(V[: F.max() + 1], F, UV))
+        np.testing.assert_allclose(sv, 1.0, atol=1e-9)   # a triangle strip unfolds exactly
+        assert info.flipped == 0
