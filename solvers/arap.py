@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -138,16 +139,30 @@ class ARAPSolver:
     def divergence(self, r: np.ndarray, weight=None) -> np.ndarray:
         """(n,) complex right-hand side b of the global phase for rotations r (m,) (with the
         face weights `weight`, default the current ones)."""
-        geom = self.geom
         weight = self.weight if weight is None else weight
-        c = 0.5 * geom.cotangents * weight[:, None]               # (m,3)
-        t = c * r[:, None] * self.E                                # target edge terms
+        S, cE = self._divergence_operator
+        return _real_times_complex(S, ((weight * r)[:, None] * cE).ravel())
+
+    @cached_property
+    def _divergence_operator(self):
+        """(S, cE): the target edge terms t_k = w r (cot_k / 2) E_k of a face go to its corner
+        k+2 with + and to corner k+1 with -; S (n, 3m) does that scatter as one sparse
+        product (called every iteration and every overlap round)."""
+        import scipy.sparse as sp
+        geom = self.geom
         F = geom.F
-        # corner k+2 gets +t_k, corner k+1 gets -t_k (bincount: np.add.at is 10x slower)
-        idx = np.concatenate([F[:, [2, 0, 1]].T.ravel(), F[:, [1, 2, 0]].T.ravel()])
-        val = np.concatenate([t.T.ravel(), -t.T.ravel()])
-        return (np.bincount(idx, weights=val.real, minlength=geom.n)
-                + 1j * np.bincount(idx, weights=val.imag, minlength=geom.n))
+        m = geom.m
+        cols = np.arange(3 * m)
+        plus = F[:, [2, 0, 1]].ravel()          # corner k+2 of entry (f, k)
+        minus = F[:, [1, 2, 0]].ravel()         # corner k+1
+        S = sp.csr_matrix((np.r_[np.ones(3 * m), -np.ones(3 * m)],
+                           (np.r_[plus, minus], np.r_[cols, cols])), shape=(geom.n, 3 * m))
+        return S, 0.5 * geom.cotangents * self.E
+
+    @cached_property
+    def _edge_operator(self):
+        """(3m, n): entry (f, k) is z_{k+2} - z_{k+1}, the transpose of the scatter above."""
+        return self._divergence_operator[0].T.tocsr()
 
     def global_phase(self, r: np.ndarray) -> np.ndarray:
         """(n,) complex z minimising E for the face rotations r (m,) under the constraint
@@ -171,9 +186,10 @@ class ARAPSolver:
         """E above with the current weights, or (weighted=False) the plain ARAP energy
         sum_T A_T ||J_T - R_T||^2 of the real faces."""
         geom = self.geom
-        zf = z[geom.F]
-        dz = np.stack([zf[:, 2] - zf[:, 1], zf[:, 0] - zf[:, 2], zf[:, 1] - zf[:, 0]], axis=1)
-        per_face = (np.abs(dz - r[:, None] * self.E) ** 2 * (0.5 * geom.cotangents)).sum(axis=1)
+        # S^T z: per (face, corner k) the UV edge z_{k+2} - z_{k+1}
+        dz = _real_times_complex(self._edge_operator, np.asarray(z)).reshape(-1, 3)
+        d = dz - r[:, None] * self.E
+        per_face = ((d.real ** 2 + d.imag ** 2) * (0.5 * geom.cotangents)).sum(axis=1)
         if weighted:
             return float((per_face * self.weight).sum())
         return float(per_face[: self.m_real].sum())
@@ -344,9 +360,12 @@ class ARAPSolver:
           unweighted factor: L_w = L + Delta with Delta positive semidefinite and of rank at
           most 2 per stiffened triangle, so L^-1 L_w has few eigenvalues away from 1 and CG
           needs few back-substitutions (counted in the report). A relative residual of
-          1e-5 is enough: the rounds only decide which triangles to stiffen, and the result
-          is checked for flips as it is (measured: 1e-8 takes 1.7x the iterations for the
-          same flips and energies on camelhead, face and 200k).
+          1e-5 is enough: the rounds only decide which triangles to stiffen and the result
+          is checked for flips as it is (measured, rounds / CG steps / SD after refinement,
+          for 1e-8, 1e-5, 1e-3: camelhead 15/140/2.047, 15/82/2.047, 15/40/2.011; face
+          13/130/1.768, 13/75/1.768, 13/42/1.771; 200k face 18/216/2.077, 18/123/1.998,
+          18/68/1.819). 1e-3 is cheaper but steers the rounds: a rectangle on halftunnel
+          then ends with 1 flip after 30 rounds instead of 0 after 3.
         Known limit: flips pinned by the constrained vertices stay. Measured: an exact-mode
         interior line across 24 rings of lion or camelhead keeps 80-160 flipped triangles
         (its 3D length is far more than the compressed ARAP map around it allows); the
@@ -389,9 +408,12 @@ class ARAPSolver:
             self.weight[: self.m_real][bad] *= stiffen
             rounds += 1
             ew = geom.cotangent_edge_weights(self.weight)
-            A = spla.LinearOperator((nm, nm), matvec=lambda x, ew=ew: DmT @ (ew * (Dm @ x)),
-                                    dtype=np.complex128)
-            rhs = self.divergence(r)[mi] - DmT @ (ew * (Dh @ z[hold]))
+            A = spla.LinearOperator(
+                (nm, nm), dtype=np.complex128,
+                matvec=lambda x, ew=ew: _real_times_complex(
+                    DmT, ew * _real_times_complex(Dm, np.ravel(x))))
+            rhs = self.divergence(r)[mi] - _real_times_complex(
+                DmT, ew * _real_times_complex(Dh, z[hold]))
             count = [0]
 
             def tick(_):
@@ -430,6 +452,12 @@ class ARAPSolver:
         diam = float(np.abs(z - c).max()) or 1.0
         res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
+
+
+def _real_times_complex(A, x: np.ndarray) -> np.ndarray:
+    """A @ x for a real sparse A and a complex x without scipy's per-call complex copy of A
+    (measured 5x faster at 200k vertices)."""
+    return A @ x.real + 1j * (A @ x.imag)
 
 
 def arap(V, F, b=None, bc=None, constraints=None, iterations: int = 10,

@@ -116,11 +116,22 @@ class MeshGeometry:
         the face's Jacobian, dz/dw_bar = sum_k z_k i E_k / 4A its anti-conformal part; the
         face is flipped exactly when |dz/dw_bar| > |dz/dw| (paper ch. 1, 4.1, 6.1.1).
         """
-        zf = np.asarray(z)[self.F]
+        z = np.asarray(z, dtype=np.complex128)
+        return self._derivative_operators[0] @ z, self._derivative_operators[1] @ z
+
+    @cached_property
+    def _derivative_operators(self):
+        """Sparse (m,n) operators of dz/dw and dz/dw_bar: called every iteration by ARAP, its
+        overlap prevention and the refinement, a product with 3 entries per row is ~10x
+        faster than gathering z[F] each time."""
+        import scipy.sparse as sp
         E = self.flat_edges
-        four_a = 2 * self.double_areas
-        return ((zf * (-1j) * np.conj(E)).sum(axis=1) / four_a,
-                (zf * 1j * E).sum(axis=1) / four_a)
+        four_a = 2 * self.double_areas[:, None]
+        rows = np.repeat(np.arange(self.m), 3)
+        cols = self.F.ravel()
+        shape = (self.m, self.n)
+        return (sp.csr_matrix(((-1j * np.conj(E) / four_a).ravel(), (rows, cols)), shape=shape),
+                sp.csr_matrix(((1j * E / four_a).ravel(), (rows, cols)), shape=shape))
 
     @cached_property
     def cotangents(self) -> np.ndarray:
