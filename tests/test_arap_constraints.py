@@ -22,8 +22,7 @@ from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.mesh import MeshGeometry
 from constrained_unwrap.solvers.metrics import distortion
 
-from meshgen import cut_open, real_mesh, seam_path
-from test_constrained_lscm import Walker
+from meshgen import Walker, cut_open, real_mesh, seam_path
 
 RESIDUAL_TOL = 1e-6
 ENERGY_FACTOR = 1.6

@@ -2,66 +2,13 @@
 import numpy as np
 import pytest
 
-from constrained_unwrap.constraints.chains import order_chain
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.lscm import lscm
-from constrained_unwrap.solvers.mesh import MeshGeometry
 from constrained_unwrap.solvers.methods import solve_island
 from constrained_unwrap.solvers.metrics import distortion
 
-from meshgen import real_mesh
-
-
-class Walker:
-    """Vertex paths and rings on a mesh by graph shortest paths (scipy.sparse.csgraph)."""
-
-    def __init__(self, V, F):
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import dijkstra
-        self.V, self.F = V, F
-        self.geom = MeshGeometry(V, F)
-        E, n = self.geom.edges, self.geom.n
-        self._dijkstra = dijkstra
-        self.hops = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), (n, n)).tocsr()
-        w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-        self.lengths = sp.coo_matrix((w, (E[:, 0], E[:, 1])), (n, n)).tocsr()
-        to_bnd = dijkstra(self.hops, directed=False, indices=self.geom.boundary_vertices,
-                          min_only=True, unweighted=True)
-        self.centre = int(np.argmax(to_bnd))          # the vertex deepest inside
-
-    def ring(self, k):
-        h = self._dijkstra(self.hops, directed=False, indices=self.centre, unweighted=True)
-        return np.flatnonzero(h == k), h
-
-    def path(self, a, b):
-        _, pred = self._dijkstra(self.lengths, directed=False, indices=a,
-                                 return_predecessors=True)
-        p = [b]
-        while p[-1] != a:
-            p.append(pred[p[-1]])
-        return np.array(p[::-1])
-
-    def chord(self, k, turn=0.0):
-        """Geodesic-ish path between two vertices of the k-ring, across the centre; `turn`
-        rotates the chord's start along the ring (as a fraction of its vertices)."""
-        ring, _ = self.ring(k)
-        a = ring[int(turn * len(ring)) % len(ring)]
-        b = ring[np.argmax(np.linalg.norm(self.V[ring] - self.V[a], axis=1))]
-        return self.path(a, b)
-
-    def disc(self, k):
-        """Faces of the k-ring disc around the centre and its boundary loop."""
-        _, h = self.ring(k)
-        faces = np.flatnonzero((h[self.F] <= k).all(axis=1))
-        Fr = self.F[faces]
-        H = np.concatenate([Fr[:, [0, 1]], Fr[:, [1, 2]], Fr[:, [2, 0]]])
-        n = len(self.V)
-        key = np.minimum(H[:, 0], H[:, 1]) * n + np.maximum(H[:, 0], H[:, 1])
-        u, cnt = np.unique(key, return_counts=True)
-        loop, closed = order_chain(np.column_stack([u[cnt == 1] // n, u[cnt == 1] % n]), "d")
-        assert closed
-        return faces, loop
+from meshgen import Walker, real_mesh
 
 
 @pytest.fixture(scope="module")
