@@ -25,8 +25,10 @@ With relative errors r_c = (alpha_c - alpha*_c) / alpha*_c the problem is the le
 solution of C r = d, C = A diag(alpha*): r = C^T (C C^T)^-1 d (ch. 5.1). The triangle rows
 touch disjoint unknowns, so they are eliminated exactly: with P the per-face projector onto
 the complement of the triangle row, C C^T reduces to the Schur complement B P B^T over the
-vertex, wheel and constraint rows B (about 2 rows per interior vertex instead of 4), factored
-once by SuperLU (`solvers.linalg`). Rows that depend on each other (a closed loop's last
+vertex, wheel and constraint rows B (about 2 rows per interior vertex instead of 4), assembled
+as B B^T - G G^T (G = B times the unit triangle rows) and factored once by SuperLU
+(`solvers.linalg`) in an elimination order of the vertex graph computed once and shared with
+the rebuild (`vertex_order`, ch. 8.2). Rows that depend on each other (a closed loop's last
 turning angle follows from the others) make it singular; a relative regularisation of 1e-10
 with iterative refinement (proximal point) returns the least-norm solution of the consistent
 system, and a hard row that still misses by more than `ANGLE_TOL` is a contradiction, raised
@@ -36,6 +38,13 @@ least squares against the angle change.
 
 Lengths are not unknowns: ABF fixes a chain's angles but not the lengths of its edges
 (ch. 5.3).
+
+Limits of the linearisation (measured on camelhead): the least-norm change concentrates near
+the constrained edges, so a constraint far from the unconstrained layout (an angle between two
+lines changed by ~25 degrees or more, a straight line across a strongly curved region) drives
+some corners through zero; they are clamped for the rebuild and reported. A hard line through
+two edges of one triangle, or visiting a vertex twice, is refused (it would collapse a
+triangle).
 
 Positions (ch. 5.1.1): an LSCM solve whose energy is the conformal energy towards the
 flattened angles (`lscm.conformal_energy_matrix(..., cotangents=...)`), with two pins. The
@@ -77,7 +86,8 @@ class AngleSolution:
     angles : (M,3) float64 flattened corner angles (M faces, virtual hole fans last)
     targets : (M,3) float64 rescaled targets alpha* (kept-region corners: their fixed angle)
     free : (M,3) bool corners that were unknowns (False: kept region)
-    counts : rows per kind (triangle, vertex, wheel, constraint, soft) and unknowns
+    counts : rows per kind (triangle, vertex, wheel, constraint, soft), unknowns (free
+        angles) and hard_equations (the non-empty hard rows, triangle rows included)
     base_residual : max |row - target| over triangle and vertex rows, radians
     constraint_residual : max over the hard constraint rows, radians (0 without any)
     sine_residual : max over interior vertices of |sum log sin ratio| of the flattened
@@ -249,8 +259,31 @@ def _triangle_angles(W: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solve
+def vertex_order(geom: MeshGeometry) -> np.ndarray:
+    """(n,) position of each vertex in a fill-reducing elimination order of the mesh's
+    vertex graph: SuperLU's minimum degree on the pattern of a graph Laplacian (ch. 8.2).
+
+    The angle system has two rows per interior vertex coupled like the vertex graph and the
+    rebuild one complex unknown per vertex, so one order serves both: ordering the
+    400k x 400k angle system itself took a third of its 9 s factorization at 200k vertices
+    (measured), ordering the 200k graph once and expanding it costs less than that. Only the
+    ordering is kept; the (cheap, real) factorization that computes it is dropped.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    E, n = geom.edges, geom.n
+    ones = np.ones(2 * len(E))
+    L = sp.coo_matrix((-ones, (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+                      shape=(n, n)).tocsc()
+    L = (L + sp.diags(np.bincount(E.ravel(), minlength=n) + 1.0)).tocsc()   # SPD pattern
+    L.sort_indices()
+    lu = spla.splu(L, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    return np.asarray(lu.perm_c, dtype=np.int64)
+
+
 def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None,
-                   iterations: int = 1) -> AngleSolution:
+                   iterations: int = 1, order: np.ndarray | None = None) -> AngleSolution:
     """LinABF flattened angles of a disc-like (hole-filled) island, with constraint rows.
 
     Parameters
@@ -260,6 +293,7 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
     n_real : vertices of the real island (the rest are hole-fan centres), default all
     iterations : linearisations of the sine law; 1 is LinABF (ch. 5.1), each further one
         re-linearises the wheel rows at the previous solution (one more factorization)
+    order : (n,) `vertex_order(geom)`, or None to compute it here
 
     Returns
     -------
@@ -284,6 +318,11 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
                         f"{MIN_ANGLE:g} rad (nearly degenerate triangles): angle-based "
                         "flattening cannot preserve them; dissolve degenerate geometry or "
                         "use LSCM")
+    if order is None:
+        t1 = time.perf_counter()
+        order = vertex_order(geom)
+        timings["order"] = time.perf_counter() - t1
+    pos = order
     corners = _Corners(F, n)
     cv = corners.vertex
     interior = np.ones(n, dtype=bool)
@@ -387,6 +426,10 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
     frow = np.searchsorted(tf, face[fcols[fr]])
     t_norm = np.sqrt(np.bincount(frow, weights=t_vals ** 2, minlength=len(tf)))
 
+    counts = dict(triangle=int(tri_free.sum()), vertex=k0, wheel=len(wheel_v),
+                  constraint=int(hard.sum()), soft=int((~hard).sum()),
+                  unknowns=len(fcols))
+
     def least_norm(active, g_con, iters, tag):
         """Flattened angles with the constraint rows `active` (kc,) bool at targets g_con."""
         x = target.copy()
@@ -408,7 +451,7 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
             rhs = np.r_[g_use, A_w @ x - s_x] - A @ target
             is_hard = np.r_[hard_use, np.ones(len(wheel_v), dtype=bool)]
             # rows without an unknown must already hold (a constraint inside a kept region)
-            A_f = A[:, fcols]
+            A_f = A if len(fcols) == 3 * M else A[:, fcols]
             empty = np.diff(A_f.indptr) == 0
             if it == 0:
                 bad = empty[:len(g_use)] & hard_use & (np.abs(rhs[:len(g_use)]) > ANGLE_TOL)
@@ -419,12 +462,11 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
                         f"constraints {', '.join(map(repr, names))} prescribe angles inside "
                         "a kept region that its shape does not have", names)
                 n_hard = int((~empty & is_hard).sum()) + len(tf)
-                if n_hard > len(fcols):
-                    names = sorted(set(src[hard]))
-                    raise ConstraintError(
-                        f"over-determined: {n_hard} hard angle equations for {len(fcols)} "
-                        f"unknown angles; remove some of {', '.join(map(repr, names))}",
-                        names)
+                if tag == "":
+                    # more equations than unknowns need not contradict (a closed chain's
+                    # last turning angle follows from the others): the regularised solve
+                    # finds out, and a miss is raised below with these counts
+                    counts["hard_equations"] = n_hard
             keep = ~empty
             # in relative errors r = (alpha - alpha*) / alpha*: C = A diag(alpha*)
             B = (A_f[keep] @ sp.diags(target[fcols])).tocsr()
@@ -439,30 +481,44 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
                 B = sp.hstack([B, slack]).tocsr()
             Tm = sp.csc_matrix((t_vals / t_norm[frow], (fr, frow)), shape=(B.shape[1], len(tf)))
             r0 = Tm @ (g_t[tf] / t_norm)
-            BP = (B - (B @ Tm) @ Tm.T).tocsr()
-            S = (BP @ BP.T).tocsc()
+            # S = B P B^T with P = I - Tm Tm^T: as B B^T - G G^T, G = B Tm (one column per
+            # face), which multiplies B's own sparsity instead of the denser B P's (the
+            # projection spreads each row over whole faces): half the assembly at 200k
+            G = (B @ Tm).tocsr()
+            S = (B @ B.T - G @ G.T).tocsr()
             rhs_s = bB - B @ r0
             t3 = time.perf_counter()
             timings[f"assemble{tag}{it or ''}"] = t3 - t2
             lam = np.zeros(S.shape[0])
             if S.shape[0]:
                 delta = REGULARISATION * float(S.diagonal().mean())
-                fac = factor_positive_definite((S + delta * sp.eye(S.shape[0])).tocsc())
+                # rows in the vertex graph's elimination order (a vertex's vertex and
+                # wheel rows together), constraint rows last, like a separator
+                row_v = np.r_[iv, np.full(len(g_use) - k0, -1), wheel_v][keep]
+                kind = np.r_[np.zeros(k0), np.zeros(len(g_use) - k0), np.ones(len(wheel_v))]
+                key = np.where(row_v >= 0, 2.0 * pos[np.maximum(row_v, 0)] + kind[keep],
+                               2.0 * n + np.arange(len(row_v)))
+                fac = factor_positive_definite(S + delta * sp.eye(S.shape[0]),
+                                               ordering=np.argsort(key, kind="stable"))
                 t4 = time.perf_counter()
                 timings[f"factor{tag}{it or ''}"] = t4 - t3
                 # proximal-point refinement towards delta = 0: two steps reach the rounding
                 # floor (1e-14 relative) on consistent systems; stop when a step no longer
                 # halves the residual (the floor, or what contradictory rows cannot meet)
+                # or when the rows hold 1000 times tighter than ANGLE_TOL: res is exactly
+                # the angle rows' miss C r - d in radians, nothing is gained below that
                 lam = fac.solve(rhs_s)
                 last = np.inf
-                for _ in range(REFINEMENT_STEPS):
+                steps = 0
+                for steps in range(REFINEMENT_STEPS):
                     res = rhs_s - S @ lam
                     now = float(np.abs(res).max())
-                    if now > 0.5 * last:
+                    if now > 0.5 * last or now <= 1e-3 * ANGLE_TOL:
                         break
                     lam, last = lam + fac.solve(res), now
                 timings[f"solve{tag}{it or ''}"] = time.perf_counter() - t4
-            r = r0 + BP.T @ lam
+                counts[f"refinement_steps{tag}{it or ''}"] = steps
+            r = r0 + B.T @ lam - Tm @ (G.T @ lam)
             x = target.copy()
             x[fcols] = target[fcols] * (1 + r[:len(fcols)])
             if not np.isfinite(x).all():
@@ -502,19 +558,32 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
         worst = float(max(row_res[hard].max(initial=0.0), base))
         raise ConstraintError(
             f"hard constraints {', '.join(map(repr, names))} contradict each other or the "
-            f"flattening (an angle row misses by {worst:.2g} rad)", names)
-    counts = dict(triangle=int(tri_free.sum()), vertex=k0, wheel=len(wheel_v),
-                  constraint=int(hard.sum()), soft=int((~hard).sum()), unknowns=len(fcols))
+            f"flattening (an angle row misses by {worst:.2g} rad; {_count_text(counts)} "
+            f"equations for {counts['unknowns']} unknown angles)", names)
+    if counts.get("hard_equations", 0) > counts["unknowns"]:
+        warnings.append(f"over-determined angle system: {counts['hard_equations']} hard "
+                        f"equations ({_count_text(counts)}) for {counts['unknowns']} unknown "
+                        "angles; they are dependent and all hold")
     angles = x.reshape(M, 3)
     if (angles < MIN_FLAT_ANGLE).any():
         k = int((angles < MIN_FLAT_ANGLE).sum())
-        warnings.append(f"{k} flattened angles below {MIN_FLAT_ANGLE:g} rad (the constraints "
-                        "squeeze triangles flat): clamped for the position rebuild")
+        warnings.append(f"{k} flattened angles below {MIN_FLAT_ANGLE:g} rad, lowest "
+                        f"{float(angles.min()):.2g} (the constraints ask for more turning than "
+                        "the linearised angle solve can spread, ch. 5.1): clamped for the "
+                        "position rebuild, expect distortion near the constraints")
     timings["angles"] = time.perf_counter() - t0
     return AngleSolution(angles, target.reshape(M, 3), free.reshape(M, 3), counts, base,
                          float(row_res[hard].max(initial=0.0)),
                          float(np.abs(s_fin).max(initial=0.0)), src, row_res, warnings,
                          timings)
+
+
+def _count_text(counts: dict) -> str:
+    """'t triangle + v vertex + w wheel + c constraint' rows of an angle system."""
+    parts = [f"{counts[k]} {k}" for k in ("triangle", "vertex", "wheel", "constraint")]
+    if counts["soft"]:
+        parts.append(f"{counts['soft']} soft")
+    return " + ".join(parts)
 
 
 def _real_faces(F, n_real) -> int:
@@ -550,8 +619,36 @@ def _far_boundary_pair(geom: MeshGeometry, bnd: np.ndarray) -> tuple[int, int, f
     return int(bnd[a]), int(bnd[c]), float(d[c])
 
 
+def _check_lines(reduction, F) -> None:
+    """Hard lines that no flattening can make straight: a chain that visits a vertex twice
+    (a closed loop marked as a line) or turns through two edges of one triangle (turning
+    angle 0 there makes that corner pi and the triangle's other angles 0)."""
+    tri = np.sort(np.asarray(F, dtype=np.int64), axis=1)
+    n = int(tri.max()) + 1
+    tri_keys = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])
+    for name, path, _ in reduction.collinear:
+        path = np.asarray(path, dtype=np.int64)
+        u, cnt = np.unique(path, return_counts=True)
+        if (cnt > 1).any():
+            raise ConstraintError(
+                f"line {name!r} visits vertex {int(u[cnt > 1][0])} twice: a closed or "
+                "self-touching chain cannot be straight (mark it as a circle or keep shape)",
+                [name])
+        if len(path) < 3:
+            continue
+        t = np.sort(np.column_stack([path[:-2], path[1:-1], path[2:]]), axis=1)
+        keys = (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
+        hit = np.isin(keys, tri_keys)
+        if hit.any():
+            k = int(np.argmax(hit))
+            raise ConstraintError(
+                f"line {name!r} runs along two edges of one triangle (vertices "
+                f"{int(path[k])}, {int(path[k + 1])}, {int(path[k + 2])}): straightening it "
+                "would collapse the triangle to zero area", [name])
+
+
 def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
-           iterations: int = 1):
+           iterations: int = 1, return_angles: bool = False):
     """Angle-based unwrap of one disc-like island: LinABF angles, then LSCM positions.
 
     Parameters
@@ -565,11 +662,15 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     constraints : island-level `constraints.model.Constraint` list (ch. 5.2)
     fill_holes : close inner boundary loops with virtual fans, flattened with the island
     iterations : sine-law linearisations (1: LinABF, ch. 5.1)
+    return_angles : also return the `AngleSolution` (flattened angles, row counts and
+        angle-space residuals of every row)
 
     Returns
     -------
     UV : (n,2) float64
-    info : SolveInfo (method "ABF"; residuals per constraint; timings per phase)
+    info : SolveInfo (method "ABF"; residuals per constraint in UV; timings per phase; with
+        constraints a note with the angle system's size and angle-space residuals)
+    angles : AngleSolution, only with return_angles
 
     Raises
     ------
@@ -594,6 +695,7 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
         from ..constraints.reduce import reduce_island
         _check_indices(constraints, n_real, m_real)
         reduction = reduce_island(geom.V, geom.F, constraints)
+        _check_lines(reduction, geom.F)
         warnings += reduction.warnings
         b, bc = _merge_pins(b, bc, reduction.fixed)
         chains = [c.name for c in constraints if c.type in ("line", "circle", "keep_shape",
@@ -619,8 +721,18 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
         weight = np.concatenate([weight, mean_area / work.areas[m_real:]])
     timings = {"checks": time.perf_counter() - t0}
 
-    sol = flatten_angles(work, reduction, n_real, iterations)
+    t1 = time.perf_counter()
+    order = vertex_order(work)
+    timings["order"] = time.perf_counter() - t1
+    sol = flatten_angles(work, reduction, n_real, iterations, order)
     warnings += sol.warnings
+    if reduction is not None:
+        c = sol.counts
+        warnings.append(
+            f"ABF angle system: {c['hard_equations']} hard equations ({_count_text(c)}) for "
+            f"{c['unknowns']} unknown angles; constraint rows hold to "
+            f"{sol.constraint_residual:.1e} rad, the linearised sine law leaves "
+            f"{sol.sine_residual:.1e}")
     timings.update({f"abf_{k}": v for k, v in sol.timings.items()})
 
     t1 = time.perf_counter()
@@ -644,7 +756,7 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     free[b] = False
     fi = np.flatnonzero(free)
     rows = H[fi]
-    factor = factor_positive_definite(rows[:, fi])
+    factor = factor_positive_definite(rows[:, fi], ordering=np.argsort(order[fi]))
     z = np.empty(work.n, dtype=np.complex128)
     z[b] = zc
     z[fi] = factor.solve(-(rows[:, b] @ zc))
@@ -656,4 +768,5 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
                                          n_real, m_real, n_user_pins, local, timings, factor)
         warnings += [s.replace("by LSCM", "by ABF") for s in local]
     UV = np.column_stack([z.real, z.imag])[:n_real]
-    return UV, SolveInfo("ABF", time.perf_counter() - t0, b, warnings, timings, residuals)
+    info = SolveInfo("ABF", time.perf_counter() - t0, b, warnings, timings, residuals)
+    return (UV, info, sol) if return_angles else (UV, info)
