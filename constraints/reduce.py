@@ -357,6 +357,35 @@ def rectangle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
     return rel
 
 
+def check_lines(collinear, F) -> None:
+    """Hard lines that no flattening can make straight: a chain that visits a vertex twice
+    (a closed loop marked as a line) or turns through two edges of one triangle (turning
+    angle 0 there makes that corner pi and the triangle's other angles 0): ConstraintError
+    naming the line, for every method (LSCM, ARAP, ABF)."""
+    tri = np.sort(np.asarray(F, dtype=np.int64), axis=1)
+    n = int(tri.max()) + 1
+    tri_keys = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])
+    for name, path, _ in collinear:
+        path = np.asarray(path, dtype=np.int64)
+        u, cnt = np.unique(path, return_counts=True)
+        if (cnt > 1).any():
+            raise ConstraintError(
+                f"line {name!r} visits vertex {int(u[cnt > 1][0])} twice: a closed or "
+                "self-touching chain cannot be straight (mark it as a circle or keep shape)",
+                [name])
+        if len(path) < 3:
+            continue
+        t = np.sort(np.column_stack([path[:-2], path[1:-1], path[2:]]), axis=1)
+        keys = (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
+        hit = np.isin(keys, tri_keys)
+        if hit.any():
+            k = int(np.argmax(hit))
+            raise ConstraintError(
+                f"line {name!r} runs along two edges of one triangle (vertices "
+                f"{int(path[k])}, {int(path[k + 1])}, {int(path[k + 2])}): straightening it "
+                "would collapse the triangle to zero area", [name])
+
+
 # ---------------------------------------------------------------------------- one island
 def reduce_island(V, F, constraints: list[Constraint]) -> Reduction:
     """All low-level rows of one island's (island-level, enabled) constraints.
@@ -423,4 +452,5 @@ def reduce_island(V, F, constraints: list[Constraint]) -> Reduction:
             kind = "region" if c.type == "keep_region" else "shape"
             red.warnings.append(f"{kind} '{c.name}' is {100 * red.planarity[c.name]:.2g}% "
                                 "from planar")
+    check_lines(red.collinear, F)
     return red

@@ -619,34 +619,6 @@ def _far_boundary_pair(geom: MeshGeometry, bnd: np.ndarray) -> tuple[int, int, f
     return int(bnd[a]), int(bnd[c]), float(d[c])
 
 
-def _check_lines(reduction, F) -> None:
-    """Hard lines that no flattening can make straight: a chain that visits a vertex twice
-    (a closed loop marked as a line) or turns through two edges of one triangle (turning
-    angle 0 there makes that corner pi and the triangle's other angles 0)."""
-    tri = np.sort(np.asarray(F, dtype=np.int64), axis=1)
-    n = int(tri.max()) + 1
-    tri_keys = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])
-    for name, path, _ in reduction.collinear:
-        path = np.asarray(path, dtype=np.int64)
-        u, cnt = np.unique(path, return_counts=True)
-        if (cnt > 1).any():
-            raise ConstraintError(
-                f"line {name!r} visits vertex {int(u[cnt > 1][0])} twice: a closed or "
-                "self-touching chain cannot be straight (mark it as a circle or keep shape)",
-                [name])
-        if len(path) < 3:
-            continue
-        t = np.sort(np.column_stack([path[:-2], path[1:-1], path[2:]]), axis=1)
-        keys = (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
-        hit = np.isin(keys, tri_keys)
-        if hit.any():
-            k = int(np.argmax(hit))
-            raise ConstraintError(
-                f"line {name!r} runs along two edges of one triangle (vertices "
-                f"{int(path[k])}, {int(path[k + 1])}, {int(path[k + 2])}): straightening it "
-                "would collapse the triangle to zero area", [name])
-
-
 def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
            iterations: int = 1, return_angles: bool = False):
     """Angle-based unwrap of one disc-like island: LinABF angles, then LSCM positions.
@@ -695,7 +667,6 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
         from ..constraints.reduce import reduce_island
         _check_indices(constraints, n_real, m_real)
         reduction = reduce_island(geom.V, geom.F, constraints)
-        _check_lines(reduction, geom.F)
         warnings += reduction.warnings
         b, bc = _merge_pins(b, bc, reduction.fixed)
         chains = [c.name for c in constraints if c.type in ("line", "circle", "keep_shape",

@@ -174,3 +174,17 @@ def test_angle_relation_between_lines_sharing_no_vertex():
     z = V[:, 0] + 1j * V[:, 1]
     q = (z[rel.l] - z[rel.k]) / (z[rel.j] - z[rel.i])
     assert abs(q - rel.scale * np.exp(1j * rel.angle)) <= 1e-14
+
+
+@pytest.mark.parametrize("method", ["LSCM", "ARAP", "ABF"])
+def test_a_line_through_two_edges_of_one_triangle_is_refused_by_every_method(method):
+    """Straightening two edges of one triangle collapses it: every method names the line
+    instead of returning a degenerate map."""
+    from constrained_unwrap.solvers.errors import ConstraintError
+    from constrained_unwrap.solvers.methods import solve_island
+    V, F = grid(4, 4)
+    f = F[5]
+    for path, message in [(f, "two edges of one triangle"), (np.r_[f, f[:1]], "twice")]:
+        with pytest.raises(ConstraintError, match=message) as err:
+            solve_island(method, V, F, constraints=[Constraint("line", "tri", vertices=path)])
+        assert list(err.value.names) == ["tri"]
