@@ -42,11 +42,23 @@ build: $(VENV)/.installed
 test-lts: $(LTS_VENV)/.installed
 	$(LTS_PY) -m pytest -q -m blender
 
-bench: $(VENV)/.installed
-	$(PY) benchmarks/run.py
+# Benchmark-only peers (libigl) go into the same venv on first `make bench`; `make test` never
+# installs or needs them.
+$(VENV)/.bench-installed: requirements-bench.txt $(VENV)/.installed
+	$(PY) -m pip install --quiet -r requirements-bench.txt
+	touch $@
 
-bench-full: $(VENV)/.installed
+bench: $(VENV)/.bench-installed
+	$(PY) benchmarks/run.py
+	$(PY) benchmarks/arap_bench.py
+	$(PY) benchmarks/abf_bench.py
+	$(PY) benchmarks/deform_bench.py
+
+bench-full: $(VENV)/.bench-installed
 	$(PY) benchmarks/run.py --full
+	$(PY) benchmarks/arap_bench.py --full
+	$(PY) benchmarks/abf_bench.py --full
+	$(PY) benchmarks/deform_bench.py
 
 clean:
 	rm -rf dist build

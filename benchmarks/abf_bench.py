@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from run import KEYS, print_table  # noqa: E402  (the `make bench` table)
-from meshes import face_ladder, load_real  # noqa: E402
+from meshes import bench_cases  # noqa: E402
 
 REAL = ["camelhead.off", "face.obj"]
 SIZES = [50_000, 200_000]
@@ -68,14 +68,7 @@ def main(argv=None):
     import bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
     t_start = time.perf_counter()
-    cases = []
-    for name in REAL:
-        try:
-            cases.append((Path(name).stem,) + load_real(name))
-        except Exception as exc:  # shared meshes absent: say so, go on with the ladder
-            print(f"skipping {name}: {exc}")
-    for label, (V, F) in face_ladder(args.sizes).items():
-        cases.append((label, V, F))
+    cases = bench_cases(REAL, args.sizes)
     rows, profiles = [], {}
     for label, V, F in cases:
         run_case(label, V, F, args.full, rows, profiles)

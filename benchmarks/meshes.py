@@ -76,3 +76,17 @@ def face_ladder(sizes):
         np.savez(path, V=V, F=F)
         out[f"face-{size // 1000}k"] = (V, F)
     return out
+
+
+def bench_cases(real, sizes) -> list:
+    """[(label, V, F)]: the shared meshes `real` (skipped with a note when absent), then the
+    face ladder at `sizes` — the case list every benchmark script runs."""
+    cases = []
+    for name in real:
+        try:
+            cases.append((Path(name).stem,) + load_real(name))
+        except Exception as exc:  # shared meshes absent: say so, go on with the ladder
+            print(f"skipping {name}: {exc}")
+    for label, (V, F) in face_ladder(sizes).items():
+        cases.append((label, V, F))
+    return cases

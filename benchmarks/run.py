@@ -25,7 +25,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from meshes import REAL, face_ladder, load_real  # noqa: E402
+from meshes import REAL, bench_cases  # noqa: E402
 
 BLENDER_METHODS = ["CONFORMAL", "ANGLE_BASED", "MINIMUM_STRETCH"]
 QUICK_LIMIT = {"CONFORMAL": 10**9, "ANGLE_BASED": 60_000, "MINIMUM_STRETCH": 30_000,
@@ -108,15 +108,7 @@ def main(argv=None):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     rows, profiles = [], {}
     t_start = time.perf_counter()
-    cases = []
-    if not args.no_real:
-        for name in REAL:
-            try:
-                cases.append((Path(name).stem,) + load_real(name))
-            except Exception as exc:  # shared meshes absent: say so, go on with the ladder
-                print(f"skipping {name}: {exc}")
-    for label, (V, F) in face_ladder(args.sizes).items():
-        cases.append((label, V, F))
+    cases = bench_cases([] if args.no_real else REAL, args.sizes)
     for label, V, F in cases:
         run_case(label, V, F, args.full, rows, profiles)
         print(f"  done {label} ({len(V)} vertices)", flush=True)

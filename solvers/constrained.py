@@ -112,22 +112,38 @@ class ConstrainedQuadratic:
         self._kkt = factor_general(Kreg)
 
     def _kkt_refined(self, b):
+        """Solve the unregularised KKT system by refinement against the regularised factor,
+        for one right-hand side (N,) or a block (N, k). Stops at a relative residual of
+        1e-14 or when a step no longer halves the residual: on a 200k-vertex island the
+        residual stalls at 2-7e-14 (rounding), and running all 20 steps regardless cost 21
+        back-substitutions per solve (233 s for the dense columns of 183 line rows)."""
         x = self._kkt.solve(b)
         scale = max(np.abs(b).max(), 1e-300)
+        res = b - self._K0 @ x
+        err = np.abs(res).max()
         for _ in range(20):
-            res = b - self._K0 @ x
-            if np.abs(res).max() <= 1e-14 * scale:
+            if err <= 1e-14 * scale:
                 break
-            x = x + self._kkt.solve(res)
+            x_new = x + self._kkt.solve(res)
+            res_new = b - self._K0 @ x_new
+            err_new = np.abs(res_new).max()
+            if err_new >= err:
+                break
+            x, res, stalled = x_new, res_new, err_new > 0.5 * err
+            err = err_new
+            if stalled:
+                break
         return x
 
     def _kkt_solve(self, rhs, d):
         return self._kkt_refined(np.concatenate([rhs, d]))[:len(self.fi)]
 
     def _kkt_solve_columns(self, X):
+        """The KKT solve of every column of X (homogeneous rows) as one block: one pass
+        over the factors for all columns instead of one per column."""
         X = X.reshape(len(self.fi), -1)
-        zero = np.zeros(self.k, dtype=np.complex128)
-        return np.column_stack([self._kkt_solve(col, zero) for col in X.T])
+        block = np.vstack([X, np.zeros((self.k, X.shape[1]), dtype=np.complex128)])
+        return self._kkt_refined(block)[:len(self.fi)]
 
     # ------------------------------------------------------------------ solve
     def solve(self, r=None, zc=None, d=None, e=None) -> np.ndarray:
