@@ -91,6 +91,23 @@ def uv_selection_state(mesh: "bpy.types.Mesh", uv_layer) -> dict[str, bytes]:
     return state
 
 
+def read_uv_vertex_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
+    """(L,) bool UV vertex selection of the active map's corners (Object-Mode data): 4.x
+    keeps it per map in ``.vs.<map>``, 5.0 mesh-wide in ``.uv_select_vert``; all False when
+    the attribute is absent (nothing selected yet)."""
+    values = np.zeros(len(mesh.loops), dtype=bool)
+    if blender_version() >= (5, 0, 0):
+        name = ".uv_select_vert"
+    elif uv_layer is not None:
+        name = f".vs.{uv_layer.name}"
+    else:
+        return values
+    attr = mesh.attributes.get(name)
+    if attr is not None and attr.domain == 'CORNER' and len(attr.data) == len(mesh.loops):
+        attr.data.foreach_get("value", values)
+    return values
+
+
 def objects_in_edit_mode(context) -> list:
     """Mesh objects in Edit Mode with unique mesh data (multi-object editing)."""
     objects = list(getattr(context, "objects_in_mode_unique_data", None) or [])

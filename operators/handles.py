@@ -140,15 +140,6 @@ class TransformState:
 
 
 # ------------------------------------------------------------------------------ mesh side
-def _corner_attribute(mesh, name: str):
-    attr = mesh.attributes.get(name)
-    if attr is None or attr.domain != 'CORNER' or len(attr.data) != len(mesh.loops):
-        return None
-    values = np.zeros(len(mesh.loops), dtype=bool)
-    attr.data.foreach_get("value", values)
-    return values
-
-
 def selected_uv_corners(mesh, sync: bool) -> np.ndarray:
     """(L,) bool selected UV corners of Object-Mode data: the UV vertex selection (4.x
     ``.vs.<map>``, 5.0 ``.uv_select_vert``), or with sync selection the corners of selected
@@ -160,11 +151,7 @@ def selected_uv_corners(mesh, sync: bool) -> np.ndarray:
         vsel = np.zeros(len(mesh.vertices), dtype=bool)
         mesh.vertices.foreach_get("select", vsel)
         return vsel[corner_verts]
-    layer = mesh.uv_layers.active
-    name = (".uv_select_vert" if compat.blender_version() >= (5, 0, 0)
-            else f".vs.{layer.name}" if layer is not None else "")
-    flags = _corner_attribute(mesh, name) if name else None
-    return np.zeros(len(mesh.loops), dtype=bool) if flags is None else flags
+    return compat.read_uv_vertex_selection(mesh, mesh.uv_layers.active)
 
 
 def shown_faces(mesh, sync: bool) -> np.ndarray:
