@@ -47,6 +47,9 @@ CONSISTENCY_TOL = 1e-9
 # A hard constraint whose UV size falls below this fraction of its size without the rows has
 # collapsed (homogeneous rows always admit the collapsed solution: contradictory angles).
 COLLAPSE_TOL = 1e-6
+# Refinement iterations from the constrained conformal start (far from isometric: LSCM's area
+# distortion) instead of 30 from the ARAP map.
+CONFORMAL_START_ITERATIONS = 100
 
 
 @dataclass
@@ -101,6 +104,7 @@ class ARAPSolver:
         bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
         if len(b) != len(bc):
             raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
+        self._user_pins = (b, bc)
         if self.constraints:
             from ..constraints.reduce import reduce_island
             from .lscm import _check_indices, _merge_pins
@@ -216,6 +220,7 @@ class ARAPSolver:
         r = r * lock_rotation(dual, r, red, by_name)
         mu = float(np.abs(geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
                           .diagonal()).mean())
+        self._mu = mu
         self.rows = GlobalRows(geom, self.V, red, self.constraints, r, mu)
         for c in self.constraints:
             if c.mode == "exact" and c.type in ("angle", "pin"):
@@ -289,14 +294,22 @@ class ARAPSolver:
         z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
         timings["overlap prevention"] = time.perf_counter() - t2
         refine_info = None
+        refine_iterations = 30
         soft = self.rows is not None and self.rows.penalty is not None
         if refine and soft:
             # the refinement descends the distortion only and would drift soft rows
             self.warnings.append("distortion refinement skipped: the island has soft "
                                  "constraints")
+        if refine and not soft and self.flipped(z).any():
+            t3 = time.perf_counter()
+            z_arap = z
+            z = self.conformal_start(z)
+            timings["conformal start"] = time.perf_counter() - t3
+            if z is not z_arap:
+                refine_iterations = CONFORMAL_START_ITERATIONS
         if refine and not soft and not self.flipped(z).any():
             t3 = time.perf_counter()
-            z, refine_info = self.refine(z)
+            z, refine_info = self.refine(z, refine_iterations)
             timings["refinement"] = time.perf_counter() - t3
         UV = np.column_stack([z.real, z.imag])[: self.n_real]
         if not np.isfinite(UV).all():
@@ -425,7 +438,56 @@ class ARAPSolver:
             bad = self.flipped(z)
         return z, rounds, cg_iterations
 
-    def refine(self, z: np.ndarray):
+    def conformal_start(self, z: np.ndarray) -> np.ndarray:
+        """A flip-free start for the refinement when overlap prevention leaves flips held
+        by constrained vertices (arap.py's known limit): the constrained LSCM map of the
+        island, and global rows rebuilt from its own rotations (so its line directions and
+        branches are the ones it has), projected onto those rows in the Laplacian norm.
+        Only for scale- and rotation-free constraints (mode similar, hard): exact lengths
+        have no conformal counterpart. Returns z unchanged when LSCM does not help (its map
+        flips too, or it refuses the constraints)."""
+        from .arap_constraints import GlobalRows
+        from .lscm import lscm
+        if self.rows is None or any(c.mode == "exact" and c.type not in ("angle", "pin")
+                                    for c in self.constraints):
+            return z
+        b, bc = self._user_pins
+        try:
+            UV, _ = lscm(self.V, self.F_real, b, bc, constraints=self.constraints)
+        except MeshError:
+            return z
+        geom = self.geom
+        w = np.empty(geom.n, dtype=np.complex128)
+        w[: self.n_real] = UV[:, 0] + 1j * UV[:, 1]
+        if geom.n > self.n_real:
+            fan = geom.F[self.m_real:]
+            centre = fan.max(axis=1)                   # the virtual vertex of each fan face
+            ring = np.where(fan == centre[:, None], -1, fan)
+            for v in np.unique(centre):
+                loop = np.unique(ring[centre == v])
+                w[v] = w[loop[loop >= 0]].mean()
+        if self.flipped(w).any():
+            return z
+        saved = (self.rows, self._system, self.weight.copy())
+        self.weight[: self.m_real] = 1.0
+        self.rows = GlobalRows(geom, self.V, self.reduction, self.constraints,
+                               self.local_phase(w), self._mu)
+        self._build_system()
+        L = geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
+        w_proj = self._system.solve(r=L @ w, zc=w[self.b], d=self.rows.d)
+        diam = float(np.abs(w_proj - w_proj.mean()).max()) or 1.0
+        ok = (not self.flipped(w_proj).any() and self._system.row_residuals(
+            w_proj, self.rows.d).max(initial=0.0) <= CONSISTENCY_TOL * diam)
+        if not ok:
+            self.rows, self._system, self.weight = saved
+            return z
+        self.warnings.append(
+            f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles next to "
+            "constrained vertices: the distortion refinement started from the constrained "
+            "conformal map instead")
+        return w_proj
+
+    def refine(self, z: np.ndarray, iterations: int = 30):
         """Flip-free descent of the symmetric Dirichlet energy from z, with the global
         phase's matrix and rows as the proxy (`refine.refine_symmetric_dirichlet`): every
         step keeps the constraints and pins."""
@@ -435,6 +497,7 @@ class ARAPSolver:
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
+                                          iterations=iterations,
                                           free_scale=self.scale_free(z))
 
     def scale_free(self, z: np.ndarray) -> bool:
