@@ -568,12 +568,19 @@ def auto_seams(obj) -> bool:
         layer = work.uv_layers.new(name="constrained_unwrap_seams_tmp", do_init=False)
         work.uv_layers.active = layer
         bpy.ops.object.mode_set(mode="EDIT")
+        # with UV sync selection off, Seams from Islands works on the UV selection, which
+        # the new map does not have: it would add no seam (Blender 5.0 defaults to sync on,
+        # but it is the user's setting), so sync is on for the two operators
+        tool = scene.tool_settings
+        prev_sync = tool.use_uv_select_sync
+        tool.use_uv_select_sync = True
         try:
             bpy.ops.mesh.select_mode(type="FACE")
             bpy.ops.mesh.select_all(action="SELECT")
             bpy.ops.uv.smart_project()
             bpy.ops.uv.seams_from_islands(mark_seams=True, mark_sharp=False)
         finally:
+            tool.use_uv_select_sync = prev_sync
             bpy.ops.object.mode_set(mode="OBJECT")
         work_verts = np.empty(2 * len(work.edges), dtype=np.int32)
         work.edges.foreach_get("vertices", work_verts)

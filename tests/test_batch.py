@@ -133,9 +133,19 @@ def test_closed_mesh_fails_without_auto_seams_but_batch_goes_on(inputs, tmp_path
     assert len(lines) == 2 and "cube: FAILED" in lines[0] and lines[1].startswith("patch: 1 island")
 
 
-def test_closed_mesh_with_auto_seams(inputs, tmp_path):
+@pytest.mark.parametrize("uv_sync", [True, False])
+def test_closed_mesh_with_auto_seams(inputs, tmp_path, uv_sync):
+    """Seams from Islands reads the UV selection when UV sync selection is off: the result
+    must not depend on that user setting."""
+    import bpy
+    tool = bpy.context.scene.tool_settings
+    before = tool.use_uv_select_sync
+    tool.use_uv_select_sync = uv_sync
     out = tmp_path / "out"
-    rc = batch.main([str(inputs / "cube.off"), "--out", str(out), "--seams", "auto"])
+    try:
+        rc = batch.main([str(inputs / "cube.off"), "--out", str(out), "--seams", "auto"])
+    finally:
+        tool.use_uv_select_sync = before
     assert rc == 0
     entry = check_mesh_output(inputs / "cube.off", out, baseline=False)
     # Smart UV Project cuts the cube into several islands (how many is Blender's choice).
