@@ -226,9 +226,11 @@ def scene():
     import constrained_unwrap
     bpy.ops.wm.read_factory_settings(use_empty=True)
     constrained_unwrap.register()
+    sync = bpy.context.scene.tool_settings.use_uv_select_sync
     yield bpy.context.scene
     if bpy.context.mode != 'OBJECT':
         bpy.ops.object.mode_set(mode='OBJECT')
+    bpy.context.scene.tool_settings.use_uv_select_sync = sync   # no leak into later tests
     constrained_unwrap.unregister()
 
 
