@@ -453,7 +453,11 @@ class ARAPSolver:
             return z
         b, bc = self._user_pins
         try:
-            UV, _ = lscm(self.V, self.F_real, b, bc, constraints=self.constraints)
+            # without LSCM's own flip reweighting: one factorization instead of up to seven,
+            # and flip-free wherever the reweighted map was in the measured cases (camelhead
+            # rectangle and perpendicular lines, halftunnel kept + straight)
+            UV, _ = lscm(self.V, self.F_real, b, bc, constraints=self.constraints,
+                         reweight_iterations=0)
         except MeshError:
             return z
         geom = self.geom

@@ -91,7 +91,7 @@ CASES = ([("lion.off", c) for c in ALL]
          # camelhead's rectangle and perpendicular boundary lines, halftunnel's kept +
          # straight: overlap prevention leaves flips next to the constrained vertices
          # (841, 1, 2) and the refinement starts from the constrained conformal map
-         # (reported; SD then 12-14 on camelhead instead of ~2, 1.34 on halftunnel)
+         # (reported; SD then 14-16 on camelhead instead of ~2, 1.34 on halftunnel)
          + [("camelhead.off", c) for c in ALL]
          + [("face.obj", c) for c in ("line", "region exact", "kept + straight", "rectangle")]
          + [("halftunnel.off", c) for c in ("line", "circle", "kept + straight",
