@@ -10,7 +10,7 @@ E_k = w_{k+2} - w_{k+1} (opposite corner k), a frame rotation r_T = exp(i theta_
 - the global phase (6.1.2, 6.2.2): z, for fixed rotations: the Poisson equation L_w z = b with
   the weighted cotangent Laplacian, under the constraint rows of `arap_constraints` (Schur
   complement or KKT, `constrained.ConstrainedQuadratic`); one factorization reused for u and v
-  and every iteration, refactored only when overlap prevention changes the weights;
+  and every iteration (overlap prevention solves its reweighted problems by CG on top of it);
 - the local phase (6.1.1): the rotations, for fixed z: the rotation closest to J_T in the
   Frobenius norm is a / |a| with a = dz/dw the holomorphic part of J_T (the closed-form 2x2
   polar decomposition), vectorised over all faces.
@@ -24,9 +24,13 @@ their own directions (taken from the field once), so every face takes its closes
 for a triangle of a kept region that is the region's own rotation anyway (its Jacobian is a
 similarity), and for the others it can only lower the energy.
 
-Overlap prevention (6.3): after a global solve, triangles that flipped get their weight
-multiplied and the global phase is solved again, until none is flipped or a bound is hit.
+Overlap prevention (6.3): after the iterations, triangles that flipped get their weight
+multiplied and the phase is solved again, until none is flipped or a bound is hit
+(`prevent_overlaps`: the constrained vertices held, CG preconditioned with the factor).
 Boundary self-overlap (a region spilling over a concave boundary) is detected and reported.
+Then a flip-free descent of the symmetric Dirichlet energy (`refine.py`) brings the
+distortion to SLIM's level; where flips held by constrained vertices remain, it starts from
+the constrained conformal map instead (`conformal_start`).
 """
 from __future__ import annotations
 
@@ -266,9 +270,10 @@ class ARAPSolver:
     # --------------------------------------------------------------- driver
     def solve(self, iterations: int = 10, tolerance: float = 1e-6, max_reweight: int = 30,
               stiffen: float = 2.0, refine: bool = True):
-        """Initialisation, `iterations` local-global rounds (stopping early when the relative
-        energy decrease is below `tolerance`), overlap prevention after every global phase,
-        then (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
+        """Initialisation, `iterations` local-global rounds with fixed weights (stopping early
+        when the relative energy decrease is below `tolerance`; the energy never rises),
+        overlap prevention (at most `max_reweight` rounds, weights times `stiffen`), then
+        (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
         (UV (n_real,2), ARAPInfo)."""
         t0 = time.perf_counter()
         timings = {}
