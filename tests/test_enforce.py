@@ -374,10 +374,13 @@ def test_unreachable_target_and_bad_selection_leave_uvs_unchanged(scene):
         bpy.ops.uv.cu_enforce()
     assert "'row' shares 2 vertices" in scene.constrained_unwrap.last_report
     assert stored_uv(ob).tobytes() == before.tobytes()
-    # handles see the same unreachable line; without the pins, every UV selected as a
-    # handle leaves nothing to deform
+    # handles see the same unreachable line (handles = the selected mesh vertices with UV
+    # sync selection on: 5.0's default, set here for 4.2 whose default is off); without the
+    # pins, every UV selected as a handle leaves nothing to deform
+    scene.tool_settings.use_uv_select_sync = True
     with pytest.raises(RuntimeError, match="cannot be reached keeping its edge lengths"):
         bpy.ops.uv.cu_arap_handles(offset=(0.1, 0.0))
+    scene.tool_settings.use_uv_select_sync = False
     bpy.ops.object.mode_set(mode='OBJECT')
     compat.write_uv_pins(me, me.uv_layers.active, np.zeros(len(me.loops), dtype=bool))
     bpy.ops.object.mode_set(mode='EDIT')
