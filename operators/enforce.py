@@ -5,7 +5,7 @@ import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from . import registration
-from .unwrap import _store_report, format_residuals
+from .unwrap import finish_report, solve_in_object_mode
 from .. import compat
 from ..solvers.errors import UnwrapError
 
@@ -53,22 +53,11 @@ class UV_OT_cu_enforce(bpy.types.Operator):
         from ..enforce import EnforceSettings, write_solution
         t0 = time.perf_counter()
         settings = EnforceSettings(steps=self.steps, use_pins=self.use_pins)
-        objects = compat.objects_in_edit_mode(context)
-        bpy.ops.object.mode_set(mode='OBJECT')
-        try:
-            solutions, errors = enforce_objects(objects, settings)
-            if not errors and not solutions:
-                errors.append("no faces selected: select the islands to enforce on")
-            if errors:
-                more = f" (and {len(errors) - 1} more objects)" if len(errors) > 1 else ""
-                message = errors[0] + more
-                self.report({'ERROR'}, message)
-                _store_report(context, "Error: " + message)
-                return {'CANCELLED'}
-            for ob, solution in solutions:
-                write_solution(ob.data, solution)
-        finally:
-            bpy.ops.object.mode_set(mode='EDIT')
+        solutions = solve_in_object_mode(
+            self, context, lambda objects: enforce_objects(objects, settings), write_solution,
+            "no faces selected: select the islands to enforce on")
+        if solutions is None:
+            return {'CANCELLED'}
         n = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         mean = {}
@@ -77,16 +66,9 @@ class UV_OT_cu_enforce(bpy.types.Operator):
                 "conformal_mean": sum(w * getattr(s, key)["conformal_mean"]
                                       for w, (_, s) in zip(weights, solutions)) / sum(weights),
                 "flipped": sum(int(getattr(s, key)["flipped"]) for _, s in solutions)}
-        residuals = [r for _, s in solutions for r in s.residuals]
-        text = (format_enforce_report(n, time.perf_counter() - t0, mean["metrics_before"],
-                                      mean["metrics"]) + format_residuals(residuals))
-        warnings = [w for _, s in solutions for w in s.warnings]
-        if warnings:
-            self.report({'WARNING'}, "; ".join(warnings[:3]) +
-                        (f" (+{len(warnings) - 3} more)" if len(warnings) > 3 else ""))
-        self.report({'INFO'}, text)
-        _store_report(context, text, residuals)
-        return {'FINISHED'}
+        return finish_report(self, context, solutions,
+                             format_enforce_report(n, time.perf_counter() - t0,
+                                                   mean["metrics_before"], mean["metrics"]))
 
 
 def menu_func(self, context):

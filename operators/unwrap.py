@@ -40,6 +40,45 @@ def format_residuals(residuals: list[dict]) -> str:
     return text
 
 
+def solve_in_object_mode(op, context, solve, write_solution, nothing_selected: str):
+    """Run `solve(objects)` -> (solutions, errors) on the Edit-Mode objects from Object Mode
+    (leaving Edit Mode writes the edit meshes to their Mesh data; UVs written there are picked
+    up again when Edit Mode is re-entered) and write every solution only when no object
+    failed. Returns the [(object, solution)] list, or None after reporting the error (nothing
+    written). Shared by Constrained Unwrap and Enforce Constraints."""
+    objects = compat.objects_in_edit_mode(context)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    try:
+        solutions, errors = solve(objects)
+        if not errors and not solutions:
+            errors.append(nothing_selected)
+        if errors:
+            more = f" (and {len(errors) - 1} more objects)" if len(errors) > 1 else ""
+            message = errors[0] + more
+            op.report({'ERROR'}, message)
+            _store_report(context, "Error: " + message)
+            return None
+        for ob, solution in solutions:
+            write_solution(ob.data, solution)
+    finally:
+        bpy.ops.object.mode_set(mode='EDIT')
+    return solutions
+
+
+def finish_report(op, context, solutions, text: str) -> set:
+    """Report the solutions' warnings and `text` plus their residuals; store it for the
+    sidebar."""
+    residuals = [r for _, s in solutions for r in s.residuals]
+    text = text + format_residuals(residuals)
+    warnings = [w for _, s in solutions for w in s.warnings]
+    if warnings:
+        op.report({'WARNING'}, "; ".join(warnings[:3]) +
+                  (f" (+{len(warnings) - 3} more)" if len(warnings) > 3 else ""))
+    op.report({'INFO'}, text)
+    _store_report(context, text, residuals)
+    return {'FINISHED'}
+
+
 def _store_report(context, text: str, residuals: list[dict] | None = None) -> None:
     props = getattr(context.scene, "constrained_unwrap", None)
     if props is not None:
@@ -109,40 +148,19 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         t0 = time.perf_counter()
         settings = UnwrapSettings(method=self.method, placement=self.placement,
                                   margin=self.margin, use_pins=self.use_pins)
-        objects = compat.objects_in_edit_mode(context)
-        # Leaving Edit Mode writes the edit meshes to their Mesh data; UVs written there are
-        # picked up again when Edit Mode is re-entered.
-        bpy.ops.object.mode_set(mode='OBJECT')
-        try:
-            solutions, errors = unwrap_objects(objects, settings)
-            if not errors and not solutions:
-                errors.append("no faces selected: select the faces to unwrap")
-            if errors:
-                more = f" (and {len(errors) - 1} more objects)" if len(errors) > 1 else ""
-                message = errors[0] + more
-                self.report({'ERROR'}, message)
-                _store_report(context, "Error: " + message)
-                return {'CANCELLED'}
-            for ob, solution in solutions:
-                write_solution(ob.data, solution)
-        finally:
-            bpy.ops.object.mode_set(mode='EDIT')
-
+        solutions = solve_in_object_mode(
+            self, context, lambda objects: unwrap_objects(objects, settings), write_solution,
+            "no faces selected: select the faces to unwrap")
+        if solutions is None:
+            return {'CANCELLED'}
         n_islands = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         conformal = sum(w * s.metrics["conformal_mean"] for w, (_, s) in zip(weights, solutions))
         conformal /= sum(weights)
         flipped = sum(s.metrics["flipped"] for _, s in solutions)
-        residuals = [r for _, s in solutions for r in s.residuals]
-        text = (format_report(n_islands, time.perf_counter() - t0, conformal, flipped)
-                + format_residuals(residuals))
-        warnings = [w for _, s in solutions for w in s.warnings]
-        if warnings:
-            self.report({'WARNING'}, "; ".join(warnings[:3]) +
-                        (f" (+{len(warnings) - 3} more)" if len(warnings) > 3 else ""))
-        self.report({'INFO'}, text)
-        _store_report(context, text, residuals)
-        return {'FINISHED'}
+        return finish_report(self, context, solutions,
+                             format_report(n_islands, time.perf_counter() - t0, conformal,
+                                           flipped))
 
 
 def menu_func(self, context):

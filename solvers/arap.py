@@ -103,26 +103,13 @@ class ARAPSolver:
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
         self.warnings: list[str] = []
         self.constraints = list(constraints or [])
-        self.reduction = None
-        b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
-        bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
-        if len(b) != len(bc):
-            raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
-        self._user_pins = (b, bc)
-        if self.constraints:
-            from ..constraints.reduce import reduce_island
-            from .lscm import _check_indices, _merge_pins
-            _check_indices(self.constraints, self.n_real, self.m_real)
-            self.reduction = reduce_island(self.V, self.F_real, self.constraints)
-            self.warnings += self.reduction.warnings
-            b, bc = _merge_pins(b, bc, self.reduction.fixed)
-        if len(b) and (b.min() < 0 or b.max() >= self.n_real):
-            raise MeshError("pinned vertex index out of range")
-        if not np.isfinite(bc).all():
-            raise MeshError("pin positions contain NaN or infinity")
-        b, first = np.unique(b, return_index=True)
+        from .lscm import island_pins
+        self._user_pins = (b, bc)               # as given (the conformal start re-reduces)
+        b, bc, self.reduction, notes = island_pins(self.V, self.F_real, b, bc,
+                                                   self.constraints)
+        self.warnings += notes
         self.n_user_pins = len(b)
-        zc = bc[first, 0] + 1j * bc[first, 1]
+        zc = bc[:, 0] + 1j * bc[:, 1]
         if len(b) == 0:
             # ARAP fixes rotation and scale by itself; only the translation is free
             b, zc = np.array([0]), np.array([0j])

@@ -649,38 +649,21 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     MeshError for an island that cannot be unwrapped (including nearly degenerate
     triangles); ConstraintError naming over-determined or contradictory hard constraints.
     """
-    from .lscm import (_check_indices, _merge_pins, conformal_energy_matrix,
-                       solve_constrained)
+    from .lscm import conformal_energy_matrix, island_pins, solve_constrained
     from .linalg import factor_positive_definite
     from .methods import SolveInfo
     t0 = time.perf_counter()
     geom = MeshGeometry(V, F)
     geom.check_disc_like()
     n_real, m_real = geom.n, geom.m
-    warnings: list[str] = []
-    b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
-    bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
-    if len(b) != len(bc):
-        raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
-    reduction = None
-    if constraints:
-        from ..constraints.reduce import reduce_island
-        _check_indices(constraints, n_real, m_real)
-        reduction = reduce_island(geom.V, geom.F, constraints)
-        warnings += reduction.warnings
-        b, bc = _merge_pins(b, bc, reduction.fixed)
+    b, bc, reduction, warnings = island_pins(geom.V, geom.F, b, bc, constraints)
+    if reduction is not None:
         chains = [c.name for c in constraints if c.type in ("line", "circle", "keep_shape",
                                                             "rectangle")]
         if chains:
             warnings.append(f"ABF prescribes angles only: lengths along the chains "
                             f"{', '.join(map(repr, chains))} are not controlled by the angle "
                             "solve (paper ch. 5.3)")
-    if len(b) and (b.min() < 0 or b.max() >= n_real):
-        raise MeshError("pinned vertex index out of range")
-    if not np.isfinite(bc).all():
-        raise MeshError("pin positions contain NaN or infinity")
-    b, first = np.unique(b, return_index=True)
-    bc = bc[first]
     n_user_pins = len(b)
     zc = bc[:, 0] + 1j * bc[:, 1]
     bnd_real = geom.boundary_vertices

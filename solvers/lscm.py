@@ -141,25 +141,8 @@ def lscm(V, F, b=None, bc=None, area_weighted: bool = False, fill_holes: bool = 
         geom = MeshGeometry(*geom.filled_holes())
         weight = np.concatenate([weight, mean_area / geom.areas[m_real:]])
     timings["checks"] = time.perf_counter() - t0
-    warnings: list[str] = []
-    b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
-    bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
-    if len(b) != len(bc):
-        raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
-    reduction = None
-    if constraints:
-        from ..constraints.reduce import reduce_island
-        _check_indices(constraints, n_real, m_real)
-        reduction = reduce_island(V, F, constraints)
-        warnings += reduction.warnings
-        b, bc = _merge_pins(b, bc, reduction.fixed)
-    n_user_pins = len(np.unique(b))
-    if len(b) and (b.min() < 0 or b.max() >= geom.n):
-        raise MeshError("pinned vertex index out of range")
-    if not np.isfinite(bc).all():
-        raise MeshError("pin positions contain NaN or infinity")
-    b, first = np.unique(b, return_index=True)
-    bc = bc[first]
+    b, bc, reduction, warnings = island_pins(V, F, b, bc, constraints)
+    n_user_pins = len(b)
     zc = bc[:, 0] + 1j * bc[:, 1]
     if len(b) == 0:
         a, c, dist = farthest_boundary_pair(geom)
@@ -247,6 +230,35 @@ def _check_indices(constraints, n, m) -> None:
         if len(f) and (f.min() < 0 or f.max() >= m):
             raise ConstraintError(f"constraint '{c.name}' refers to a triangle outside the "
                                   f"island (0..{m - 1})", [c.name])
+
+
+def island_pins(V, F, b, bc, constraints):
+    """The UV pins of one island, checked, with the pins of pin constraints merged in, and
+    its constraints reduced to low-level rows (shared by LSCM, LinABF and ARAP).
+
+    V (n,3), F (m,3) the island's own vertices and faces (no hole fans); b (k,) int or None,
+    bc (k,2) or None. Returns (b (k',) int64 sorted unique, bc (k',2), reduction or None,
+    warnings). Raises MeshError for malformed pins, ConstraintError (naming them) for
+    constraints that cannot be reduced or pins that disagree.
+    """
+    n, m = len(V), len(F)
+    b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
+    bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
+    if len(b) != len(bc):
+        raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
+    reduction, warnings = None, []
+    if constraints:
+        from ..constraints.reduce import reduce_island
+        _check_indices(constraints, n, m)
+        reduction = reduce_island(V, F, constraints)
+        warnings += reduction.warnings
+        b, bc = _merge_pins(b, bc, reduction.fixed)
+    if len(b) and (b.min() < 0 or b.max() >= n):
+        raise MeshError("pinned vertex index out of range")
+    if not np.isfinite(bc).all():
+        raise MeshError("pin positions contain NaN or infinity")
+    b, first = np.unique(b, return_index=True)
+    return b, bc[first], reduction, warnings
 
 
 def _merge_pins(b, bc, fixed):
