@@ -171,3 +171,17 @@ class Walker:
         loop, closed = order_chain(np.column_stack([u[cnt == 1] // n, u[cnt == 1] % n]), "d")
         assert closed
         return faces, loop
+
+
+def lion_layout():
+    """lion.off with our LSCM layout as its existing UVs, an interior chain (the one the
+    Straighten benchmark uses) and its outer boundary loop: the enforce/deform test case."""
+    import sys
+    from constrained_unwrap.solvers.lscm import lscm
+    from constrained_unwrap.solvers.mesh import MeshGeometry
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from straighten import interior_chain
+    V, F = real_mesh("lion.off")
+    UV, _ = lscm(V, F)
+    geom = MeshGeometry(V, F)
+    return V, F, UV, interior_chain(V, F), geom.boundary_loops[geom.outer_loop]

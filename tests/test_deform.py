@@ -10,7 +10,7 @@ from constrained_unwrap.solvers.lscm import lscm
 from constrained_unwrap.solvers.mesh import MeshGeometry
 from constrained_unwrap.solvers.metrics import distortion
 
-from meshgen import grid, real_mesh
+from meshgen import grid, lion_layout, real_mesh
 
 
 def jittered_grid(n=20):
@@ -26,14 +26,7 @@ def rotate(P, a, about=(0.0, 0.0)):
 
 @pytest.fixture(scope="module")
 def lion():
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from straighten import interior_chain
-    V, F = real_mesh("lion.off")
-    UV, _ = lscm(V, F)
-    geom = MeshGeometry(V, F)
-    return V, F, UV, interior_chain(V, F), geom.boundary_loops[geom.outer_loop]
+    return lion_layout()
 
 
 # ------------------------------------------------------------------------------ Deformer

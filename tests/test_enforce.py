@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,10 +22,8 @@ from constrained_unwrap.constraints.residuals import roundness, straightness
 from constrained_unwrap.solvers.deform import (HandleDeformer, deform, enforce_constraints,
                                                similarity_targets)
 from constrained_unwrap.solvers.errors import ConstraintError
-from constrained_unwrap.solvers.lscm import lscm
-from constrained_unwrap.solvers.mesh import MeshGeometry
 
-from meshgen import grid, real_mesh
+from meshgen import grid, lion_layout, real_mesh
 
 F64_SHAPE = 1e-9
 F32_STRAIGHT = 1e-6
@@ -62,13 +59,7 @@ def edge_lengths(P, closed):
 
 @pytest.fixture(scope="module")
 def lion():
-    import sys
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from straighten import interior_chain
-    V, F = real_mesh("lion.off")
-    UV, _ = lscm(V, F)
-    geom = MeshGeometry(V, F)
-    return V, F, UV, interior_chain(V, F), geom.boundary_loops[geom.outer_loop]
+    return lion_layout()
 
 
 # ------------------------------------------------------------------------ mode exact
