@@ -23,7 +23,7 @@ from constrained_unwrap.solvers.deform import (HandleDeformer, deform, enforce_c
                                                similarity_targets)
 from constrained_unwrap.solvers.errors import ConstraintError
 
-from meshgen import grid, lion_layout, real_mesh
+from meshgen import grid, lion_layout
 
 F64_SHAPE = 1e-9
 F32_STRAIGHT = 1e-6
