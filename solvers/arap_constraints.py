@@ -70,17 +70,15 @@ def region_turns(geom, reduction, dual: _DualGraph):
     if not reduction.triangles:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
     W = geom.local_coordinates
-    face_src = {}
     rot = np.zeros(geom.m, dtype=np.complex128)
+    src = np.full(geom.m, "", dtype=object)
     for tri in reduction.triangles:
         if not tri.hard:
             continue
         t = tri.target[:, 0] + 1j * tri.target[:, 1]
         a = (t[1] - t[0]) / (W[tri.face, 1] - W[tri.face, 0])
         rot[tri.face] = a / abs(a)
-        face_src[tri.face] = tri.source
-    src = np.array([face_src.get(int(x), "") for x in range(geom.m)], dtype=object) \
-        if face_src else np.full(geom.m, "", dtype=object)
+        src[tri.face] = tri.source
     both = (src[dual.f] != "") & (src[dual.f] == src[dual.g])
     ids = np.flatnonzero(both)
     return ids, np.angle(rot[dual.g[ids]] / rot[dual.f[ids]])

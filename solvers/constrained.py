@@ -102,48 +102,17 @@ class ConstrainedQuadratic:
 
     # ------------------------------------------------------------------ KKT (many rows)
     def _kkt_setup(self):
-        import scipy.sparse as sp
-        k = self.k
-        delta = 1e-10 * float(np.abs(self.Hff.diagonal()).mean())
-        Hc = self.Hff.astype(np.complex128)
-        self._K0 = sp.bmat([[Hc, self.Cf.conj().T], [self.Cf, None]], format="csc")
-        Kreg = (self._K0 - sp.block_diag([sp.csc_matrix(Hc.shape),
-                                          delta * sp.eye(k)])).tocsc()
-        self._kkt = factor_general(Kreg)
-
-    def _kkt_refined(self, b):
-        """Solve the unregularised KKT system by refinement against the regularised factor,
-        for one right-hand side (N,) or a block (N, k). Stops at a relative residual of
-        1e-14 or when a step no longer halves the residual: on a 200k-vertex island the
-        residual stalls at 2-7e-14 (rounding), and running all 20 steps regardless cost 21
-        back-substitutions per solve (233 s for the dense columns of 183 line rows)."""
-        x = self._kkt.solve(b)
-        scale = max(np.abs(b).max(), 1e-300)
-        res = b - self._K0 @ x
-        err = np.abs(res).max()
-        for _ in range(20):
-            if err <= 1e-14 * scale:
-                break
-            x_new = x + self._kkt.solve(res)
-            res_new = b - self._K0 @ x_new
-            err_new = np.abs(res_new).max()
-            if err_new >= err:
-                break
-            x, res, stalled = x_new, res_new, err_new > 0.5 * err
-            err = err_new
-            if stalled:
-                break
-        return x
+        self._kkt = RegularisedKKT(self.Hff.astype(np.complex128), self.Cf)
 
     def _kkt_solve(self, rhs, d):
-        return self._kkt_refined(np.concatenate([rhs, d]))[:len(self.fi)]
+        return self._kkt.solve(np.concatenate([rhs, d]))[:len(self.fi)]
 
     def _kkt_solve_columns(self, X):
         """The KKT solve of every column of X (homogeneous rows) as one block: one pass
         over the factors for all columns instead of one per column."""
         X = X.reshape(len(self.fi), -1)
         block = np.vstack([X, np.zeros((self.k, X.shape[1]), dtype=np.complex128)])
-        return self._kkt_refined(block)[:len(self.fi)]
+        return self._kkt.solve(block)[:len(self.fi)]
 
     # ------------------------------------------------------------------ solve
     def solve(self, r=None, zc=None, d=None, e=None) -> np.ndarray:
@@ -197,3 +166,42 @@ class ConstrainedQuadratic:
         rc = np.abs(self.C @ z - dd)
         rw = np.abs(np.real(self.W.conj().T @ z) - ee)
         return np.concatenate([rc, rw])
+
+
+class RegularisedKKT:
+    """The KKT matrix K0 = [[H, C^H], [C, 0]] of an equality-constrained quadratic, factored
+    once as [[H, C^H], [C, -delta I]] (SuperLU with pivoting; delta = 1e-10 of H's mean
+    diagonal makes it nonsingular for dependent rows), and `solve(b)` refined against K0
+    (the proximal method of multipliers removes the O(delta) bias). Shared by LSCM's many-row
+    path and `ConstrainedQuadratic`."""
+
+    def __init__(self, Hff, Cf):
+        import scipy.sparse as sp
+        k = Cf.shape[0]
+        delta = 1e-10 * float(np.abs(Hff.diagonal()).mean())
+        self.K0 = sp.bmat([[Hff, Cf.conj().T], [Cf, None]], format="csc")
+        self.factor = factor_general((self.K0 - sp.block_diag(
+            [sp.csc_matrix(Hff.shape), delta * sp.eye(k)])).tocsc())
+
+    def solve(self, b):
+        """One right-hand side (N,) or a block (N, k). Stops at a relative residual of
+        1e-14 or when a step no longer halves the residual: on a 200k-vertex island the
+        residual stalls at 2-7e-14 (rounding), and running all 20 steps regardless cost 21
+        back-substitutions per solve (233 s for the dense columns of 183 line rows)."""
+        x = self.factor.solve(b)
+        scale = max(np.abs(b).max(), 1e-300)
+        res = b - self.K0 @ x
+        err = np.abs(res).max()
+        for _ in range(20):
+            if err <= 1e-14 * scale:
+                break
+            x_new = x + self.factor.solve(res)
+            res_new = b - self.K0 @ x_new
+            err_new = np.abs(res_new).max()
+            if err_new >= err:
+                break
+            x, res, stalled = x_new, res_new, err_new > 0.5 * err
+            err = err_new
+            if stalled:
+                break
+        return x

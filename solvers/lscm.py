@@ -351,36 +351,20 @@ def _schur(factor, Cf, z0f, d):
 
 
 def _kkt(Hff, Cf, rhs, d, return_solver: bool = False):
-    """The KKT system [[H, C^H], [C, -delta I]] factored once by SuperLU with pivoting, then
-    iterative refinement against delta = 0 (the proximal method of multipliers): the small
-    regularisation makes the matrix nonsingular for dependent rows, the refinement removes
-    its O(delta) bias."""
-    import scipy.sparse as sp
-    from .linalg import factor_general
-    k = Cf.shape[0]
-    delta = 1e-10 * float(np.abs(Hff.diagonal()).mean())
-    K0 = sp.bmat([[Hff, Cf.conj().T], [Cf, None]], format="csc")
-    K = (K0 - sp.block_diag([sp.csc_matrix(Hff.shape), delta * sp.eye(k)])).tocsc()
-    f = factor_general(K)
-    n = Hff.shape[0]
-
-    def refined(b):
-        x = f.solve(b)
-        for _ in range(20):
-            res = b - K0 @ x
-            if np.abs(res).max() <= 1e-14 * np.abs(b).max():
-                break
-            x = x + f.solve(res)
-        return x
-
-    z = refined(np.concatenate([rhs, d]))[:n]
+    """The KKT solve of min z^H H z - 2 Re(z^H rhs) s.t. C z = d by the regularised,
+    refined factorization of `constrained.RegularisedKKT`; with return_solver also a
+    solver for homogeneous columns X (n,k) (one block solve)."""
+    from .constrained import RegularisedKKT
+    kkt = RegularisedKKT(Hff, Cf)
+    k, n = Cf.shape[0], Hff.shape[0]
+    z = kkt.solve(np.concatenate([rhs, d]))[:n]
     if not return_solver:
         return z
 
     def solve(X):
         X = X.reshape(n, -1)
         pad = np.zeros((k, X.shape[1]), dtype=np.complex128)
-        return np.column_stack([refined(col)[:n] for col in np.vstack([X, pad]).T])
+        return kkt.solve(np.vstack([X, pad]))[:n]
     return z, solve
 
 
