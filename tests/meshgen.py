@@ -185,3 +185,17 @@ def lion_layout():
     UV, _ = lscm(V, F)
     geom = MeshGeometry(V, F)
     return V, F, UV, interior_chain(V, F), geom.boundary_loops[geom.outer_loop]
+
+
+def stored_uv(ob):
+    """(L,2) float32 UVs of a Blender object as stored in its Mesh (leaves Edit Mode to read
+    them, then returns to it)."""
+    import bpy
+    from constrained_unwrap.bridge import mesh_data
+    was_edit = bpy.context.mode == 'EDIT_MESH'
+    if was_edit:
+        bpy.ops.object.mode_set(mode='OBJECT')
+    uv = mesh_data.read_uv(ob.data).copy()
+    if was_edit:
+        bpy.ops.object.mode_set(mode='EDIT')
+    return uv

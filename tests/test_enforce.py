@@ -23,7 +23,7 @@ from constrained_unwrap.solvers.deform import (HandleDeformer, deform, enforce_c
                                                similarity_targets)
 from constrained_unwrap.solvers.errors import ConstraintError
 
-from meshgen import grid, lion_layout
+from meshgen import grid, lion_layout, stored_uv
 
 F64_SHAPE = 1e-9
 F32_STRAIGHT = 1e-6
@@ -271,18 +271,6 @@ def edit(ob, select_all=True):
     bpy.context.view_layer.objects.active = ob
     bpy.ops.object.mode_set(mode='EDIT')
     bpy.ops.mesh.select_all(action='SELECT' if select_all else 'DESELECT')
-
-
-def stored_uv(ob):
-    bpy = _bpy()
-    from constrained_unwrap.bridge import mesh_data
-    was_edit = bpy.context.mode == 'EDIT_MESH'
-    if was_edit:
-        bpy.ops.object.mode_set(mode='OBJECT')
-    uv = mesh_data.read_uv(ob.data).copy()
-    if was_edit:
-        bpy.ops.object.mode_set(mode='EDIT')
-    return uv
 
 
 def vertex_uv(ob, uv):

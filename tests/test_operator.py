@@ -12,6 +12,8 @@ import constrained_unwrap  # noqa: E402
 from constrained_unwrap.bridge import mesh_data  # noqa: E402
 from constrained_unwrap.solvers.metrics import distortion  # noqa: E402
 
+from meshgen import stored_uv  # noqa: E402
+
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 # UVs are stored as float32: a value v carries a rounding error up to 2^-24 |v|. Re-fitting an
 # island onto stored UVs and storing the result again costs a few such roundings.
@@ -69,17 +71,6 @@ def edit(*objects, select_all=True):
         bpy.ops.mesh.select_all(action='SELECT' if select_all else 'DESELECT')
 
 
-def uvs(ob):
-    """(L,2) float32 UVs as stored (leaves Edit Mode to read them, then returns)."""
-    was_edit = bpy.context.mode == 'EDIT_MESH'
-    if was_edit:
-        bpy.ops.object.mode_set(mode='OBJECT')
-    uv = mesh_data.read_uv(ob.data).copy()
-    if was_edit:
-        bpy.ops.object.mode_set(mode='EDIT')
-    return uv
-
-
 def report():
     return bpy.context.scene.constrained_unwrap.last_report
 
@@ -98,7 +89,7 @@ def test_registered_with_menus(scene):
 def test_unwrap_reports_and_stays_in_edit_mode(scene):
     ob = make_object(*grid())
     edit(ob)
-    before = uvs(ob)
+    before = stored_uv(ob)
     assert bpy.ops.uv.constrained_unwrap() == {'FINISHED'}
     assert bpy.context.mode == 'EDIT_MESH'
     text = report()
@@ -106,7 +97,7 @@ def test_unwrap_reports_and_stays_in_edit_mode(scene):
     assert m, text
     assert int(m.group(1)) == 1 and int(m.group(3)) == 0
     assert float(m.group(2)) == pytest.approx(1.0, abs=1e-3)  # a developable sheet
-    after = uvs(ob)
+    after = stored_uv(ob)
     assert after.min() >= 0 and after.max() <= 1 and np.any(after != before)
 
 
@@ -157,10 +148,10 @@ def test_in_place_keeps_island(scene):
     ob = make_object(*grid())
     edit(ob)
     bpy.ops.uv.constrained_unwrap(placement='PACK')
-    packed = uvs(ob).astype(np.float64)
+    packed = stored_uv(ob).astype(np.float64)
     # re-unwrap in place: the island reproduces itself
     bpy.ops.uv.constrained_unwrap(placement='IN_PLACE')
-    again = uvs(ob).astype(np.float64)
+    again = stored_uv(ob).astype(np.float64)
     err = np.abs(again - packed).max()
     print(f"IN_PLACE re-unwrap max error {err:.3g} (float32 step {F32:.3g})")
     assert err <= 4 * F32 * np.abs(packed).max(), err
@@ -172,7 +163,7 @@ def test_in_place_keeps_island(scene):
     mesh_data.write_uv(ob.data, moved)
     bpy.ops.object.mode_set(mode='EDIT')
     bpy.ops.uv.constrained_unwrap(placement='IN_PLACE')
-    kept = uvs(ob).astype(np.float64)
+    kept = stored_uv(ob).astype(np.float64)
     err = np.abs(kept - moved).max()
     print(f"IN_PLACE after similarity max error {err:.3g}")
     assert err <= 4 * F32 * np.abs(moved).max(), err
@@ -182,9 +173,9 @@ def test_deterministic(scene):
     ob = make_object(*grid(), seams=[(2, 8), (8, 14), (14, 20), (20, 26)])
     edit(ob)
     bpy.ops.uv.constrained_unwrap()
-    first = uvs(ob)
+    first = stored_uv(ob)
     bpy.ops.uv.constrained_unwrap()
-    second = uvs(ob)
+    second = stored_uv(ob)
     assert report().startswith("2 islands")
     assert first.tobytes() == second.tobytes()
 
@@ -194,7 +185,7 @@ def test_undo_restores_uvs(scene):
     # loop does); push the steps around it explicitly, as the UI would.
     ob = make_object(*grid())
     edit(ob)
-    before = uvs(ob)
+    before = stored_uv(ob)
     bpy.ops.ed.undo_push(message="before unwrap")
     bpy.ops.uv.constrained_unwrap()
     bpy.ops.ed.undo_push(message="Constrained Unwrap")
@@ -243,34 +234,34 @@ def _duplicate():
 def test_failure_leaves_uvs_untouched(scene, build, message):
     ob = make_object(*(build() if build else grid()))
     edit(ob, select_all=build is not None)
-    before = uvs(ob)
+    before = stored_uv(ob)
     with pytest.raises(RuntimeError, match=message):
         bpy.ops.uv.constrained_unwrap()
     assert bpy.context.mode == 'EDIT_MESH'
     assert message in report()
-    assert uvs(ob).tobytes() == before.tobytes()
+    assert stored_uv(ob).tobytes() == before.tobytes()
 
 
 def test_failure_in_one_object_writes_no_object(scene):
     good = make_object(*grid(), name="good")
     bad = make_object(*_closed(), name="bad")
     edit(good, bad)
-    before = (uvs(good), uvs(bad))
+    before = (stored_uv(good), stored_uv(bad))
     with pytest.raises(RuntimeError, match="bad: island 0 is closed"):
         bpy.ops.uv.constrained_unwrap()
-    assert uvs(good).tobytes() == before[0].tobytes()
-    assert uvs(bad).tobytes() == before[1].tobytes()
+    assert stored_uv(good).tobytes() == before[0].tobytes()
+    assert stored_uv(bad).tobytes() == before[1].tobytes()
 
 
 def test_non_mesh_active_object(scene):
     ob = make_object(*grid())
-    before = uvs(ob)
+    before = stored_uv(ob)
     empty = bpy.data.objects.new("empty", None)
     bpy.context.scene.collection.objects.link(empty)
     bpy.context.view_layer.objects.active = empty
     with pytest.raises(RuntimeError, match="must be a mesh in Edit Mode"):
         bpy.ops.uv.constrained_unwrap()
-    assert uvs(ob).tobytes() == before.tobytes()
+    assert stored_uv(ob).tobytes() == before.tobytes()
 
 
 def _vertex_uvs(ob):
