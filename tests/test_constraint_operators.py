@@ -11,7 +11,8 @@ import constrained_unwrap  # noqa: E402
 from constrained_unwrap.bridge import constraint_storage as storage  # noqa: E402
 from test_constraint_storage import (NX, NY, object_mode, row_vertices,  # noqa: E402
                                      select_faces, select_path)
-from test_operator import edit, grid, make_object, report, scene, uvs  # noqa: E402,F401
+from meshgen import stored_uv  # noqa: E402
+from test_operator import edit, grid, make_object, report, scene  # noqa: E402,F401
 
 # UVs are stored as float32 (2^-24 relative rounding) and packed into [0,1]: each stored
 # coordinate is off by at most 2^-24 from the solver's float64 value. A distance to a fitted
@@ -35,7 +36,7 @@ def dome(bend=0.15):
 
 def vertex_uv(ob, verts):
     """(k,2) float64 stored UV of each vertex (one island, no seams: all its corners agree)."""
-    uv = uvs(ob).astype(np.float64)
+    uv = stored_uv(ob).astype(np.float64)
     cv = np.zeros(len(ob.data.loops), np.int32)
     object_mode()
     ob.data.loops.foreach_get("vertex_index", cv)
@@ -256,11 +257,11 @@ def test_failing_unwrap_leaves_uvs_and_names_the_constraint(scene):
     a, b = row_vertices(3)[4], row_vertices(4)[4]
     mask[np.flatnonzero((ev[:, 0] == a) & (ev[:, 1] == b))] = True    # a branch
     storage.write_mask(me, attr, "EDGE", mask)
-    before = uvs(ob)
+    before = stored_uv(ob)
     edit(ob)
     with pytest.raises(RuntimeError, match="'Horizon' branches"):
         bpy.ops.uv.constrained_unwrap()
-    assert uvs(ob).tobytes() == before.tobytes()
+    assert stored_uv(ob).tobytes() == before.tobytes()
 
 
 def test_overlay_registers_in_background(scene):
