@@ -15,11 +15,11 @@ list passed in) are resolved onto the islands (``constraints.chains.resolve``); 
 pins become pin constraints at their stored UV (they stay put, bit for bit when written).
 Islands with no enforceable constraint are left untouched (their loops are not written); an
 island whose constraints are all of the reported-only kinds (angle, rectangle) gets a
-warning. Then ``solvers.deform.enforce_constraints`` (curve flow, Procrustes fits, ARAP with
+warning. Then ``solve.enforce_constraints`` (curve flow, Procrustes fits, ARAP with
 those vertices fixed). The solution carries metrics and residuals before and after.
 
 Handles (``HandleSession``): the selected UV corners of the selected faces are the handles;
-each island that holds one gets a ``solvers.deform.HandleDeformer`` (its other constraints
+each island that holds one gets a ``solve.handle_deformer`` (its other constraints
 and pins held, one factorization reused for every update). ``update`` gives the corner UVs
 of a transform for the interactive preview, ``finish`` the converged solution (the one-shot
 ``solvers.deform.deform`` with the same targets), ``original`` the stored UVs for cancel.
@@ -209,8 +209,8 @@ def enforce_arrays(arrays, settings: EnforceSettings, face_mask=None, constraint
                    mesh=None) -> EnforceSolution:
     """``solve_mesh`` on ``bridge.mesh_data.MeshArrays`` (no bpy unless constraints is None,
     which reads the ones stored on ``mesh``). Writes nothing."""
-    from .solvers.deform import enforce_constraints
-    from .solvers.deform import _ORDER as ENFORCED
+    from .constraints.targets import _ORDER as ENFORCED
+    from .solve import enforce_constraints
     from .solvers.mesh import MeshGeometry
     from .constraints.reduce import reduce_island
     from .constraints.residuals import constraint_residuals
@@ -317,7 +317,7 @@ class HandleSession:
 
     def __init__(self, arrays, handle_corners, face_mask=None, constraints=None, mesh=None,
                  use_pins: bool = True, iterations: int = 3):
-        from .solvers.deform import HandleDeformer
+        from .solve import handle_deformer
         islands, loop_uv, pins, per_island, warnings = _prepare(arrays, face_mask,
                                                                 constraints, mesh, use_pins)
         handle_corners = np.asarray(handle_corners, dtype=bool)
@@ -339,7 +339,7 @@ class HandleSession:
             pin_cons, pinned = _pin_constraints(isl, pins, loop_uv, {c.name for c in cons})
             try:
                 _check_layout(i, isl, UV)
-                d = HandleDeformer(isl.V, isl.F, UV, hv, cons + pin_cons, iterations)
+                d = handle_deformer(isl.V, isl.F, UV, hv, cons + pin_cons, iterations)
             except UnwrapError as err:
                 raise _with_prefix(err, f"island {i} (face {int(isl.face_index.min())}): ") \
                     from err

@@ -34,7 +34,8 @@ from .bridge import mesh_data
 from .bridge.islands import build_islands
 from .solvers.errors import ConstraintError, ConstraintInputError, MeshError, UnwrapError
 from .solvers.mesh import cross2
-from .solvers.methods import METHODS, SolveInfo, solve_island
+from .solve import solve_island
+from .solvers.methods import METHODS, SolveInfo
 
 PLACEMENTS = ("PACK", "IN_PLACE")
 # PACK margins accepted: 0 <= margin < MAX_MARGIN (a quarter of the tile leaves room to pack)

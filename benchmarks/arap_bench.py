@@ -104,9 +104,9 @@ def constraint_set(V, F) -> list:
 
 
 def ours(V, F, constraints=None):
-    from constrained_unwrap.solvers.arap import arap
+    from constrained_unwrap.solve import solve_island
     t0 = time.perf_counter()
-    UV, info = arap(V, F, constraints=constraints, iterations=ITERATIONS)
+    UV, info = solve_island("ARAP", V, F, constraints=constraints, iterations=ITERATIONS)
     elapsed = time.perf_counter() - t0
     profile = dict(info.timings)
     profile["setup"] = elapsed - sum(info.timings.values())

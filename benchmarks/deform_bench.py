@@ -112,7 +112,7 @@ def enforce_rows(names=("lion.off", "camelhead.off"), steps=(1, 5)) -> list[dict
     from constrained_unwrap.constraints.model import Constraint
     from constrained_unwrap.constraints.reduce import reduce_island
     from constrained_unwrap.constraints.residuals import constraint_residuals
-    from constrained_unwrap.solvers.deform import enforce_constraints
+    from constrained_unwrap.solve import enforce_constraints
     from constrained_unwrap.solvers.lscm import lscm
     from constrained_unwrap.solvers.mesh import MeshGeometry
     from constrained_unwrap.solvers.metrics import distortion

@@ -253,7 +253,7 @@ def ours_line(V, F, chain):
     Returns UV (n,2) float64 and the solver's SolveInfo (``residuals`` per constraint).
     """
     from constrained_unwrap.constraints.model import Constraint
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     line = Constraint(type="line", name="chain", vertices=np.asarray(chain, dtype=np.int64))
     return solve_island("LSCM", V, F, constraints=[line])
 
@@ -262,7 +262,7 @@ def compare(name: str, V, F, methods=BLENDER_METHODS, ours_straightened: bool = 
             ) -> list[dict]:
     """Every method of the module docstring on one mesh; one row dict per method, ours with
     the line last. ``ours_straightened=False`` leaves out "ours LSCM + Straighten" (tests)."""
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     chain = interior_chain(V, F)
     local = ring_faces(F, chain)
     base = {"mesh": name, "chain_edges": len(chain) - 1, "ring_faces": int(local.sum())}

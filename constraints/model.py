@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..solvers.rows import EdgeRelation, FixedVertex, SimilarTriangle  # noqa: F401
+
 TYPES = ("line", "circle", "keep_shape", "keep_region", "angle", "rectangle", "pin")
 CHAIN_TYPES = ("line", "circle", "keep_shape")
 MODES = ("similar", "exact")
@@ -84,37 +86,6 @@ class Constraint:
     uv: tuple = (0.0, 0.0)
     scale: float = 1.0
     size: tuple = ()
-
-
-@dataclass(frozen=True)
-class EdgeRelation:
-    """z_l - z_k = scale * exp(1j*angle) * (z_j - z_i), island-vertex indices."""
-    i: int
-    j: int
-    k: int
-    l: int
-    angle: float
-    scale: float
-    source: str            # name of the high-level constraint
-    hard: bool = True
-    weight: float = 1.0
-
-
-@dataclass(frozen=True)
-class SimilarTriangle:
-    """Island triangle `face` maps onto `target` ((3,2) flat corners) by a similarity."""
-    face: int
-    target: np.ndarray
-    source: str
-    hard: bool = True
-    weight: float = 1.0
-
-
-@dataclass(frozen=True)
-class FixedVertex:
-    vertex: int
-    uv: tuple
-    source: str
 
 
 @dataclass

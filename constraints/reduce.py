@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..solvers.errors import ConstraintError
+from ..solvers.planar import cyclic_polygon, face_normals, plane_fit, project  # noqa: F401
 from .model import (RECTANGLE_SIDES, Constraint, EdgeRelation, FixedVertex,
                     SimilarTriangle)
 from .validate import validate_constraints
@@ -73,89 +74,7 @@ class Reduction:
 
 
 # ---------------------------------------------------------------------------- geometry
-def cyclic_polygon(lengths) -> tuple[np.ndarray, float, bool]:
-    """Central angles of the cyclic polygon with the given side lengths (unique, Pinelis 2005).
-
-    With circumradius R a side of length l subtends 2 asin(l / 2R). If the centre lies inside
-    the polygon, sum_i 2 asin(l_i / 2R) = 2 pi; otherwise the longest side subtends the
-    reflex angle 2 pi - 2 asin(l_max / 2R) and sum_{i != max} asin(l_i / 2R) =
-    asin(l_max / 2R). The centre is inside iff the first sum is >= 2 pi at R = l_max / 2.
-    Both equations are monotone in R and solved by bracketing (brentq).
-
-    Parameters
-    ----------
-    lengths : (N,) float64 positive side lengths, N >= 3, each shorter than the sum of the
-        others
-
-    Returns
-    -------
-    alpha : (N,) float64 central angle of each side (positive, sum 2 pi)
-    R : circumradius
-    centre_inside : bool
-    """
-    from scipy.optimize import brentq
-    l = np.asarray(lengths, dtype=np.float64)
-    if len(l) < 3:
-        raise ValueError("a cyclic polygon needs at least 3 sides")
-    big = int(np.argmax(l))
-    lmax = l[big]
-    if not (l > 0).all() or lmax >= l.sum() - lmax:
-        raise ValueError("side lengths violate the polygon inequality")
-    rmin = lmax / 2
-    half = lambda R: np.arcsin(np.clip(l / (2 * R), -1.0, 1.0))
-    inside = 2 * half(rmin).sum() >= 2 * np.pi
-    # Upper bracket: for large R, sum 2 asin(l/2R) ~ L / R and the outside-case function
-    # ~ (L - 2 lmax) / 2R; R = L covers both with room (L / R = 1 < 2 pi).
-    hi = l.sum()
-    if inside:
-        R = brentq(lambda R: 2 * half(R).sum() - 2 * np.pi, rmin, hi, xtol=1e-15 * hi,
-                   rtol=1e-15, maxiter=200)
-        alpha = 2 * half(R)
-    else:
-        others = np.arange(len(l)) != big
-        g = lambda R: half(R)[others].sum() - half(R)[big]
-        R = brentq(g, rmin, hi * 1e3, xtol=1e-15 * hi, rtol=1e-15, maxiter=200)
-        alpha = 2 * half(R)
-        alpha[big] = 2 * np.pi - alpha[big]
-    return alpha, float(R), bool(inside)
-
-
-def plane_fit(P: np.ndarray, up: np.ndarray | None = None):
-    """Best-fit plane by PCA (paper ch. 3): eigenvectors of the covariance of the points.
-
-    Parameters
-    ----------
-    P : (k,3) float64 points
-    up : (3,) float64 optional direction the normal should agree with (surface normal)
-
-    Returns
-    -------
-    centroid : (3,), frame : (3,3) rows e1, e2, n (right-handed: e1 x e2 = n),
-    distance : (k,) float64 signed distance of each point to the plane
-    """
-    c = P.mean(axis=0)
-    X = P - c
-    w, E = np.linalg.eigh(X.T @ X)          # ascending: the normal is the last column's
-    n = E[:, 0]                              # eigenvector of the smallest eigenvalue
-    if up is not None and np.dot(n, up) < 0:
-        n = -n
-    e1 = E[:, 2]
-    e2 = np.cross(n, e1)
-    return c, np.stack([e1, e2, n]), X @ n
-
-
-def project(P: np.ndarray, centroid, frame) -> np.ndarray:
-    """(k,) complex128 coordinates x + iy of points P in the plane (centroid, frame)."""
-    X = P - centroid
-    return X @ frame[0] + 1j * (X @ frame[1])
-
-
-def face_normals(V, F) -> np.ndarray:
-    """(m,3) area-weighted normals (cross product of two edges)."""
-    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-
-
-def loop_orientation(V, F, loop) -> int:
+def loop_orientation(V, F, loop, geom=None) -> int:
     """+1 if a loop, in its vertex order, encloses the region on its left in the surface.
 
     A simple loop on a disc with holes (genus 0) splits the surface in two sides; the
@@ -172,6 +91,7 @@ def loop_orientation(V, F, loop) -> int:
     ----------
     V : (n,3) float64, F : (m,3) int the island
     loop : (k,) int island vertices of a simple closed edge loop, first not repeated
+    geom : the island's `solvers.mesh.MeshGeometry` if already built (else built here)
 
     Returns
     -------
@@ -180,7 +100,7 @@ def loop_orientation(V, F, loop) -> int:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from ..solvers.mesh import MeshGeometry
-    geom = MeshGeometry(V, F)
+    geom = MeshGeometry(V, F) if geom is None else geom
     loop = np.asarray(loop, dtype=np.int64)
     n = geom.n
     nxt = np.roll(loop, -1)
@@ -253,7 +173,7 @@ def line_relations(V, c: Constraint) -> list[EdgeRelation]:
                       [l[t] / l[s] for s, t in pairs])
 
 
-def circle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
+def circle_relations(V, F, c: Constraint, geom=None) -> list[EdgeRelation]:
     """Consecutive edges of a closed loop at the turning angles of its cyclic polygon."""
     loop = np.asarray(c.vertices)
     l = _lengths(V, loop, True)
@@ -261,7 +181,7 @@ def circle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
         alpha, _, _ = cyclic_polygon(l)
     except ValueError as exc:
         raise ConstraintError(f"circle '{c.name}': {exc}", [c.name]) from None
-    sign = loop_orientation(V, F, loop)
+    sign = loop_orientation(V, F, loop, geom)
     a, b, pairs = _consecutive(loop, True)
     # turning angle from side s to side t at their common vertex: half the two central angles
     turn = [sign * (alpha[s] + alpha[t]) / 2 for s, t in pairs]
@@ -361,7 +281,7 @@ def rectangle_size(V, c: Constraint) -> tuple[float, float]:
     return (L[0] + L[2]) / 2, (L[1] + L[3]) / 2
 
 
-def rectangle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
+def rectangle_relations(V, F, c: Constraint, geom=None) -> list[EdgeRelation]:
     """Four lines, right-angle corners and opposite sides parallel.
 
     Opposite sides get the mean of their 3D lengths (so the rectangle closes exactly); each
@@ -371,7 +291,7 @@ def rectangle_relations(V, F, c: Constraint) -> list[EdgeRelation]:
     """
     sides = [np.asarray(s, dtype=np.int64) for s in c.sides]
     loop = np.concatenate([s[:-1] for s in sides])
-    sign = loop_orientation(V, F, loop)
+    sign = loop_orientation(V, F, loop, geom)
     L = np.array([_lengths(V, s, False).sum() for s in sides])
     T = rectangle_size(V, c)
     T = np.array([T[0], T[1]] * 2)
@@ -518,13 +438,14 @@ def check_lines(collinear, F) -> None:
 
 
 # ---------------------------------------------------------------------------- one island
-def reduce_island(V, F, constraints: list[Constraint]) -> Reduction:
+def reduce_island(V, F, constraints: list[Constraint], geom=None) -> Reduction:
     """All low-level rows of one island's (island-level, enabled) constraints.
 
     Parameters
     ----------
     V : (n,3) float64, F : (m,3) int64 the island
     constraints : island-level constraints from `constraints.chains.resolve`
+    geom : the island's `solvers.mesh.MeshGeometry` if already built
 
     Raises
     ------
@@ -548,7 +469,7 @@ def reduce_island(V, F, constraints: list[Constraint]) -> Reduction:
             else:
                 red.relations += line_relations(V, c)
         elif c.type == "circle":
-            rel = circle_relations(V, F, c)
+            rel = circle_relations(V, F, c, geom)
             red.relations += rel
             if c.hard:
                 folds.append(("circle", c.name, np.asarray(c.vertices), True, rel))
@@ -579,7 +500,7 @@ def reduce_island(V, F, constraints: list[Constraint]) -> Reduction:
                 red.relations.append(angle_relation(V, c, lines[c.a].vertices,
                                                     lines[c.b].vertices))
         elif c.type == "rectangle":
-            rel = rectangle_relations(V, F, c)
+            rel = rectangle_relations(V, F, c, geom)
             red.relations += rel
             if c.hard:
                 for label, side in zip(RECTANGLE_SIDES, c.sides):

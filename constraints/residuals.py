@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..solvers.mesh import cross2
+from ..solvers.planar import fitted_direction  # noqa: F401
 from .model import Constraint, Residual
 
 TOLERANCE = 1e-6
@@ -43,17 +44,6 @@ def _poly_length(z, closed=False) -> float:
     d = np.diff(np.concatenate([z, z[:1]]) if closed else z)
     return float(np.abs(d).sum())
 
-
-def fitted_direction(z: np.ndarray) -> complex:
-    """Unit direction of the total-least-squares line through points z (complex)."""
-    c = z - z.mean()
-    # principal axis of the 2x2 covariance, via the complex square: arg(sum c^2) / 2
-    s = np.sum(c * c)
-    if s == 0:
-        return complex(1.0)
-    d = np.exp(0.5j * np.angle(s))
-    # orient along the chain (first -> last) so directions of different lines compare
-    return d if np.real(np.conj(d) * (z[-1] - z[0])) >= 0 else -d
 
 
 def straightness(z: np.ndarray) -> float:

@@ -2,7 +2,7 @@
 
 The JSON reader (`constraints.io`), the mesh-level array API (`constraints.chains.resolve`)
 and the island-level one (`constraints.reduce.reduce_island`, reached by
-`solvers.methods.solve_island`, `lscm`, `arap` and `linabf`) call `validate_constraints`, so a
+`solve.solve_island` and `constraints.compile`) call `validate_constraints`, so a
 bad value is a `ConstraintError` naming the constraint and the field, whatever its source,
 before any solver code sees it. What a field may hold:
 

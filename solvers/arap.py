@@ -45,15 +45,10 @@ import numpy as np
 
 from .errors import ConstraintError, MeshError
 from .mesh import MeshGeometry
-from .methods import SolveInfo
+from .info import SolveInfo
 from .rotation_field import rotation_field
 
-# Rows hold when they miss by at most this times the UV diameter (the rows have unit norm);
-# direct solves reach 1e-13 on the shared meshes, contradictions 1e-3 and more.
-CONSISTENCY_TOL = 1e-9
-# A hard constraint whose UV size falls below this fraction of its size without the rows has
-# collapsed (homogeneous rows always admit the collapsed solution: contradictory angles).
-COLLAPSE_TOL = 1e-6
+from .constrained import CONSISTENCY_TOL
 # Refinement iterations from the constrained conformal start (far from isometric: LSCM's area
 # distortion) instead of 30 from the ARAP map.
 CONFORMAL_START_ITERATIONS = 100
@@ -85,7 +80,7 @@ class ARAPSolver:
     ----------
     V : (n,3) float64, F : (m,3) int, one connected island with a boundary
     b : (k,) int pinned vertices (UV pins), bc : (k,2) their UVs; none: translation free
-    constraints : island-level `constraints.model.Constraint` list, or None
+    rows : `rows.IslandRows` of the island's constraints (`constraints.compile`), or None
     fill_holes : close inner loops by virtual fans (weighted as one average face) so the
         rotation field closes around holes; the virtual faces are dropped from the result
 
@@ -93,7 +88,7 @@ class ARAPSolver:
     that cannot be reduced (naming them).
     """
 
-    def __init__(self, V, F, b=None, bc=None, constraints=None, fill_holes: bool = True):
+    def __init__(self, V, F, b=None, bc=None, rows=None, fill_holes: bool = True):
         geom = MeshGeometry(V, F)
         geom.check_disc_like()
         self.V = geom.V
@@ -108,11 +103,10 @@ class ARAPSolver:
         self.weight = np.ones(geom.m)
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
         self.warnings: list[str] = []
-        self.constraints = list(constraints or [])
-        from .lscm import island_pins
-        self._user_pins = (b, bc)               # as given (the conformal start re-reduces)
-        b, bc, self.reduction, notes = island_pins(self.V, self.F_real, b, bc,
-                                                   self.constraints)
+        from .pins import island_pins
+        self._user_pins = (b, bc)               # as given (the conformal start re-solves)
+        self.reduction = rows
+        b, bc, notes = island_pins(self.V, b, bc, rows)
         self.warnings += notes
         self.n_user_pins = len(b)
         zc = bc[:, 0] + 1j * bc[:, 1]
@@ -211,52 +205,26 @@ class ARAPSolver:
             return rotation_field(geom)
         red = self.reduction
         dual = _DualGraph(geom)
-        r = rotation_field(geom, init_rows(red, self.constraints),
-                           region_turns(geom, red, dual))
-        by_name = {c.name: c for c in self.constraints}
-        r = r * lock_rotation(dual, r, red, by_name)
+        r = rotation_field(geom, init_rows(red), region_turns(geom, red, dual))
+        r = r * lock_rotation(dual, r, red)
         mu = float(np.abs(geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
                           .diagonal()).mean())
         self._mu = mu
-        self.rows = GlobalRows(geom, self.V, red, self.constraints, r, mu)
-        for c in self.constraints:
-            if c.mode == "exact" and c.type in ("angle", "pin"):
-                continue
-            if c.mode == "exact" and not c.hard:
-                self.warnings.append(f"{c.type} '{c.name}': mode exact applies to hard "
-                                     "constraints; this soft one keeps its shape only")
+        self.rows = GlobalRows(geom, self.V, red, r, mu)
+        self.warnings += list(red.notes.get("isometric", ()))
         self._system = None
         return r
 
     def check_rows(self, z: np.ndarray, z_free: np.ndarray) -> None:
         """Raise ConstraintError naming the hard constraints whose rows do not hold (they
-        contradict each other or the pins) or that only hold collapsed to a point."""
+        contradict each other or the pins) or that only hold collapsed to a point
+        (`constrained.check_solution`)."""
         if self.rows is None:
             return
-        diam = float(np.abs(z[: self.n_real] - z[: self.n_real].mean()).max()) or 1.0
-        res = self._system.row_residuals(z, self.rows.d) / diam
-        bad = sorted(set(self.rows.sources[res > CONSISTENCY_TOL]))
-        if bad:
-            from .errors import contradiction
-            by_name = {c.name: c for c in self.constraints}
-            raise contradiction(bad, float(res.max()), self.n_user_pins,
-                                any(by_name[n].mode == "exact" for n in bad if n in by_name))
-        from .lscm import _support
-        by_name = {c.name: c for c in self.constraints}
-        collapsed = []
-        for c in self.constraints:
-            vs = _support(c, by_name, self.geom.F)
-            if len(vs) < 2 or not c.hard:
-                continue
-            before = np.abs(z_free[vs] - z_free[vs].mean()).max()
-            after = np.abs(z[vs] - z[vs].mean()).max()
-            if after <= COLLAPSE_TOL * before:
-                collapsed.append(c.name)
-        collapsed += [c.name for c in self.constraints if c.type == "angle" and c.hard
-                      and (c.a in collapsed or c.b in collapsed)]
-        if collapsed:
-            from .errors import collapse
-            raise collapse(collapsed)
+        from .constrained import check_solution
+        check_solution(z, z_free, self._system.row_residuals(z, self.rows.d),
+                       self.rows.sources, self.reduction, self.n_real, self.n_user_pins,
+                       exact=True)
 
     # --------------------------------------------------------------- driver
     def solve(self, iterations: int = 10, tolerance: float = 1e-6, max_reweight: int = 30,
@@ -324,18 +292,8 @@ class ARAPSolver:
         from .metrics import boundary_self_intersects
         spill = boundary_self_intersects(UV, self.boundary_halfedges)
         warnings = list(self.warnings)
-        residuals = []
-        if self.reduction is not None:
-            from ..constraints.residuals import constraint_residuals
-            residuals = constraint_residuals(UV, self.F_real, self.constraints,
-                                             self.reduction, V=self.V)
-            by_name = {c.name: c for c in self.constraints}
-            for res in residuals:
-                if not res.satisfied and by_name[res.name].hard:
-                    warnings.append(f"{res.type} '{res.name}' not satisfied: residual "
-                                    f"{res.residual:.3g}")
         info = ARAPInfo("ARAP", time.perf_counter() - t0, self.b[: self.n_user_pins],
-                        warnings, timings, residuals, energies=energies, iterations=it,
+                        warnings, timings, [], energies=energies, iterations=it,
                         reweight_rounds=rounds, cg_iterations=cg_its, flipped=int(self.flipped(z).sum()),
                         spill=bool(spill), energy=self.energy(z, self.local_phase(z), False),
                         refine=refine_info)
@@ -350,14 +308,9 @@ class ARAPSolver:
         """The report of flips left: how many, the constraints whose vertices they touch
         (named, so the artist knows which one to soften or shorten), how many have every
         corner constrained, and why each flip-free start was not taken."""
-        from .lscm import _support
         faces = self.geom.F[: self.m_real][self.flipped(z)]
         held = self._frozen()[faces].all(axis=1)
-        by_name = {c.name: c for c in self.constraints}
-        touched = np.zeros(self.geom.n, dtype=bool)
-        touched[faces.ravel()] = True
-        near = [f"{c.type} '{c.name}'" for c in self.constraints
-                if touched[_support(c, by_name, self.geom.F)].any()]
+        near = [self.reduction.labels[name] for name in self._near(faces)]
         text = f"{len(faces)} triangles still flipped after {rounds} reweighting rounds"
         if near:
             text += " next to " + ", ".join(near)
@@ -382,19 +335,19 @@ class ARAPSolver:
         """
         from .refine import move_toward
         from .slit_embedding import slit_embedding
-        lines = [c for c in self.constraints if c.type == "line" and c.hard]
-        if (self.rows is None or self.n_user_pins or len(lines) != 1
-                or len(self.constraints) != 1):
+        red = self.reduction
+        if (self.rows is None or self.n_user_pins or len(red.collinear) != 1
+                or len(red.names) != 1):
             return z, ("a flip-free start with the rows holding is built only for one hard "
                        "line without UV pins")
-        c = lines[0]
-        path = next(p for nm, p, _ in self.rows.reduction.collinear if nm == c.name)
+        name, path, _ = self.rows.reduction.collinear[0]
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.V[path], axis=0), axis=1))]
         try:
-            w = slit_embedding(self.geom, path, c.scale * arc if c.mode == "exact" else arc)
+            w = slit_embedding(self.geom, path,
+                               red.scale[name] * arc if name in red.exact else arc)
         except MeshError as exc:
-            return z, f"no flip-free start with line '{c.name}' straight: {exc}"
-        w = (w - w[path[0]]) * np.exp(1j * self.rows.directions[c.name])
+            return z, f"no flip-free start with line '{name}' straight: {exc}"
+        w = (w - w[path[0]]) * np.exp(1j * self.rows.directions[name])
         w = w - w[self.b[0]] + self.zc[0]
         diam = float(np.abs(w - w.mean()).max()) or 1.0
         res = self._system.row_residuals(w, self.rows.d).max(initial=0.0) / diam
@@ -404,7 +357,7 @@ class ARAPSolver:
         w = move_toward(self.geom, w, z, self.m_real, free_scale=self.scale_free(w))
         self.warnings.append(
             f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles around "
-            f"line '{c.name}' (held by its vertices): the distortion refinement started "
+            f"line '{name}' (held by its vertices): the distortion refinement started "
             "from a flip-free layout with the line straight instead")
         return w, ""
 
@@ -519,15 +472,14 @@ class ARAPSolver:
         flips too, or it refuses the constraints)."""
         from .arap_constraints import GlobalRows
         from .lscm import lscm
-        if self.rows is None or any(c.mode == "exact" and c.type not in ("angle", "pin")
-                                    for c in self.constraints):
+        if self.rows is None or self.reduction.exact:
             return z
         b, bc = self._user_pins
         try:
             # without LSCM's own flip reweighting: one factorization instead of up to seven,
             # and flip-free wherever the reweighted map was in the measured cases (camelhead
             # rectangle and perpendicular lines, halftunnel kept + straight)
-            UV, _ = lscm(self.V, self.F_real, b, bc, constraints=self.constraints,
+            UV, _ = lscm(self.V, self.F_real, b, bc, rows=self.reduction,
                          reweight_iterations=0)
         except MeshError:
             return z
@@ -545,8 +497,7 @@ class ARAPSolver:
             return z
         saved = (self.rows, self._system, self.weight.copy())
         self.weight[: self.m_real] = 1.0
-        self.rows = GlobalRows(geom, self.V, self.reduction, self.constraints,
-                               self.local_phase(w), self._mu)
+        self.rows = GlobalRows(geom, self.V, self.reduction, self.local_phase(w), self._mu)
         self._build_system()
         L = geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
         w_proj = self._system.solve(r=L @ w, zc=w[self.b], d=self.rows.d)
@@ -586,16 +537,20 @@ class ARAPSolver:
         """Report text for real faces of zero UV area (the refinement is skipped), naming
         them and the constraints whose vertices they touch."""
         from .errors import listing, quoted
-        from .lscm import _support
-        by_name = {c.name: c for c in self.constraints}
-        touched = np.zeros(self.geom.n, dtype=bool)
-        touched[self.geom.F[faces].ravel()] = True
-        near = [c.name for c in self.constraints
-                if touched[_support(c, by_name, self.geom.F)].any()]
+        near = self._near(self.geom.F[faces])
         where = f", next to constraints {quoted(near)}" if near else ""
         return (f"distortion refinement skipped: {len(faces)} triangles have zero area in the "
                 f"ARAP layout (faces {listing(faces.tolist())}){where}; relax or shorten the "
                 "constraints there, or split the island with a seam")
+
+    def _near(self, corners: np.ndarray) -> list[str]:
+        """Names of the constraints with a vertex among `corners` (k,3), in island order."""
+        red = self.reduction
+        if red is None:
+            return []
+        touched = np.zeros(self.geom.n, dtype=bool)
+        touched[np.asarray(corners).ravel()] = True
+        return [name for name in red.names if touched[red.support[name]].any()]
 
     def scale_free(self, z: np.ndarray) -> bool:
         """True when scaling the map about its centroid keeps every row and pin: no UV pins,
@@ -620,7 +575,8 @@ def _real_times_complex(A, x: np.ndarray) -> np.ndarray:
     return A @ x.real + 1j * (A @ x.imag)
 
 
-def arap(V, F, b=None, bc=None, constraints=None, iterations: int = 10,
+def arap(V, F, b=None, bc=None, rows=None, iterations: int = 10,
          tolerance: float = 1e-6, refine: bool = True):
-    """One-shot ARAP parameterization; see ARAPSolver.solve. Returns (UV, ARAPInfo)."""
-    return ARAPSolver(V, F, b, bc, constraints).solve(iterations, tolerance, refine=refine)
+    """One-shot ARAP parameterization; see ARAPSolver.solve. rows : `rows.IslandRows` or
+    None. Returns (UV, ARAPInfo)."""
+    return ARAPSolver(V, F, b, bc, rows).solve(iterations, tolerance, refine=refine)

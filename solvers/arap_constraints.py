@@ -42,7 +42,7 @@ def _chain_edges(path, closed):
     return (path if closed else path[:-1]), nxt
 
 
-def init_rows(reduction, constraints) -> list[InitRow]:
+def init_rows(reduction) -> list[InitRow]:
     """Rows of the initialisation for every low-level relation and hard line."""
     rows = []
     for e in reduction.relations:
@@ -135,16 +135,15 @@ def line_field_directions(dual, r, reduction):
     return out
 
 
-def lock_rotation(dual, r, reduction, by_name) -> complex:
+def lock_rotation(dual, r, reduction) -> complex:
     """Unit rotation to apply to the whole field so the first direction lock holds
-    (modulo pi), 1 without locks."""
+    (modulo pi), 1 without locks. A hard line's direction is its edges' mean direction."""
     if not reduction.locks:
         return 1.0 + 0j
     name, i, j, theta = reduction.locks[0]
-    c = by_name[name]
-    if c.type == "line" and c.hard:
-        path = c.vertices
-        a, b = _chain_edges(path, False)
+    lines = {nm: path for nm, path, _ in reduction.collinear}
+    if name in lines:
+        a, b = _chain_edges(lines[name], False)
         now = _mean_direction([edge_direction(dual, r, x, y) for x, y in zip(a, b)])
     else:
         now = edge_direction(dual, r, i, j)
@@ -162,24 +161,6 @@ def choose_branches(dual, r, reduction):
         if np.cos(now - e.angle) < 0:
             rel[t] = replace(e, angle=e.angle + np.pi)
     return replace(reduction, relations=rel)
-
-
-def anchor_target(V, c, reduction):
-    """(i, j, length) of the edge that fixes an exact feature's scale: its target length."""
-    from ..constraints.reduce import rectangle_size
-    if c.type in ("circle", "keep_shape"):
-        path = np.asarray(c.vertices, dtype=np.int64)
-        closed = c.type == "circle" or (len(path) > 2 and path[0] == path[-1])
-        if c.type == "keep_shape":
-            q = reduction.targets[c.name]
-            return int(path[0]), int(path[1]), float(abs(q[1] - q[0]))
-        return int(path[0]), int(path[1]), float(np.linalg.norm(V[path[1]] - V[path[0]]))
-    if c.type == "rectangle":
-        s0 = np.asarray(c.sides[0], dtype=np.int64)
-        L0 = np.linalg.norm(np.diff(V[s0], axis=0), axis=1)
-        w, _ = rectangle_size(V, c)
-        return int(s0[0]), int(s0[1]), float(L0[0] * w / L0.sum())
-    raise ValueError(c.type)
 
 
 def region_anchors(reduction, geom):
@@ -222,18 +203,18 @@ class GlobalRows:
     the soft rows (or None), directions (line name -> radians).
     """
 
-    def __init__(self, geom, V, reduction, constraints, r, mu):
+    def __init__(self, geom, V, reduction, r, mu):
         import scipy.sparse as sp
+        from .constrained import soft_penalty
         from .lscm import collinear_rows, constraint_rows
         dual = _DualGraph(geom)
-        by_name = {c.name: c for c in constraints}
         reduction = choose_branches(dual, r, reduction)
+        exact = reduction.exact
         n = geom.n
         C, src, hard, weight = constraint_rows(reduction, n, geom.F)
         self.penalty = None
         if (~hard).any():
-            Cs = C[~hard]
-            self.penalty = (Cs.conj().T @ Cs.multiply((mu * weight[~hard])[:, None])).tocsr()
+            self.penalty = soft_penalty(C[~hard], weight[~hard], mu)
         extra_rows, extra_d, extra_src = [], [], []
 
         def add_row(cols, vals, rhs, source):
@@ -248,32 +229,28 @@ class GlobalRows:
         self.directions = line_field_directions(dual, r, reduction) if reduction.collinear \
             else {}
         similar_lines = replace(reduction, collinear=[
-            (nm, p, th) for nm, p, th in reduction.collinear if by_name[nm].mode != "exact"])
+            (nm, p, th) for nm, p, th in reduction.collinear if nm not in exact])
         for name, path, _ in reduction.collinear:
-            c = by_name[name]
-            if c.mode != "exact":
+            if name not in exact:
                 continue
             arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(V[path], axis=0),
                                                                   axis=1))])
-            u = np.exp(1j * self.directions[name]) * c.scale
+            u = np.exp(1j * self.directions[name]) * reduction.scale[name]
             for v, s in zip(path[1:], arc[1:]):
                 add_row([v, path[0]], [1.0, -1.0], s * u, name)
-        for c in constraints:
-            if not (c.hard and c.mode == "exact"):
-                continue
-            if c.type in ("circle", "keep_shape", "rectangle"):
-                i, j, length = anchor_target(V, c, reduction)
-                phi = edge_direction(dual, r, i, j)
-                add_row([j, i], [1.0, -1.0], c.scale * length * np.exp(1j * phi), c.name)
+        for name, i, j, length in reduction.anchors:
+            phi = edge_direction(dual, r, i, j)
+            add_row([j, i], [1.0, -1.0], reduction.scale[name] * length * np.exp(1j * phi),
+                    name)
         for name, anchors in region_anchors(reduction, geom).items():
-            c = by_name[name]
-            if not (c.hard and c.mode == "exact"):
+            if not (reduction.hard[name] and name in exact):
                 continue
             for i, j, tvec, face, rot in anchors:
                 # the field turns the region's target by r / rot (the same on all of its
                 # faces: their relative turns are the target's), so the target edge goes there
                 uv = r[face] * np.conj(rot) * tvec
-                add_row([j, i], [1.0, -1.0], c.scale * abs(tvec) * uv / abs(uv), name)
+                add_row([j, i], [1.0, -1.0], reduction.scale[name] * abs(tvec) * uv / abs(uv),
+                        name)
         Wl = collinear_rows(similar_lines, self.directions, n)
         wsrc = [nm for nm, p, _ in similar_lines.collinear for _ in p[1:]]
         lock_cols = []
@@ -282,7 +259,7 @@ class GlobalRows:
         # lock only starts the iterations there, and neither the global phase (rotation
         # free) nor the local phase keeps a rectangle's direction without a row.
         for name, i, j, theta in reduction.locks:
-            if name in lines or not by_name[name].hard:
+            if name in lines or not reduction.hard[name]:
                 continue           # hard lines carry their direction in their own rows
             q = 1j * np.exp(1j * theta) / np.sqrt(2)
             col = np.zeros(n, dtype=np.complex128)

@@ -1,7 +1,9 @@
 """Equality-constrained quadratic minimisation with the factorization reused (paper ch. 8.2).
 
-ARAP's global phase (ch. 6.2.2), the proxy steps of its distortion refinement and the
-deformation of ch. 7 all solve, many times with the same matrix,
+The one constrained solver of the project (libigl's `min_quad_with_fixed` idea): constrained
+LSCM and LinABF's position rebuild (ch. 4.2, 5.1.1), ARAP's global phase (ch. 6.2.2), the proxy
+steps of its distortion refinement and the deformation of ch. 7 all solve, many times with
+the same matrix,
 
     minimise  z^H H z - 2 Re(z^H r)   over z = u + iv (complex, one per vertex)
     subject to  C z = d          (complex-linear rows: edge relations, similar triangles)
@@ -20,34 +22,39 @@ soft-constraint penalties). Stationarity gives H z = r + C^H lam + W mu, so
   once by SuperLU, refined against the unregularised one; real rows on top by the same
   Schur complement, applied with the KKT solver.
 
+Real rows may turn by a direction the caller chooses (a free straight line, ch. 4.2):
+`line_rows` gives the reduced problem in those directions (`line_rows.LineRows`) from the
+same factor and the same dense blocks.
+
 A solve never raises on inconsistent rows: it returns the least-squares compromise and
-`row_residuals` tells how far each row is from holding, so callers name what contradicts.
+`row_residuals` tells how far each row is from holding; `check_solution` then names the
+constraints that contradict or collapse (one set of tolerances for every method).
 """
 from __future__ import annotations
+
+from functools import cached_property
 
 import numpy as np
 
 from .errors import ConstraintError
 from .linalg import factor_general, factor_positive_definite
+from .rows import MAX_SOFT_WEIGHT  # noqa: F401
 
-# Real rows (complex rows count twice) up to which the dense Schur complement is used.
-# Beyond it the n x K dense block Y and the K x K eigendecomposition dominate: measured on
-# face.obj (25 905 vertices) a 384-row kept region took 3.4 s by Schur and 0.5 s by KKT.
+# A hard row holds when it misses by at most this times the UV diameter (rows have unit norm):
+# direct solves reach 1e-13 to 1e-11, contradictions leave 1e-3 and more.
+CONSISTENCY_TOL = 1e-9
+# A hard constraint whose UV size is below this fraction of its size without the rows has
+# collapsed: homogeneous rows C z = 0 always admit the collapsed solution, which is how
+# contradictory angles (60 + 60 != 90) or a chain marked both line and circle show up.
+COLLAPSE_TOL = 1e-6
+
+# Real rows of the complex-linear rows (two per row) up to which they join the dense Schur
+# complement; beyond it they go into the KKT matrix (the n x K dense block and the K x K
+# eigendecomposition dominate: a 384-row kept region on a 26k-vertex island took 3.4 s by
+# Schur, 0.5 s by KKT). Real rows (lines, locks) always use the Schur complement.
 SCHUR_MAX_ROWS = 200
 # Memory the dense Schur blocks may take, GiB (refused with a clear error beyond).
 SCHUR_MAX_GIB = 4.0
-# Soft rows are penalties w mu |c z|^2: the rows have unit norm and mu is the mean diagonal
-# of the energy's matrix, so weight 1 weighs a row like one vertex's share of the energy,
-# whatever the mesh's size or units. The weight is capped here because the penalty adds up
-# to w mu to the diagonal and the solve loses accuracy with it: at w = 1e30 the energy
-# drowns in the penalty's rounding and the island folds (a soft line across lion: 39-802
-# flipped triangles, zero-area faces); from w = 1e7 the hard rows solved next to a stiff
-# soft row miss by more than their 1e-9 consistency bound (a soft angle between two hard
-# lines, ABF: 5.6e-9 at 1e7, 1.5e-8 at 1e8) and are refused as contradictory. At 1e6 a
-# soft line misses by about 1e-6 of its misfit at weight 1 (4e-5 relative on a 24-edge
-# line across lion with LSCM, 4e-6 ARAP, 1e-6 ABF, against 3e-2 free): a very stiff soft
-# constraint. Heavier weights are used as this one (reported); hard holds exactly.
-MAX_SOFT_WEIGHT = 1e6
 
 
 class ConstrainedQuadratic:
@@ -61,9 +68,13 @@ class ConstrainedQuadratic:
     C : (k,N) scipy.sparse complex rows (k may be 0)
     W : (N,kr) complex dense columns of the real rows (kr may be 0)
     sources : (k + kr,) names of the constraints the rows come from (for errors)
+    factor : a `linalg.Factor` of H on the free vertices to reuse, or None
+    schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
+    ordering : elimination order for the factorization (`linalg.factor_positive_definite`)
     """
 
-    def __init__(self, H, free, C=None, W=None, sources=()):
+    def __init__(self, H, free, C=None, W=None, sources=(), factor=None,
+                 schur_max_rows=None, ordering=None):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.free = np.asarray(free, dtype=bool)
@@ -81,10 +92,14 @@ class ConstrainedQuadratic:
         self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
-        self.factor = factor_positive_definite(self.Hff)
+        if factor is None:
+            fo = None if ordering is None else np.argsort(np.asarray(ordering)[self.fi])
+            factor = factor_positive_definite(self.Hff, ordering=fo)
+        self.factor = factor
         K = 2 * self.k + self.kr
         nf = len(self.fi)
-        self.use_kkt = K > SCHUR_MAX_ROWS
+        limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
+        self.use_kkt = 2 * self.k > limit
         dense_cols = self.kr if self.use_kkt else K
         need = 3 * 16 * nf * dense_cols / 2 ** 30
         if need > SCHUR_MAX_GIB:
@@ -105,14 +120,20 @@ class ConstrainedQuadratic:
         self.Wa = Wa
         if Wa.shape[1]:
             self.Y = np.asarray(inner(Wa)).reshape(nf, -1)
-            S = np.real(Wa.conj().T @ self.Y)
-            S = (S + S.T) / 2
-            w, Q = np.linalg.eigh(S)
-            keep = w > 1e-12 * max(w.max(), 0.0)
-            self.S_pinv = (Q[:, keep] / w[keep]) @ Q[:, keep].T
         else:
             self.Y = np.zeros((nf, 0), dtype=np.complex128)
-            self.S_pinv = np.zeros((0, 0))
+
+    @cached_property
+    def S_pinv(self) -> np.ndarray:
+        """(K,K) pseudo-inverse of the Schur complement S = Re(Wa^H Y) (positive
+        semidefinite; dependent rows cut by rank)."""
+        if not self.Wa.shape[1]:
+            return np.zeros((0, 0))
+        S = np.real(self.Wa.conj().T @ self.Y)
+        S = (S + S.T) / 2
+        w, Q = np.linalg.eigh(S)
+        keep = w > 1e-12 * max(w.max(), 0.0)
+        return (Q[:, keep] / w[keep]) @ Q[:, keep].T
 
     # ------------------------------------------------------------------ KKT (many rows)
     def _kkt_setup(self):
@@ -137,8 +158,22 @@ class ConstrainedQuadratic:
         right-hand sides of the real rows (default 0). All-default gives the homogeneous
         problem (a step that keeps every constraint and pin).
         """
+        zc = self._pins(zc)
+        z0, ea = self._base(r, zc, d, e)
+        zf = z0
+        if self.Wa.shape[1]:
+            mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
+            zf = z0 + self.Y @ mu
+        return self.full(zf, zc)
+
+    def _pins(self, zc) -> np.ndarray:
+        return np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
+
+    def _base(self, r, zc, d, e):
+        """(z0 (nf,), ea (K,)): the minimiser on the free vertices without the Schur rows
+        (the KKT rows included on that path) and the Schur rows' right-hand sides with the
+        pins moved over."""
         nf = len(self.fi)
-        zc = np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
         rhs = rhs - self.Hfb @ zc
         dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
@@ -146,15 +181,11 @@ class ConstrainedQuadratic:
         ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
         ee = ee - np.real(self.Wb.conj().T @ zc)
         if self.use_kkt:
-            z0 = self._kkt_solve(rhs, dd)
-            ea = ee
-        else:
-            z0 = self.factor.solve(rhs)
-            ea = np.concatenate([dd.real, dd.imag, ee])
-        zf = z0
-        if self.Wa.shape[1]:
-            mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
-            zf = z0 + self.Y @ mu
+            return self._kkt_solve(rhs, dd), ee
+        return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee])
+
+    def full(self, zf, zc) -> np.ndarray:
+        """(N,) complex layout from the free vertices' zf and the pins' zc, checked finite."""
         z = np.empty(self.N, dtype=np.complex128)
         z[self.fi] = zf
         z[self.bi] = zc
@@ -166,6 +197,25 @@ class ConstrainedQuadratic:
                                   "remove or soften one of them", names)
         return z
 
+    def line_rows(self, group, zc=None, r=None):
+        """The reduced problem of the real rows whose directions the caller chooses
+        (`line_rows.LineRows`), built on this factor and its dense blocks.
+
+        group : (kr,) int direction group of each real row (-1: never turns)
+        zc : pinned positions; r : linear term (default 0)
+        Returns LineRows over the Schur columns `Wa` (the complex rows' real parts first on
+        the Schur path, never turning); its `solve(psi)` gives the free vertices.
+        """
+        from .line_rows import LineRows
+        zc = self._pins(zc)
+        z0, ea = self._base(r, zc, None, None)
+        p = self.Wb.conj().T @ zc
+        group = np.asarray(group, dtype=np.int64)
+        if not self.use_kkt:
+            group = np.concatenate([np.full(2 * self.k, -1), group])
+            p = np.concatenate([np.zeros(2 * self.k, dtype=np.complex128), p])
+        return LineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
+
     def unconstrained(self, r=None, zc=None) -> np.ndarray:
         """(N,) complex minimiser with the pins only (no rows), from the same factor."""
         nf = len(self.fi)
@@ -176,13 +226,69 @@ class ConstrainedQuadratic:
         z[self.bi] = zc
         return z
 
-    def row_residuals(self, z, d=None, e=None) -> np.ndarray:
-        """(k + kr,) |C z - d| and |Re(W^H z) - e| per row."""
+    def row_residuals(self, z, d=None, e=None, phases=None) -> np.ndarray:
+        """(k + kr,) |C z - d| and |Re(W^H z) - e| per row; `phases` (kr,) turns the real
+        rows as solved (`line_rows`: e^{i psi} of each row's group)."""
         dd = np.zeros(self.k) if d is None else np.asarray(d)
         ee = np.zeros(self.kr) if e is None else np.asarray(e)
+        W = self.W if phases is None else self.W * np.asarray(phases)[None, :]
         rc = np.abs(self.C @ z - dd)
-        rw = np.abs(np.real(self.W.conj().T @ z) - ee)
+        rw = np.abs(np.real(W.conj().T @ z) - ee)
         return np.concatenate([rc, rw])
+
+
+def soft_penalty(C, weight, mu):
+    """(N,N) sparse Hermitian sum_k w_k mu |c_k z|^2 of soft rows C (k,N) of unit norm:
+    weight 1 weighs a row like one vertex's share of an energy whose matrix has mean
+    diagonal mu."""
+    return (C.conj().T @ C.multiply((mu * np.asarray(weight))[:, None])).tocsr()
+
+
+def check_solution(z, z_free, residual, sources, rows, n_real: int, n_user_pins: int = 0,
+                   exact: bool = False) -> None:
+    """Refuse a constrained solve whose hard rows do not hold or that holds only collapsed.
+
+    z : (N,) complex the constrained layout, z_free : (N,) the same problem without the rows
+    residual : (K,) absolute residual of each hard row, sources : (K,) their constraint names
+    rows : `rows.IslandRows` (hardness, supports, the lines each angle ties)
+    n_real : vertices of the real island (the rest are hole fans); n_user_pins : UV pins
+    exact : mention exact mode in the advice when one of the failing constraints has it
+
+    Raises
+    ------
+    ConstraintError (`errors.contradiction`) naming the constraints whose rows miss by more
+    than `CONSISTENCY_TOL` of the UV diameter, and the angles tying them; (`errors.collapse`)
+    naming hard constraints whose UV size fell below `COLLAPSE_TOL` of their size without
+    the rows, and the angles tying them.
+    """
+    from .errors import collapse, contradiction
+    diam = float(np.abs(z[:n_real] - z[:n_real].mean()).max()) or 1.0
+    res = np.asarray(residual, dtype=np.float64) / diam
+    sources = np.asarray(sources, dtype=object)
+    bad = sorted(set(sources[res > CONSISTENCY_TOL])) if len(res) else []
+    bad += _ties(rows, bad)
+    if bad:
+        raise contradiction(bad, float(res.max()), n_user_pins,
+                            exact and any(n in rows.exact for n in bad))
+    collapsed = []
+    for name in rows.names:
+        vs = rows.support[name]
+        if len(vs) < 2 or not rows.hard[name]:
+            continue
+        before = np.abs(z_free[vs] - z_free[vs].mean()).max()
+        after = np.abs(z[vs] - z[vs].mean()).max()
+        if after <= COLLAPSE_TOL * before:
+            collapsed.append(name)
+    collapsed += _ties(rows, collapsed)
+    if collapsed:
+        raise collapse(collapsed)
+
+
+def _ties(rows, names) -> list[str]:
+    """Hard angles tying a line in `names` that are not in it: they set its direction, so
+    they are part of its contradiction."""
+    return sorted({a for a, lines in rows.ties.items()
+                   if (lines[0] in names or lines[1] in names)} - set(names))
 
 
 class RegularisedKKT:

@@ -12,7 +12,7 @@ with the target curvature phi*:
 - an open chain: phi* = 0, E is the discrete Willmore energy int kappa^2 ds of ch. 7.1 and its
   minimiser the straight line;
 - a closed loop: phi* the turning angles of the cyclic polygon with the same edge lengths
-  (`constraints.reduce.cyclic_polygon`): the round shape. (The Willmore energy itself, with
+  (`planar.cyclic_polygon`): the round shape. (The Willmore energy itself, with
   phi* = 0 and the closure constraints, is minimised by a round polygon only for equal edge
   lengths; with unequal lengths its minimiser is not inscribed in a circle, so we flow
   towards the unique inscribed one instead.)
@@ -123,7 +123,7 @@ def target_turning(lengths: np.ndarray, closed: bool, orientation: int = 1,
     """
     if not closed:
         return np.zeros(max(len(lengths) - 1, 0))
-    from ..constraints.reduce import cyclic_polygon
+    from .planar import cyclic_polygon
     if len(lengths) < 3:
         raise ConstraintError(f"circle '{name}' has {len(lengths)} edges; a loop needs at "
                               "least 3", [name])

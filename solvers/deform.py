@@ -24,29 +24,10 @@ the best available statement of their intended shape, with their (degenerate) UV
 reference. The weights are unsigned (|cross|), so a triangle already flipped in the layout
 keeps its flipped rest shape and the form stays positive semidefinite.
 
-Enforcement (ch. 7.1 then 7.2), `enforce_constraints`: target positions for the constrained
-vertices — lines and circles by the isometric curvature flow (`curve_flow`), kept shapes and
-regions by the Procrustes fit of their 3D shape projected on its best-fit plane
-(`procrustes.fit_shape`), pins at their UV — then the island follows by the deformation with
-those vertices fixed. Vertices shared by several constraints are handled in a fixed order
-(pins, regions, shapes, circles, lines): each later constraint is fitted rigidly through the
-vertices already placed (one shared vertex: rotation about it; two or more: they must agree,
-else ConstraintError naming both). Lines with a direction are rotated to it about their
-centre. Angle and rectangle constraints are not enforced here (reported in the warnings and
-residuals).
-
-Modes. `similar` (the default) keeps the layout's own scale: lines and circles keep their UV
-edge lengths (the flow is isometric in UV), kept shapes and regions are fitted with a scale.
-`exact` means what it means for the unwrap (ch. 6.2.2): the feature gets its 3D size times
-`Constraint.scale` -- every chain edge its 3D length times `scale` (a straight line or the
-cyclic polygon of those lengths; gradual steps interpolate the edge lengths linearly and
-project the flow's angles onto the closed curves of those lengths), shapes and regions the
-rigid fit of their planar 3D shape scaled by `scale`. On a layout packed into 0-1 an exact
-feature is therefore usually far from the island's scale: choose `scale` accordingly or use
-`similar`. The residuals then also count the relative length error (`constraints.residuals`).
-
-Every vertex of the island prescribed (by constraints or handles) leaves nothing to deform:
-ConstraintError, not a silent copy of the targets (issue 6, bad input).
+Enforcement (ch. 7.1 then 7.2): the constrained vertices get target positions
+(`constraints.targets`), then the island follows by the deformation with those vertices
+fixed (`solve.enforce_constraints`). Every vertex prescribed (by constraints or handles)
+leaves nothing to deform: ConstraintError, not a silent copy of the targets.
 
 Interactive handles (ch. 7.2), `HandleDeformer`: the selected vertices are handles moved by
 a similarity-or-affine transform about their centre; the other enforced constraints are held
@@ -64,7 +45,8 @@ import numpy as np
 
 from .errors import ConstraintError, MeshError
 from .linalg import factor_positive_definite
-from .methods import SolveInfo
+from .info import SolveInfo
+from .mesh import as_layout
 
 # A UV triangle whose doubled area is below this fraction of the squared mean UV edge length
 # is degenerate for cotangent weights (cot would exceed ~1e12).
@@ -351,276 +333,10 @@ def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
     return out, info
 
 
-# ---------------------------------------------------------------------------- enforcement
-# the order in which constraints sharing vertices are placed (earlier ones win, later ones
-# are fitted rigidly through what is already placed)
-_ORDER = {"pin": 0, "keep_region": 1, "keep_shape": 2, "circle": 3, "line": 4}
-# the types `enforce_constraints` moves; the others are only reported
-ENFORCED_TYPES = tuple(_ORDER)
-# shared vertices must agree to this fraction of the constraint's size (rounding of the fits)
-SHARED_TOLERANCE = 1e-9
-
-
-def _chain(c):
-    """(path, closed) of an island-level chain constraint (keep_shape repeats its first
-    vertex at the end when closed, circles never do)."""
-    v = np.asarray(c.vertices, dtype=np.int64)
-    if c.type == "circle":
-        return v, True
-    if c.type == "keep_shape" and len(v) > 2 and v[0] == v[-1]:
-        return v[:-1], True
-    return v, False
-
-
-def _exact_lengths(seq, P, target, closed, orientation, name):
-    """Mode exact for a line or circle: the flow's curves `seq` (steps,k,2) of the UV curve P
-    rebuilt with edge lengths moving linearly from P's to `target` (e,), the last step exactly
-    the straight line / cyclic polygon of `target`, each aligned to P (ch. 7.1 Procrustes).
-    Closed intermediate curves are the closed curves of those lengths nearest the flow's
-    turning angles in the flow metric (`curve_flow.project_closed`)."""
-    from .curve_flow import project_closed, rebuild, target_turning, turning_angles
-    from .procrustes import align_curve
-    lengths0, _, _ = turning_angles(P, closed, name)
-    final = target_turning(target, closed, orientation, name)   # unreachable: raises here
-    steps = len(seq)
-    out = np.empty_like(seq)
-    for s in range(steps):
-        t = (s + 1) / steps
-        lt = lengths0 + t * (target - lengths0)
-        if s == steps - 1:
-            phi = final
-        else:
-            _, phi, _ = turning_angles(seq[s], closed, name)
-            if closed:
-                phi = project_closed(lt, phi, target_turning(lt, True, orientation, name),
-                                     orientation, name)
-        out[s] = align_curve(rebuild(lt, phi, closed), P, closed)
-    return out
-
-
-def _schedule(c, V, F, UV, steps):
-    """Vertices of constraint c and their target positions after each gradual step.
-
-    Returns idx (k,), positions (steps, k, 2), weights for refitting through shared vertices.
-    """
-    from ..constraints.reduce import face_normals, loop_orientation
-    from .curve_flow import curve_flow
-    from .procrustes import curve_mass, curve_centre, fit_shape
-    frac = (np.arange(1, steps + 1) / steps)[:, None, None]
-    exact = c.mode == "exact"
-    if exact and not (np.isfinite(c.scale) and c.scale > 0):
-        raise ConstraintError(f"'{c.name}': mode exact needs a positive scale, got {c.scale}",
-                              [c.name])
-    if c.type == "pin":
-        idx = np.array([c.vertex], dtype=np.int64)
-        return idx, np.broadcast_to(np.asarray(c.uv, float), (steps, 1, 2)).copy(), None
-    if c.type == "keep_region":
-        faces = np.asarray(c.faces, dtype=np.int64)
-        idx = np.unique(F[faces])
-        local = np.searchsorted(idx, F[faces])
-        area = 0.5 * np.linalg.norm(face_normals(V, F[faces]), axis=1)
-        w = np.bincount(local.ravel(), np.repeat(area / 3, 3), minlength=len(idx))
-        # exact: the 3D shape times c.scale, fitted rigidly (module docstring, modes)
-        fit = fit_shape(V[idx] * (c.scale if exact else 1.0), UV[idx], w,
-                        face_normals(V, F[faces]).sum(axis=0), scale=not exact)
-        # ch. 7.1: gradual steps interpolate linearly between the old and the fitted positions
-        return idx, UV[idx] + frac * (fit - UV[idx]), w
-    idx, closed = _chain(c)
-    if c.type == "keep_shape":
-        touching = np.isin(F, idx).any(axis=1)
-        w = curve_mass(UV[idx], closed)
-        fit = fit_shape(V[idx] * (c.scale if exact else 1.0), UV[idx], w,
-                        face_normals(V, F[touching]).sum(axis=0), scale=not exact)
-        return idx, UV[idx] + frac * (fit - UV[idx]), w
-    closed = c.type == "circle"
-    orientation = loop_orientation(V, F, idx) if closed else None
-    seq = curve_flow(UV[idx], closed, steps, orientation=orientation, name=c.name)
-    if exact:
-        nxt = np.roll(idx, -1) if closed else idx[1:]
-        cur = idx if closed else idx[:-1]
-        target = c.scale * np.linalg.norm(V[nxt] - V[cur], axis=1)
-        seq = _exact_lengths(seq, UV[idx], target, closed, orientation or 1, c.name)
-    if closed:
-        return idx, seq, curve_mass(UV[idx], True)
-    if c.direction != "FREE":
-        theta = {"U": 0.0, "V": np.pi / 2}.get(c.direction, np.radians(c.direction_degrees))
-        for s in range(steps):
-            z = seq[s, :, 0] + 1j * seq[s, :, 1]
-            d = z[-1] - z[0]
-            # lines are undirected: turn to theta or theta + pi, whichever is nearer
-            turn = np.angle(np.exp(1j * theta) / d * abs(d))
-            turn = (turn + np.pi / 2) % np.pi - np.pi / 2
-            m = curve_centre(seq[s], False)
-            zc = m[0] + 1j * m[1]
-            z = zc + (z - zc) * np.exp(1j * turn * (s + 1) / steps)
-            seq[s] = np.column_stack([z.real, z.imag])
-    return idx, seq, curve_mass(UV[idx], False)
-
-
-def _place(c, idx, P, weights, placed, owner, UV):
-    """Fit proposal P (k,2) of constraint c rigidly through its vertices already placed."""
-    from .procrustes import apply, procrustes
-    have = np.array([int(v) in placed for v in idx])
-    if not have.any():
-        return P
-    A = np.flatnonzero(have)
-    Q = np.array([placed[int(idx[a])] for a in A])
-    size = max(np.ptp(P, axis=0).max(), np.ptp(UV[idx], axis=0).max(), 1e-300)
-    if len(A) == 1:
-        a = A[0]
-        if len(idx) == 1:
-            return Q
-        # rotate about the shared vertex, fitting the rest to where it was
-        out = apply(P, *procrustes(P, UV[idx], weights, centre=(P[a], Q[0])))
-    else:
-        out = apply(P, *procrustes(P[A], Q))
-        gap = np.abs(out[A] - Q).max()
-        if gap > SHARED_TOLERANCE * size:
-            others = sorted({owner[int(idx[a])] for a in A})
-            why = (": its target cannot be reached keeping its edge lengths"
-                   if c.type in ("line", "circle") else "")
-            raise ConstraintError(
-                f"'{c.name}' shares {len(A)} vertices with {', '.join(map(repr, others))}; "
-                f"both cannot hold at once (they disagree by {gap / size:.2g} of its size)"
-                f"{why}", [c.name, *others])
-    out[A] = Q
-    return out
-
-
-def _prepare(V, F, UV):
-    from .mesh import as_mesh
-    V, F = as_mesh(V, F)
-    UV = np.asarray(UV, dtype=np.float64)
-    if UV.shape != (len(V), 2):
-        raise MeshError(f"UV array must have shape ({len(V)},2), got {UV.shape}")
-    if not np.isfinite(UV).all():
-        raise MeshError("UVs contain NaN or infinity")
-    return V, F, UV
-
-
-@dataclass
-class EnforcedTargets:
-    """Where `enforce_constraints` puts the constrained vertices (ch. 7.1).
-
-    b : (k,) int64 constrained vertices, sorted
-    steps : list of (k,2) float64 their positions after each gradual step (last: the targets)
-    owner : {vertex: name of the constraint that placed it}
-    groups : {constraint name: (k_c,) its vertices}
-    active : the enabled island-level constraints, reduction : their `Reduction`
-    warnings : notes (planarity, constraints only reported)
-    """
-    b: np.ndarray
-    steps: list
-    owner: dict
-    groups: dict
-    active: list
-    reduction: object
-    warnings: list
-
-
-def constraint_targets(V, F, UV, constraints, steps: int = 1,
-                       require: bool = True) -> EnforcedTargets:
-    """Target positions of the constrained vertices of a layout (paper ch. 7.1).
-
-    V : (n,3), F : (m,3), UV : (n,2) the island and its layout; constraints : island-level
-    constraints; steps : gradual steps; require : raise when nothing is enforceable (else an
-    empty `b`).
-
-    Raises ConstraintError as `enforce_constraints`.
-    """
-    from ..constraints.reduce import reduce_island
-    V, F, UV = _prepare(V, F, UV)
-    if steps < 1:
-        raise ValueError("steps must be at least 1")
-    active = [c for c in constraints if c.enabled]
-    red = reduce_island(V, F, active)          # validates every constraint, names the bad one
-    todo = sorted((c for c in active if c.type in _ORDER), key=lambda c: _ORDER[c.type])
-    if not todo and require:
-        raise ConstraintError("no line, circle, kept shape, kept region or pin to enforce "
-                              "on this island")
-    warnings = list(red.warnings)
-    skipped = [c.name for c in active if c.type not in _ORDER]
-    if skipped:
-        warnings.append(f"not enforced on an existing layout (reported only): "
-                        f"{', '.join(skipped)}")
-    plans = [(c, *_schedule(c, V, F, UV, steps)) for c in todo]
-    per_step, owner = [], {}
-    for s in range(steps):
-        placed, owner = {}, {}
-        for c, idx, seq, w in plans:
-            P = _place(c, idx, seq[s], w, placed, owner, UV)
-            for v, p in zip(idx, P):
-                placed.setdefault(int(v), p)
-                owner.setdefault(int(v), c.name)
-        per_step.append(placed)
-    b = np.array(sorted(per_step[-1]) if per_step else [], dtype=np.int64)
-    bcs = [np.array([placed[int(v)] for v in b]).reshape(-1, 2) for placed in per_step]
-    groups = {c.name: np.asarray(idx, dtype=np.int64) for c, idx, _, _ in plans}
-    return EnforcedTargets(b, bcs, owner, groups, active, red, warnings)
-
 
 def _everything_fixed(what: str) -> ConstraintError:
     return ConstraintError(f"every vertex of the island is {what}: nothing is left to deform "
                            "(remove a constraint or deselect some handles)")
-
-
-def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int = 50,
-                        tolerance: float = 1e-8, max_reweight: int = 40, stiffen: float = 4.0,
-                        reweight_iterations: int = 10):
-    """Enforce constraints on an existing layout by deforming it (paper ch. 7).
-
-    Parameters
-    ----------
-    V : (n,3) float64, F : (m,3) int the island
-    UV : (n,2) float64 its current layout
-    constraints : island-level `constraints.model.Constraint` list (`constraints.chains`);
-        lines, circles, keep_shape, keep_region and pins are enforced, angle and rectangle
-        constraints only reported; mode exact: 3D size times `scale` (module docstring)
-    steps : gradual steps; each moves the constrained vertices a step further (curve flow
-        steps, linear interpolation for fitted shapes) and deforms the island
-    iterations, tolerance : local/global rounds per step (`Deformer.solve`)
-    max_reweight, stiffen, reweight_iterations : overlap prevention after the last step
-        (`deform`); max_reweight=0 disables it
-
-    Returns
-    -------
-    UV : (n,2) float64 the new layout
-    info : DeformInfo with one residual per constraint (`constraints.residuals`, exact
-        constraints with their length error)
-
-    Raises
-    ------
-    ConstraintError for constraints that cannot be reduced or reached (a loop whose longest
-    edge is at least half its length, zero-length chain edges, an exact loop whose 3D edge
-    lengths have no inscribed polygon), constraints that share vertices and disagree,
-    nothing to enforce, or every vertex constrained; MeshError for a bad mesh or layout.
-    """
-    from ..constraints.residuals import constraint_residuals
-    t0 = time.perf_counter()
-    V, F, UV = _prepare(V, F, UV)
-    tg = constraint_targets(V, F, UV, constraints, steps)
-    timings = {"targets": time.perf_counter() - t0}
-    b, bcs = tg.b, tg.steps
-    if len(b) == len(V):
-        raise _everything_fixed("constrained")
-    t1 = time.perf_counter()
-    d = Deformer(UV, F, b, V)
-    energies = []
-    for bc in bcs:
-        out, e = d.solve(bc, iterations, tolerance)
-        energies += e
-    out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
-                                            stiffen, reweight_iterations, tolerance, energies)
-    timings["deformation"] = time.perf_counter() - t1
-    if not np.isfinite(out).all():
-        raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
-    info = DeformInfo("Enforce", time.perf_counter() - t0, b, tg.warnings, timings,
-                      constraint_residuals(out, F, tg.active, tg.reduction, V),
-                      energies=energies, iterations=max(len(energies) - 1, 0),
-                      new_flips=new_flips, reweight_rounds=rounds)
-    if new_flips:
-        info.warnings.append(f"{new_flips} triangles flipped by the deformation")
-    return out, info
 
 
 # ---------------------------------------------------------------------------- handles
@@ -642,10 +358,12 @@ class HandleDeformer:
     ----------
     V : (n,3), F : (m,3), UV : (n,2) the island and its current layout (the rest shape)
     handles : (h,) int the vertices the user drags (at least one)
-    constraints : island-level constraints; the enforceable ones are placed once
-        (`constraint_targets`) and held there; one that shares a vertex with the handles
-        joins them and moves with the transform as a whole
+    targets : where the island's enforceable constraints go (`constraints.targets.
+        EnforcedTargets`: b, steps, groups, warnings), or None; they are held there, and a
+        group that shares a vertex with the handles joins them and moves with the transform
+        as a whole
     iterations : local/global rounds per interactive update
+    measure : callable UV (n,2) -> residuals of the constraints, run by `finish`, or None
 
     Attributes
     ----------
@@ -660,33 +378,33 @@ class HandleDeformer:
     constrained (nothing left to deform), constraints that cannot be enforced.
     """
 
-    def __init__(self, V, F, UV, handles, constraints=(), iterations: int = 3):
-        V, F, UV = _prepare(V, F, UV)
+    def __init__(self, V, F, UV, handles, targets=None, iterations: int = 3, measure=None):
+        V, F, UV = as_layout(V, F, UV)
         handles = np.unique(np.asarray(handles, dtype=np.int64).ravel())
         if len(handles) == 0:
             raise ConstraintError("no handle selected: select the UVs to drag")
         if handles.min() < 0 or handles.max() >= len(V):
             raise ConstraintError(f"handle index out of range 0..{len(V) - 1}")
-        tg = constraint_targets(V, F, UV, constraints, require=False)
-        self.warnings = list(tg.warnings)
+        held = np.zeros(0, dtype=np.int64) if targets is None else targets.b
+        self.warnings = [] if targets is None else list(targets.warnings)
         base = {int(v): UV[v] for v in handles}
-        base.update({int(v): p for v, p in zip(tg.b, tg.steps[-1])} if len(tg.b) else {})
+        base.update({int(v): p for v, p in zip(held, targets.steps[-1])} if len(held) else {})
         moving = set(map(int, handles))
         self.carried = []
-        for name, idx in tg.groups.items():
+        for name, idx in ({} if targets is None else targets.groups).items():
             if np.isin(idx, handles).any():
                 moving.update(map(int, idx))
                 self.carried.append(name)
         b = np.array(sorted(base), dtype=np.int64)
         if len(b) == len(V):
-            raise _everything_fixed("a handle or constrained" if len(tg.b) else "a handle")
+            raise _everything_fixed("a handle or constrained" if len(held) else "a handle")
         self.V, self.F, self.UV0 = V, F, UV
         self.handles, self.b = handles, b
         self.base = np.array([base[int(v)] for v in b])
         self.moving = np.isin(b, np.fromiter(moving, dtype=np.int64))
         self.pivot = UV[handles].mean(axis=0)
         self.iterations = iterations
-        self.active, self.reduction = tg.active, tg.reduction
+        self.measure = measure
         self.deformer = Deformer(UV, F, b, V)
 
     def targets(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:
@@ -715,14 +433,12 @@ class HandleDeformer:
                **options):
         """The converged result for the final transform (or explicit `targets` (k,2)):
         exactly `deform(UV, F, b, targets, V, **options)` of the rest layout, overlap
-        prevention included, with the residuals of the island's constraints.
+        prevention included, with the residuals `measure` gives.
         Returns (UV (n,2), DeformInfo)."""
-        from ..constraints.residuals import constraint_residuals
         T = self.targets(offset, angle, scale) if targets is None else targets
         out, info = deform(self.UV0, self.F, self.b, T, self.V, **options)
         info.method = "ARAP handles"
         info.warnings = self.warnings + info.warnings
-        if self.active:
-            info.residuals = constraint_residuals(out, self.F, self.active, self.reduction,
-                                                  self.V)
+        if self.measure is not None:
+            info.residuals = self.measure(out)
         return out, info

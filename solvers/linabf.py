@@ -635,26 +635,20 @@ def _region_names(reduction, vertices, cv, free) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- the method
-def _far_boundary_pair(geom: MeshGeometry, bnd: np.ndarray) -> tuple[int, int, float]:
-    """Two boundary vertices far apart in space (double sweep from the area centroid).
 
-    On a flattened (planar) triangulation the pins do not change the result (ch. 5.1.1),
-    so a cheap Euclidean choice replaces LSCM's geodesic one; far-apart pins spread the
-    small inconsistency of the linearised angles evenly.
+@dataclass(frozen=True)
+class ABFSettings:
+    """Options of `linabf`.
+
+    fill_holes : close inner boundary loops with virtual fans, flattened with the island
+    iterations : sine-law linearisations (1: LinABF, ch. 5.1)
     """
-    P = geom.V[bnd]
-    centroid = (geom.V[geom.F].mean(axis=1) * geom.areas[:, None]).sum(0) / geom.areas.sum()
-    s = np.argmax(np.linalg.norm(P - centroid, axis=1))
-    a = np.argmax(np.linalg.norm(P - P[s], axis=1))
-    d = np.linalg.norm(P - P[a], axis=1)
-    c = np.argmax(d)
-    if a == c:
-        raise MeshError("could not find two distinct boundary vertices to pin")
-    return int(bnd[a]), int(bnd[c]), float(d[c])
+    fill_holes: bool = True
+    iterations: int = 1
 
 
-def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
-           iterations: int = 1, return_angles: bool = False):
+def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = False,
+           **options):
     """Angle-based unwrap of one disc-like island: LinABF angles, then LSCM positions.
 
     Parameters
@@ -665,17 +659,17 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     b : (k,) int pinned vertices, or None/empty (two far-apart boundary vertices are pinned
         for the rebuild; on a planar triangulation their choice does not matter)
     bc : (k,2) float64 UV positions of the pins
-    constraints : island-level `constraints.model.Constraint` list (ch. 5.2)
-    fill_holes : close inner boundary loops with virtual fans, flattened with the island
-    iterations : sine-law linearisations (1: LinABF, ch. 5.1)
+    rows : `rows.IslandRows` of the island's constraints (ch. 5.2, `constraints.compile`)
+    geom : MeshGeometry of (V, F) when the caller built it already
     return_angles : also return the `AngleSolution` (flattened angles, row counts and
         angle-space residuals of every row)
+    options : fields of `ABFSettings`
 
     Returns
     -------
     UV : (n,2) float64
-    info : SolveInfo (method "ABF"; residuals per constraint in UV; timings per phase; with
-        constraints a note with the angle system's size and angle-space residuals)
+    info : SolveInfo (method "ABF"; timings per phase; with constraints a note with the
+        angle system's size and angle-space residuals)
     angles : AngleSolution, only with return_angles
 
     Raises
@@ -683,27 +677,29 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     MeshError for an island that cannot be unwrapped (including nearly degenerate
     triangles); ConstraintError naming over-determined or contradictory hard constraints.
     """
-    from .lscm import conformal_energy_matrix, island_pins, report_flips, solve_constrained
-    from .linalg import factor_positive_definite
-    from .methods import SolveInfo
+    from .constrained import ConstrainedQuadratic
+    from .info import SolveInfo
+    from .lscm import (ConstrainedLSCM, conformal_energy_matrix, report_flips,
+                       solve_constrained)
+    from .pins import euclidean_distance, island_pins, two_pins
     t0 = time.perf_counter()
-    geom = MeshGeometry(V, F)
+    opt = ABFSettings(**options)
+    geom = MeshGeometry(V, F) if geom is None else geom
     geom.check_disc_like()
     n_real, m_real = geom.n, geom.m
-    b, bc, reduction, warnings = island_pins(geom.V, geom.F, b, bc, constraints)
-    if reduction is not None:
-        chains = [c.name for c in constraints if c.type in ("line", "circle", "keep_shape",
-                                                            "rectangle")]
+    b, bc, warnings = island_pins(geom.V, b, bc, rows)
+    reduction = rows
+    if rows is not None:
+        chains = list(rows.notes.get("angles", ()))
         if chains:
             warnings.append(f"ABF prescribes angles only: lengths along the chains "
                             f"{quoted(chains)} are not controlled by the angle "
                             "solve (paper ch. 5.3)")
     n_user_pins = len(b)
     zc = bc[:, 0] + 1j * bc[:, 1]
-    bnd_real = geom.boundary_vertices
     weight = np.ones(m_real)
     work = geom
-    if fill_holes and len(geom.boundary_loops) > 1:
+    if opt.fill_holes and len(geom.boundary_loops) > 1:
         mean_area = geom.areas.mean()
         work = MeshGeometry(*geom.filled_holes())
         weight = np.concatenate([weight, mean_area / work.areas[m_real:]])
@@ -712,7 +708,7 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     t1 = time.perf_counter()
     order = vertex_order(work)
     timings["order"] = time.perf_counter() - t1
-    sol = flatten_angles(work, reduction, n_real, iterations, order)
+    sol = flatten_angles(work, reduction, n_real, opt.iterations, order)
     warnings += sol.warnings
     if reduction is not None:
         c = sol.counts
@@ -724,38 +720,22 @@ def linabf(V, F, b=None, bc=None, constraints=None, fill_holes: bool = True,
     timings.update({f"abf_{k}": v for k, v in sol.timings.items()})
 
     t1 = time.perf_counter()
-    if len(b) == 0:
-        p, q, d = _far_boundary_pair(geom, bnd_real)
-        b = np.array([p, q])
-        zc = np.array([0.0, d + 0j])
-    elif len(b) == 1:
-        d = np.linalg.norm(geom.V[bnd_real] - geom.V[b[0]], axis=1)
-        c = int(bnd_real[np.argmax(d)])
-        b = np.array([b[0], c])
-        zc = np.array([zc[0], zc[0] + d.max()])
-        warnings.append("one UV pin given: a second pin was chosen on the boundary")
-    if np.ptp(zc.real) == 0 and np.ptp(zc.imag) == 0:
-        raise MeshError("all pinned vertices have the same UV position: move one pin")
+    b, zc = two_pins(geom, b, zc, euclidean_distance, warnings)
     # the rebuild's triangles: flattened angles, kept away from 0 and renormalised to pi
     ang = np.maximum(sol.angles, MIN_FLAT_ANGLE)
     ang = ang * (np.pi / ang.sum(axis=1, keepdims=True))
     H = conformal_energy_matrix(work, weight, cotangents=1 / np.tan(ang))
     free = np.ones(work.n, dtype=bool)
     free[b] = False
-    fi = np.flatnonzero(free)
-    rows = H[fi]
-    factor = factor_positive_definite(rows[:, fi], ordering=np.argsort(order[fi]))
-    z = np.empty(work.n, dtype=np.complex128)
-    z[b] = zc
-    z[fi] = factor.solve(-(rows[:, b] @ zc))
+    plain = ConstrainedQuadratic(H, free, ordering=order)
+    z = plain.unconstrained(zc=zc[np.argsort(b)])
     timings["rebuild"] = time.perf_counter() - t1
-    residuals = []
-    if reduction is not None:
+    if rows is not None:
         local: list[str] = []
-        z, residuals = solve_constrained(work, H, free, b, zc, z, constraints, reduction,
-                                         n_real, m_real, n_user_pins, local, timings, factor)
+        problem = ConstrainedLSCM(work, free, b, zc, rows, n_real, m_real, n_user_pins)
+        z = solve_constrained(problem, H, z, local, timings, plain.factor)
         warnings += [s.replace("by LSCM", "by ABF") for s in local]
     UV = np.column_stack([z.real, z.imag])[:n_real]
     flipped = report_flips(UV, geom.F, warnings, "ABF")
-    info = SolveInfo("ABF", time.perf_counter() - t0, b, warnings, timings, residuals, flipped)
+    info = SolveInfo("ABF", time.perf_counter() - t0, b, warnings, timings, [], flipped)
     return (UV, info, sol) if return_angles else (UV, info)

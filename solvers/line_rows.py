@@ -50,17 +50,19 @@ class LineRows:
 
     Parameters
     ----------
-    solve : callable applying the (constrained) inverse of H to a block of columns
+    solve : callable applying the (constrained) inverse of H to a block of columns, or None
+        when `Y` is given
     W : (nf,K) complex columns of the real rows on the free vertices
     z0f : (nf,) complex minimiser without these rows
     d : (K,) float64 right-hand sides of the rows at psi = 0
     group : (K,) int direction group of each column, -1 for columns that never turn
     d_phase : (K,) complex w_k^H z_pinned of the columns that turn (their right-hand side
         turns with them), or None
+    Y : (nf,K) the inverse applied to W when already computed (`ConstrainedQuadratic`)
     """
 
-    def __init__(self, solve, W, z0f, d, group=None, d_phase=None):
-        self.Y = np.asarray(solve(W)).reshape(len(z0f), -1)
+    def __init__(self, solve, W, z0f, d, group=None, d_phase=None, Y=None):
+        self.Y = np.asarray(solve(W) if Y is None else Y).reshape(len(z0f), -1)
         self.G = W.conj().T @ self.Y
         self.a = W.conj().T @ z0f
         self.z0f = z0f

@@ -30,16 +30,17 @@ definite n x n complex system, about half the cost of the equivalent 2n x 2n rea
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .constrained import MAX_SOFT_WEIGHT
 from .errors import MeshError
-from .geodesic import heat_geodesic, prefactor
-from .line_rows import LineRows
-from .linalg import factor_positive_definite
+from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic
 from .mesh import MeshGeometry
-from .methods import SolveInfo
+from .pins import geodesic_distance, island_pins, two_pins
+from .planar import fitted_direction
+from .info import SolveInfo
+from .rows import MAX_SOFT_WEIGHT, EdgeRelation
 
 
 def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=None):
@@ -72,32 +73,31 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
     return geom.edge_matrix(weights).tocsr()
 
 
-def farthest_boundary_pair(geom: MeshGeometry) -> tuple[int, int, float]:
-    """Two boundary vertices approximately farthest apart in geodesic distance.
 
-    Double sweep: from the boundary vertex farthest (in space) from the area centroid, the
-    farthest boundary vertex a; from a, the farthest boundary vertex b. Geometry alone decides,
-    so the choice does not depend on vertex order or on rigid motions of the input.
+@dataclass(frozen=True)
+class LSCMSettings:
+    """Options of `lscm`.
 
-    Returns
-    -------
-    a, b : vertex indices; d : geodesic distance between them.
+    area_weighted : divide each face's energy by its (normalised) area (the Mullen et al.
+        weighting of ch. 4.1). Off by default: on the shared disc meshes the unit weight is
+        as conformal or better (README)
+    fill_holes : close inner boundary loops with virtual fans for the solve (as Blender's
+        unwrap does); the virtual faces take part in the energy and are dropped afterwards.
+        Each virtual face is weighted mean(A_real)/A_T, so it counts like one average real
+        face whatever its size: a large fan then keeps its hole open without pulling the
+        real faces around it
+    schur_max_rows : real rows of the complex-linear constraint rows up to which they join
+        the Schur complement (default `constrained.SCHUR_MAX_ROWS`; 0: always the KKT path)
+    reweight_iterations : with constraints, rounds of scale-invariant reweighting
+        (`_reweighted`); 0 gives the plain constrained LSCM of ch. 4.2
     """
-    bnd = geom.boundary_vertices
-    centroid = (geom.V[geom.F].mean(axis=1) * geom.areas[:, None]).sum(0) / geom.areas.sum()
-    start = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - centroid, axis=1))]
-    prefactor(geom)
-    d0 = heat_geodesic(geom, [start])
-    a = bnd[np.argmax(d0[bnd])]
-    da = heat_geodesic(geom, [a])
-    b = bnd[np.argmax(da[bnd])]
-    if a == b:
-        raise MeshError("could not find two distinct boundary vertices to pin")
-    return int(a), int(b), float(da[b])
+    area_weighted: bool = False
+    fill_holes: bool = True
+    schur_max_rows: int | None = None
+    reweight_iterations: int = 6
 
 
-def lscm(V, F, b=None, bc=None, area_weighted: bool = False, fill_holes: bool = True,
-         constraints=None, schur_max_rows: int | None = None, reweight_iterations: int = 6):
+def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     """Free-boundary least-squares conformal map of one disc-like island.
 
     Parameters
@@ -106,26 +106,15 @@ def lscm(V, F, b=None, bc=None, area_weighted: bool = False, fill_holes: bool = 
     F : (m,3) int triangles (one connected, consistently oriented, manifold piece with a boundary)
     b : (k,) int pinned vertices, or None/empty to pin the farthest boundary pair
     bc : (k,2) float64 UV positions of the pins
-    area_weighted : divide each face's energy by its (normalised) area (the Mullen et al.
-        weighting of ch. 4.1). Off by default: on the ten shared disc meshes the unit weight
-        is as conformal or better (e.g. snail 1.0178 against 1.0195), see README
-    fill_holes : close inner boundary loops with virtual fans for the solve (as Blender's
-        unwrap does); the virtual faces take part in the energy and are dropped afterwards.
-        Each virtual face is weighted mean(A_real)/A_T, so it counts like one average real
-        face whatever its size: a large fan then keeps its hole open without pulling the
-        real faces around it (measured: conformal mean 1.155 on halftunnel against 1.175
-        with unit weights and Blender's 1.167; beetle 1.0082 against 1.0158 and 1.0088)
-    constraints : island-level `constraints.model.Constraint` list (paper ch. 4.2), see
-        `solve_constrained`; pins among them join `b`, `bc`
-    schur_max_rows : hard constraint rows up to which the Schur complement is used instead
-        of the KKT LU (default `SCHUR_MAX_ROWS`)
-    reweight_iterations : with constraints, rounds of scale-invariant reweighting
-        (`_reweighted`); 0 gives the plain constrained LSCM of ch. 4.2
+    rows : `rows.IslandRows` of the island's constraints (paper ch. 4.2, compiled by
+        `constraints.compile`), see `solve_constrained`; their pins join `b`, `bc`
+    geom : MeshGeometry of (V, F) when the caller built it already
+    options : fields of `LSCMSettings`
 
     Returns
     -------
     UV : (n,2) float64
-    info : SolveInfo (pins used, time, warnings, constraint residuals)
+    info : SolveInfo (pins used, time, warnings)
 
     Raises
     ------
@@ -133,69 +122,44 @@ def lscm(V, F, b=None, bc=None, area_weighted: bool = False, fill_holes: bool = 
     hard constraints that contradict each other or the pins.
     """
     t0 = time.perf_counter()
+    opt = LSCMSettings(**options)
     timings = {}
-    geom = MeshGeometry(V, F)
+    geom = MeshGeometry(V, F) if geom is None else geom
     geom.check_disc_like()
     n_real, m_real = geom.n, geom.m
-    weight = geom.areas.mean() / geom.areas if area_weighted else np.ones(geom.m)
-    if fill_holes and len(geom.boundary_loops) > 1:
+    weight = geom.areas.mean() / geom.areas if opt.area_weighted else np.ones(geom.m)
+    if opt.fill_holes and len(geom.boundary_loops) > 1:
         mean_area = geom.areas.mean()
         geom = MeshGeometry(*geom.filled_holes())
         weight = np.concatenate([weight, mean_area / geom.areas[m_real:]])
     timings["checks"] = time.perf_counter() - t0
-    b, bc, reduction, warnings = island_pins(V, F, b, bc, constraints)
+    b, bc, warnings = island_pins(V, b, bc, rows)
     n_user_pins = len(b)
-    zc = bc[:, 0] + 1j * bc[:, 1]
-    if len(b) == 0:
-        a, c, dist = farthest_boundary_pair(geom)
-        b = np.array([a, c])
-        zc = np.array([0.0, dist + 0j])
-    elif len(b) == 1:
-        # One pin fixes position only; add the boundary vertex geodesically farthest from it,
-        # placed along +u at its geodesic distance (scale and rotation are otherwise free).
-        prefactor(geom)
-        d = heat_geodesic(geom, b)
-        bnd = geom.boundary_vertices
-        c = int(bnd[np.argmax(d[bnd])])
-        b = np.array([b[0], c])
-        zc = np.array([zc[0], zc[0] + d[c]])
-        warnings.append("one UV pin given: a second pin was chosen on the boundary")
+    b, zc = two_pins(geom, b, bc[:, 0] + 1j * bc[:, 1], geodesic_distance, warnings)
     timings["pins"] = time.perf_counter() - t0 - timings["checks"]
-    if np.ptp(zc.real) == 0 and np.ptp(zc.imag) == 0:
-        raise MeshError("all pinned vertices have the same UV position: move one pin")
     H = conformal_energy_matrix(geom, weight)
     free = np.ones(geom.n, dtype=bool)
     free[b] = False
-    # Split H into free and pinned columns with one row-slice and one column-slice pass.
-    rows = H[np.flatnonzero(free)]
-    Hff = rows[:, np.flatnonzero(free)]
-    rhs = -(rows[:, b] @ zc)
-    z = np.empty(geom.n, dtype=np.complex128)
-    z[b] = zc
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    factor = factor_positive_definite(Hff)
+    plain = ConstrainedQuadratic(H, free)
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
-    z[free] = factor.solve(rhs)
+    z = plain.unconstrained(zc=zc[np.argsort(b)])
     timings["solve"] = time.perf_counter() - t2
-    residuals = []
-    if reduction is not None:
+    if rows is not None:
+        problem = ConstrainedLSCM(geom, free, b, zc, rows, n_real, m_real, n_user_pins,
+                                  opt.schur_max_rows)
         z_unc = z
         local = []
-        z, residuals = solve_constrained(geom, H, free, b, zc, z_unc, constraints, reduction,
-                                         n_real, m_real, n_user_pins, local, timings,
-                                         factor, schur_max_rows)
-        if reweight_iterations:
-            z, residuals, local = _reweighted(geom, weight, free, b, zc, z, residuals, local,
-                                              z_unc, constraints, reduction, n_real, m_real,
-                                              n_user_pins, timings, schur_max_rows,
-                                              reweight_iterations)
+        z = solve_constrained(problem, H, z_unc, local, timings, plain.factor)
+        if opt.reweight_iterations:
+            z, local = _reweighted(problem, weight, z, local, z_unc, timings,
+                                   opt.reweight_iterations)
         warnings += local
     UV = np.column_stack([z.real, z.imag])[:n_real]
     flipped = report_flips(UV, geom.F[:m_real], warnings, "LSCM")
-    return UV, SolveInfo("LSCM", time.perf_counter() - t0, b, warnings, timings, residuals,
-                         flipped)
+    return UV, SolveInfo("LSCM", time.perf_counter() - t0, b, warnings, timings, [], flipped)
 
 
 def report_flips(UV, F, warnings, method) -> int:
@@ -209,91 +173,6 @@ def report_flips(UV, F, warnings, method) -> int:
 
 
 # ------------------------------------------------------------------------------ constraints
-# Hard constraint rows up to which the Schur complement S = C H_ff^-1 C^H is used: it costs
-# k back-substitutions with the factor LSCM computes anyway plus a dense k x k eigensolve, and
-# handles dependent rows (closed loops, rectangles, regions) by a rank cut. Above it, the
-# regularised KKT matrix is factored by SuperLU (threshold pivoting in symmetric mode).
-# Measured on face.obj (n = 25 905, a kept region, constraint phase only, shared machine):
-# 66 rows Schur 1.2 s / KKT 0.47 s, 384 rows 3.4 s / 0.48 s; a 30-edge line (29 rows) 0.4 s /
-# 0.5 s or more. KKT with plain partial pivoting (no symmetric mode) took 450 s (fill).
-SCHUR_MAX_ROWS = 100
-# Memory the dense Schur-complement blocks of straight lines may take, GiB.
-SCHUR_MAX_GIB = 4.0
-# A hard row holds when |C z - d| <= this times the UV diameter (rows have unit norm); direct
-# solves reach 1e-13 to 1e-11 on the shared meshes, contradictions leave 1e-3 and more.
-CONSISTENCY_TOL = 1e-9
-# A constraint whose UV size is below this fraction of its unconstrained size has collapsed:
-# homogeneous relations C z = 0 always admit the collapsed solution, which is how
-# contradictory angles (60 + 60 != 90) or a chain marked both line and circle show up.
-COLLAPSE_TOL = 1e-6
-
-
-def _soft_weight_notes(constraints) -> list[str]:
-    """A note per soft weight above `constrained.MAX_SOFT_WEIGHT`, which is used instead
-    (the weights themselves are checked by `constraints.validate`)."""
-    return [f"{c.type} '{c.name}': weight {c.weight:.3g} is used as {MAX_SOFT_WEIGHT:.0e}, "
-            "the stiffest soft weight the solve stays accurate with; make it hard to hold "
-            "it exactly" for c in constraints
-            if not c.hard and c.type != "pin" and c.weight > MAX_SOFT_WEIGHT]
-
-
-def island_pins(V, F, b, bc, constraints):
-    """The UV pins of one island, checked, with the pins of pin constraints merged in, and
-    its constraints reduced to low-level rows (shared by LSCM, LinABF and ARAP).
-
-    V (n,3), F (m,3) the island's own vertices and faces (no hole fans); b (k,) int or None,
-    bc (k,2) or None. Returns (b (k',) int64 sorted unique, bc (k',2), reduction or None,
-    warnings). Raises MeshError for malformed pins, ConstraintError (naming them) for
-    constraints that cannot be reduced or pins that disagree.
-    """
-    n, m = len(V), len(F)
-    b = np.zeros(0, dtype=np.int64) if b is None else np.asarray(b, dtype=np.int64).ravel()
-    bc = np.zeros((0, 2)) if bc is None else np.asarray(bc, dtype=np.float64).reshape(-1, 2)
-    if len(b) != len(bc):
-        raise MeshError(f"{len(b)} pinned vertices but {len(bc)} pin positions")
-    reduction, warnings = None, []
-    if constraints:
-        from ..constraints.reduce import reduce_island
-        from ..constraints.validate import validate_constraints
-        constraints = validate_constraints(constraints, n, m)     # indices, numbers, named
-        warnings += _soft_weight_notes(constraints)
-        reduction = reduce_island(V, F, constraints)
-        warnings += reduction.warnings
-    fixed = reduction.fixed if reduction is not None else []
-    if len(b) and (b.min() < 0 or b.max() >= n):
-        bad = int(b[(b < 0) | (b >= n)][0])
-        raise MeshError(f"UV pin on vertex {bad} is outside the island (vertices 0..{n - 1}): "
-                        "pin vertices of this island only")
-    if not np.isfinite(bc).all():
-        bad = int(b[~np.isfinite(bc).all(axis=1)][0])
-        raise MeshError(f"UV pin on vertex {bad} has position "
-                        f"{tuple(map(float, bc[~np.isfinite(bc).all(axis=1)][0]))}: give it a "
-                        "finite UV position")
-    b, bc = _merge_pins(b, bc, fixed)
-    b, first = np.unique(b, return_index=True)
-    return b, bc[first], reduction, warnings
-
-
-def _merge_pins(b, bc, fixed):
-    """User pins plus pin constraints; the same vertex pinned to two different UVs is an
-    error naming the vertex (ConstraintError naming the pin constraints involved, else
-    UnwrapError); identical duplicates are one pin."""
-    from .errors import ConstraintError, UnwrapError
-    b2 = np.concatenate([b, [f.vertex for f in fixed]]).astype(np.int64)
-    bc2 = np.vstack([bc] + ([np.array([f.uv for f in fixed], dtype=np.float64)] if fixed
-                            else []))
-    src = ["a UV pin"] * len(b) + [f"pin '{f.source}'" for f in fixed]
-    order = np.argsort(b2, kind="stable")
-    for p, q in zip(order[:-1], order[1:]):
-        if b2[p] == b2[q] and not np.array_equal(bc2[p], bc2[q]):
-            names = [f.source for f in fixed if f.vertex == b2[p]]
-            message = (f"vertex {int(b2[p])} is pinned twice to different UVs: "
-                       f"{src[p]} at {tuple(map(float, bc2[p]))} and {src[q]} at "
-                       f"{tuple(map(float, bc2[q]))}; remove one pin or give both the same UV")
-            if names:
-                raise ConstraintError(message, names)
-            raise UnwrapError(message)
-    return b2, bc2
 
 
 def constraint_rows(reduction, n: int, geom_F):
@@ -328,64 +207,28 @@ def constraint_rows(reduction, n: int, geom_F):
     return C, np.array(src, dtype=object), np.array(hard, dtype=bool), weight
 
 
-def _choose_branches(reduction, z0, constraints):
+def _choose_branches(rows, z0):
     """Relations between undirected lines (angles, direction locks) hold modulo pi: take the
     branch closer to the unconstrained layout z0, and relate every locked line to the first."""
     from dataclasses import replace
-    from ..constraints.model import EdgeRelation
-    rel = list(reduction.relations)
-    flippable = list(reduction.flippable)
-    hard_of = {c.name: (c.hard, c.weight) for c in constraints}
-    if len(reduction.locks) > 1:
-        name0, i0, j0, th0 = reduction.locks[0]
-        for name, i, j, th in reduction.locks[1:]:
+    rel = list(rows.relations)
+    flippable = list(rows.flippable)
+    if len(rows.locks) > 1:
+        name0, i0, j0, th0 = rows.locks[0]
+        for name, i, j, th in rows.locks[1:]:
             flippable.append(len(rel))
-            h, w = hard_of[name]
-            rel.append(EdgeRelation(i0, j0, i, j, th - th0, 1.0, name, h, w))
+            rel.append(EdgeRelation(i0, j0, i, j, th - th0, 1.0, name, rows.hard[name],
+                                    rows.weight[name]))
     for r in flippable:
         e = rel[r]
         a, c = z0[e.j] - z0[e.i], z0[e.l] - z0[e.k]
-        if e.scale == 1.0 and e.source in {name for name, *_ in reduction.locks}:
+        if e.scale == 1.0 and e.source in {name for name, *_ in rows.locks}:
             # locked lines: keep the UV length ratio of the unconstrained layout
             e = replace(e, scale=float(abs(c) / abs(a)) if abs(a) > 0 else 1.0)
         if abs(a) > 0 and abs(c) > 0 and np.cos(np.angle(c / a) - e.angle) < 0:
             e = replace(e, angle=e.angle + np.pi)
         rel[r] = e
-    return replace(reduction, relations=rel, flippable=flippable)
-
-
-def _schur(factor, Cf, z0f, d):
-    """min z^H H z s.t. Cf z = d from the unconstrained z0 = H^-1 rhs: z = z0 - Y lam with
-    Y = H^-1 Cf^H, (Cf Y) lam = Cf z0 - d solved by eigendecomposition with a rank cut (the
-    Schur complement is Hermitian positive semidefinite; dependent rows give zero
-    eigenvalues whose multipliers do not matter)."""
-    Y = factor.solve(np.ascontiguousarray(Cf.conj().T.toarray()))
-    Y = Y.reshape(len(z0f), -1)
-    S = np.asarray(Cf @ Y)
-    S = (S + S.conj().T) / 2
-    w, Q = np.linalg.eigh(S)
-    keep = w > 1e-12 * max(w.max(), 0.0) if len(w) else w > 0
-    r = Cf @ z0f - d
-    lam = Q[:, keep] @ ((Q[:, keep].conj().T @ r) / w[keep])
-    return z0f - Y @ lam
-
-
-def _kkt(Hff, Cf, rhs, d, return_solver: bool = False):
-    """The KKT solve of min z^H H z - 2 Re(z^H rhs) s.t. C z = d by the regularised,
-    refined factorization of `constrained.RegularisedKKT`; with return_solver also a
-    solver for homogeneous columns X (n,k) (one block solve)."""
-    from .constrained import RegularisedKKT
-    kkt = RegularisedKKT(Hff, Cf)
-    k, n = Cf.shape[0], Hff.shape[0]
-    z = kkt.solve(np.concatenate([rhs, d]))[:n]
-    if not return_solver:
-        return z
-
-    def solve(X):
-        X = X.reshape(n, -1)
-        pad = np.zeros((k, X.shape[1]), dtype=np.complex128)
-        return kkt.solve(np.vstack([X, pad]))[:n]
-    return z, solve
+    return replace(rows, relations=tuple(rel), flippable=tuple(flippable))
 
 
 def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
@@ -479,17 +322,17 @@ def line_directions(reduction):
     return direction, group_of, free
 
 
-def lock_rows(reduction, by_name, n: int):
+def lock_rows(rows, n: int):
     """Real rows of the hard direction locks that are not hard lines (an axis-aligned
     rectangle's bottom edge): Im(e^{-i theta}(z_j - z_i)) = 0 on the locked edge (i, j),
     i.e. Re(w^H z) = 0 with w = i e^{i theta} (e_j - e_i) / sqrt(2).
 
     Returns (W (n,k) complex columns of unit norm, k source names, k (i, j, theta)).
     """
-    lines = {name for name, _, _ in reduction.collinear}
+    lines = {name for name, _, _ in rows.collinear}
     cols, src, edges = [], [], []
-    for name, i, j, theta in reduction.locks:
-        if name in lines or not by_name[name].hard:
+    for name, i, j, theta in rows.locks:
+        if name in lines or not rows.hard[name]:
             continue
         q = 1j * np.exp(1j * theta) / np.sqrt(2)
         col = np.zeros(n, dtype=np.complex128)
@@ -537,22 +380,25 @@ def conformal_objective(geom, z, m_real) -> float:
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
 
 
-def _reweighted(geom, weight, free, b, zc, z, residuals, warnings, z_unc, constraints,
-                reduction, n_real, m_real, n_user_pins, timings, schur_max_rows, rounds):
+def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
     """Iteratively reweighted constrained LSCM.
 
     LSCM's energy sum_T A_T |dz/dw_bar|^2 is not scale invariant: with constraints that fight
     the natural layout it prefers to shrink whole regions, where distortion costs little
-    energy but shows in every per-face measure (measured: conformal mean 6.9 on camelhead with
-    a 98-edge interior line). Weighting each face by 1 / |dz/dw|^2 of the previous solution
-    (clamped, `REWEIGHT_CLAMP`) turns the energy into the scale-invariant
+    energy but shows in every per-face measure. Weighting each face by 1 / |dz/dw|^2 of the
+    previous solution (clamped, `REWEIGHT_CLAMP`) turns the energy into the scale-invariant
     sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2; each round is one factorization and one constrained
     solve. The round with the smallest scale-invariant objective is kept, so the result is
     never worse than plain constrained LSCM by that measure.
+
+    problem : `ConstrainedLSCM`; weight : (m,) the face weights of the plain solve;
+    z, warnings : the plain constrained solve and its notes; z_unc : (N,) its start without
+    the rows. Returns (z (N,) complex, warnings of the round kept).
     """
+    from .constrained import ConstrainedQuadratic
     t0 = time.perf_counter()
-    best = (conformal_objective(geom, z, m_real), z, residuals, warnings)
-    fi = np.flatnonzero(free)
+    geom, m_real = problem.geom, problem.m_real
+    best = (conformal_objective(geom, z, m_real), z, warnings)
     for _ in range(rounds):
         s2 = np.abs(geom.complex_derivatives(z)[0][:m_real]) ** 2
         med = np.median(s2)
@@ -561,193 +407,167 @@ def _reweighted(geom, weight, free, b, zc, z, residuals, warnings, z_unc, constr
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        rows = H[fi]
-        factor = factor_positive_definite(rows[:, fi])
-        z_w = np.empty(geom.n, dtype=np.complex128)
-        z_w[b] = zc
-        z_w[fi] = factor.solve(-(rows[:, b] @ zc))
+        plain = ConstrainedQuadratic(H, problem.free)
+        z_w = plain.unconstrained(zc=problem.zc_sorted)
         local: list[str] = []
         try:
-            z, res = solve_constrained(geom, H, free, b, zc, z_w, constraints, reduction,
-                                       n_real, m_real, n_user_pins, local, timings, factor,
-                                       schur_max_rows)
+            z = solve_constrained(problem, H, z_w, local, timings, plain.factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
         q = conformal_objective(geom, z, m_real)
         if q < best[0]:
-            best = (q, z, res, local)
+            best = (q, z, local)
     timings["reweighting"] = time.perf_counter() - t0
-    return best[1], best[2], best[3]
+    return best[1], best[2]
 
 
-def solve_constrained(geom, H, free, b, zc, z_unc, constraints, reduction, n_real, m_real,
-                      n_user_pins, warnings, timings, factor, schur_max_rows=None):
+@dataclass
+class ConstrainedLSCM:
+    """What stays fixed across the constrained solves of one island (plain and reweighted).
+
+    geom : MeshGeometry (holes filled); free : (N,) bool; b : (k,) pinned vertices, zc : (k,)
+    their UVs; rows : `rows.IslandRows`; n_real, m_real : the real island's vertices and
+    faces; n_user_pins : UV pins given (fewer than two leave the rotation free);
+    schur_max_rows : `constrained.SCHUR_MAX_ROWS` unless given.
+    """
+    geom: MeshGeometry
+    free: np.ndarray
+    b: np.ndarray
+    zc: np.ndarray
+    rows: object
+    n_real: int
+    m_real: int
+    n_user_pins: int
+    schur_max_rows: int | None = None
+
+    @property
+    def zc_sorted(self) -> np.ndarray:
+        """The pins' UVs in increasing vertex order (`ConstrainedQuadratic`'s order)."""
+        return self.zc[np.argsort(self.b)]
+
+
+def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
     """Constrained LSCM (paper ch. 4.2): min z^H H z subject to the hard rows C z = 0, with
-    soft rows added as weighted penalties w mu C_s^H C_s (mu = mean diagonal of H, so weight 1
-    weighs one row like one vertex's energy). z_b = zc stays pinned.
+    soft rows added as weighted penalties (`constrained.soft_penalty`), z_b = zc pinned,
+    by the one constrained solver (`constrained.ConstrainedQuadratic`).
 
     Hard lines and hard direction locks are real rows (`collinear_rows`, `lock_rows`) whose
     free directions are chosen by energy (`line_rows.LineRows`); soft locks without a hard
-    one are set by a final rotation. Then the checks (consistency, collapse, degeneration)
-    and the residuals. `factor` is the factorization of the unconstrained
-    H_ff, reused when there are no soft rows. Returns (z (N,) complex, residuals).
+    one are set by a final rotation. Then the checks (`constrained.check_solution`) and the
+    degeneration notes. `factor` is the factorization of the unconstrained H_ff, reused
+    when there are no soft rows. Returns z (N,) complex.
     """
-    from .errors import ConstraintError
-    from ..constraints.residuals import constraint_residuals
+    from .constrained import ConstrainedQuadratic, check_solution, soft_penalty
     t0 = time.perf_counter()
-    for c in constraints:
-        if c.mode == "exact" and c.type != "pin":
-            warnings.append(f"{c.type} '{c.name}': mode exact (lengths kept) is not supported "
-                            "by LSCM, a conformal method; enforced as similar")
-    collinear_names = {name for name, _, _ in reduction.collinear}
-    directions, group_of, free_groups = line_directions(reduction)
-    # Without two user pins the island's rotation is free (the energy is rotation invariant):
-    # locked lines then rotate together with the layout during the solve and one rotation
-    # of the whole island at the end sets their direction, instead of fighting the
-    # automatic pins (measured on camelhead, a 37-edge line locked to V: 58 flips and
-    # conformal mean 1.77 as exact rows, 0 and 1.08 this way).
-    by_name = {c.name: c for c in constraints}
-    locked_groups = {group_of[n] for n, _, th in reduction.collinear if th is not None}
-    W_lock, lock_src, lock_edges = lock_rows(reduction, by_name, geom.n)
+    p, geom = problem, problem.geom
+    warnings += list(p.rows.notes.get("conformal", ()))
+    lines = _line_setup(p.rows, geom.n, p.n_user_pins)
+    rows = _choose_branches(replace(p.rows, locks=tuple(lines.rotation_locks)), z_unc)
+    C, src, hard, weight = constraint_rows(rows, geom.n, geom.F)
+    Wl = np.hstack([collinear_rows(rows, lines.directions, geom.n), lines.W_lock])
+    Hs = H
+    if (~hard).any():
+        mu = float(np.abs(H.diagonal()).mean())
+        Hs, factor = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr(), None
+    quad = ConstrainedQuadratic(Hs, p.free, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
+                                factor=factor, schur_max_rows=p.schur_max_rows)
+    zc = p.zc_sorted
+    z = z_unc.copy()
+    psi = {}
+    if Wl.shape[1]:
+        line_rows = quad.line_rows(lines.wgroup, zc)
+        is_lock = lines.is_lock if quad.use_kkt else \
+            np.r_[np.zeros(2 * quad.k, dtype=bool), lines.is_lock]
+        zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
+                                 lines.lock_edges, z, quad.fi)
+        z = quad.full(zf, zc)
+    else:
+        z = quad.solve(zc=zc)
+    phases = np.ones(Wl.shape[1], dtype=np.complex128)
+    for g, ang in psi.items():     # the rows as solved: free groups rotated by their psi
+        phases[lines.wgroup == g] = np.exp(1j * ang)
+    check_solution(z, z_unc, quad.row_residuals(z, phases=phases), quad.sources, p.rows,
+                   p.n_real, p.n_user_pins)
+    z = _final_rotation(z, p, lines, psi)
+    timings["constraints"] = time.perf_counter() - t0
+    _degeneration_notes(geom.F[:p.m_real], z_unc, z, warnings)
+    return z
+
+
+@dataclass
+class _Lines:
+    """The real rows of one island's hard lines and locks and how their directions turn."""
+    directions: dict
+    group_of: dict
+    free_groups: set
+    spin: int | None
+    W_lock: np.ndarray
+    lock_edges: list
+    wsrc: np.ndarray
+    wgroup: np.ndarray
+    is_lock: np.ndarray
+    hard_locks: list
+    rotation_locks: list
+
+
+def _line_setup(rows, n: int, n_user_pins: int) -> _Lines:
+    """Directions, groups and lock rows of the hard lines (`line_directions`, `lock_rows`).
+
+    Without two user pins the island's rotation is free (the energy is rotation invariant):
+    locked lines then rotate together with the layout during the solve (the spin group) and
+    one rotation of the whole island at the end sets their direction, instead of fighting
+    the automatic pins (a line locked to V on camelhead folds 58 triangles as exact rows,
+    none this way). Hard locks are rows, all rotating together in the spin group: a lock
+    applied as a final rotation would undo another lock's rows (an axis-aligned rectangle
+    and a locked line). Soft locks are tied to the first hard lock by soft relations, or
+    without one set by the final rotation.
+    """
+    directions, group_of, free_groups = line_directions(rows)
+    locked_groups = {group_of[nm] for nm, _, th in rows.collinear if th is not None}
+    W_lock, lock_src, lock_edges = lock_rows(rows, n)
     spin = None
     if n_user_pins < 2 and (locked_groups or lock_src):
         spin = min(locked_groups) if locked_groups else len(set(group_of.values()))
-        group_of = {n: (spin if g in locked_groups else g) for n, g in group_of.items()}
+        group_of = {nm: (spin if g in locked_groups else g) for nm, g in group_of.items()}
         free_groups = set(free_groups) | {spin}
-    from dataclasses import replace
-    # Hard locks are rows (hard lines' in their own rows, the others' in `lock_rows`), all
-    # rotating together in the spin group: a lock applied as a final rotation would undo
-    # another lock's rows (an axis-aligned rectangle and a locked line). Soft locks are tied
-    # to the first hard lock by soft relations, or without one set by the final rotation.
-    all_locks = list(reduction.locks)
-    hard_locks = [l for l in all_locks if by_name[l[0]].hard]
-    rotation_locks = hard_locks[:1] + [l for l in all_locks if not by_name[l[0]].hard]
-    reduction = _choose_branches(replace(reduction, locks=rotation_locks), z_unc, constraints)
-    C, src, hard, weight = constraint_rows(reduction, geom.n, geom.F)
-    Wl = np.hstack([collinear_rows(reduction, directions, geom.n), W_lock])
-    wsrc = np.array([name for name, path, _ in reduction.collinear for _ in path[1:]]
-                    + lock_src, dtype=object)
-    wgroup = np.array([group_of[name] for name, path, _ in reduction.collinear
-                       for _ in path[1:]] + [-1 if spin is None else spin] * len(lock_src),
-                      dtype=np.int64)
-    fi = np.flatnonzero(free)
-    Hs = H
-    if (~hard).any():
-        Cs = C[~hard]
-        mu = float(np.abs(H.diagonal()).mean())
-        Hs = (H + Cs.conj().T @ (Cs.multiply((mu * weight[~hard])[:, None]))).tocsr()
-    rows = Hs[fi]
-    Hff = rows[:, fi].tocsc()
-    rhs = -(rows[:, b] @ zc)
-    Ch = C[hard].tocsc()
-    Cf = Ch[:, fi]
-    d = -(Ch[:, b] @ zc)
-    k = Ch.shape[0]
-    Wf = Wl[fi]
-    # pinned vertices on a line move its right-hand side with the line's rotation
-    dw_phase = Wl[b].conj().T @ zc
-    dw = -np.real(dw_phase)
-    limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
-    # The Schur complement holds dense (n x K) right-hand sides and solutions: refuse clearly
-    # rather than exhaust memory (a few hundred line vertices on 200k vertices is ~1 GiB).
-    K = Wf.shape[1] + (2 * k if k <= limit else 0)
-    need = 3 * 16 * len(fi) * K / 2 ** 30
-    if Wf.shape[1] and need > SCHUR_MAX_GIB:
-        from .errors import quoted
-        raise ConstraintError(
-            f"the straight lines {quoted(sorted(set(wsrc)))} of this island have "
-            f"{Wf.shape[1] + len(reduction.collinear)} vertices; solving them on {len(fi)} "
-            f"vertices would need about {need:.1f} GiB: mark fewer or shorter lines, or split "
-            "the island with seams", sorted(set(wsrc)))
-    z = z_unc.copy()
-    psi = {}
-    if Hs is not H:
-        factor = factor_positive_definite(Hff)
-    is_lock = np.r_[np.zeros(Wl.shape[1] - len(lock_src), dtype=bool),
-                    np.ones(len(lock_src), dtype=bool)]
-    if k <= limit:
-        z0f = factor.solve(rhs)
-        if Wf.shape[1]:
-            # complex rows as pairs of real rows (Re and Im), one real Schur complement
-            Cd = np.asarray(Cf.conj().T.toarray())
-            rows_real = LineRows(factor.solve, np.hstack([Cd, 1j * Cd, Wf]), z0f,
-                                 np.concatenate([d.real, d.imag, dw]),
-                                 np.concatenate([np.full(2 * k, -1), wgroup]),
-                                 np.concatenate([np.zeros(2 * k), dw_phase]))
-            z[fi], psi = _line_solution(rows_real, free_groups, spin,
-                                        np.r_[np.zeros(2 * k, dtype=bool), is_lock],
-                                        lock_edges, z, fi)
-        else:
-            z[fi] = _schur(factor, Cf, z0f, d) if k else z0f
-    else:
-        if Wf.shape[1]:
-            zc_f, solve_c = _kkt(Hff, Cf, rhs, d, return_solver=True)
-            rows_real = LineRows(solve_c, Wf, zc_f, dw, wgroup, dw_phase)
-            z[fi], psi = _line_solution(rows_real, free_groups, spin, is_lock, lock_edges,
-                                        z, fi)
-        else:
-            z[fi] = _kkt(Hff, Cf, rhs, d)
-    if not np.isfinite(z).all():
-        from .errors import quoted
-        names = sorted(set(src) | set(wsrc))
-        raise ConstraintError(f"the solve with constraints {quoted(names)} gave NaN or "
-                              "infinite positions: they ask for a degenerate layout; remove "
-                              "or soften one of them", names)
-    diam = float(np.abs(z[:n_real] - z[:n_real].mean()).max()) or 1.0
-    res = np.abs(Ch @ z) / diam
-    bad = sorted(set(src[hard][res > CONSISTENCY_TOL])) if k else []
-    if Wl.shape[1]:
-        for g, p in psi.items():   # the rows as solved: free groups rotated by their psi
-            Wl[:, wgroup == g] *= np.exp(1j * p)
-        res_w = np.abs(np.real(Wl.conj().T @ z)) / diam
-        bad = sorted(set(bad) | set(wsrc[res_w > CONSISTENCY_TOL]))
-        res = np.concatenate([res, res_w])
-    # an angle tying a line that misses is part of the contradiction (it set its direction)
-    bad += sorted({c.name for c in constraints if c.type == "angle" and c.hard
-                   and (c.a in bad or c.b in bad)} - set(bad))
-    if bad:
-        from .errors import contradiction
-        raise contradiction(bad, float(res.max()), n_user_pins)
-    # Collapse: a constraint whose UV size vanished relative to its unconstrained size.
-    collapsed = []
-    for c in constraints:
-        vs = _support(c, by_name, geom.F)
-        if len(vs) < 2 or not c.hard:
-            continue
-        before = np.abs(z_unc[vs] - z_unc[vs].mean()).max()
-        after = np.abs(z[vs] - z[vs].mean()).max()
-        if after <= COLLAPSE_TOL * before:
-            collapsed.append(c.name)
-    # an angle whose line collapsed is part of the contradiction (its lines may collapse to
-    # two different points, so its own support need not shrink)
-    collapsed += [c.name for c in constraints if c.type == "angle" and c.hard
-                  and (c.a in collapsed or c.b in collapsed)]
-    if collapsed:
-        from .errors import collapse
-        raise collapse(collapsed)
-    if spin is not None and psi.get(spin):
-        centre = z[b[0]] if n_user_pins == 1 else 0
-        z = centre + (z - centre) * np.exp(-1j * psi[spin])
-    # Soft direction locks without a hard one: one rotation of the whole island (the energy
-    # is rotation invariant; with two user pins the rotation is theirs).
-    if reduction.locks and not hard_locks and n_user_pins < 2:
-        name0, i0, j0, th0 = reduction.locks[0]
-        ref = by_name[name0]
-        path = ref.vertices if ref.type == "line" else ref.sides[0]
-        from ..constraints.residuals import fitted_direction
-        psi = np.angle(fitted_direction(z[np.asarray(path)]))
-        rot = (th0 - psi + np.pi / 2) % np.pi - np.pi / 2
-        centre = z[b[0]] if n_user_pins == 1 else 0
+    all_locks = list(rows.locks)
+    hard_locks = [lk for lk in all_locks if rows.hard[lk[0]]]
+    rotation_locks = hard_locks[:1] + [lk for lk in all_locks if not rows.hard[lk[0]]]
+    n_line = sum(len(path) - 1 for _, path, _ in rows.collinear)
+    wsrc = np.array([nm for nm, path, _ in rows.collinear for _ in path[1:]] + lock_src,
+                    dtype=object)
+    wgroup = np.array([group_of[nm] for nm, path, _ in rows.collinear for _ in path[1:]]
+                      + [-1 if spin is None else spin] * len(lock_src), dtype=np.int64)
+    is_lock = np.r_[np.zeros(n_line, dtype=bool), np.ones(len(lock_src), dtype=bool)]
+    return _Lines(directions, group_of, free_groups, spin, W_lock, lock_edges, wsrc, wgroup,
+                  is_lock, hard_locks, rotation_locks)
+
+
+def _final_rotation(z, p: ConstrainedLSCM, lines: _Lines, psi: dict):
+    """Undo the spin group's rotation (its locks then hold as given), and turn the island
+    for soft direction locks without a hard one (the energy is rotation invariant; with two
+    user pins the rotation is theirs)."""
+    centre = z[p.b[0]] if p.n_user_pins == 1 else 0
+    if lines.spin is not None and psi.get(lines.spin):
+        z = centre + (z - centre) * np.exp(-1j * psi[lines.spin])
+    rows = p.rows
+    if rows.locks and not lines.hard_locks and p.n_user_pins < 2:
+        name0, i0, j0, th0 = rows.locks[0]
+        ang = np.angle(fitted_direction(z[rows.lock_paths[name0]]))
+        rot = (th0 - ang + np.pi / 2) % np.pi - np.pi / 2
         z = centre + (z - centre) * np.exp(1j * rot)
-    # Degeneration: overall scale and flips against the unconstrained solve.
-    Fr = geom.F[:m_real]
+    return z
+
+
+def _degeneration_notes(F, z_unc, z, warnings) -> None:
+    """Warnings when the constraints shrink the island or flip triangles that the
+    unconstrained solve did not flip (F: the real faces)."""
     def signed_area(w):
-        p = w[Fr]
-        return np.imag(np.conj(p[:, 1] - p[:, 0]) * (p[:, 2] - p[:, 0])) / 2
+        q = w[F]
+        return np.imag(np.conj(q[:, 1] - q[:, 0]) * (q[:, 2] - q[:, 0])) / 2
     a_unc, a_con = signed_area(z_unc), signed_area(z)
     area_ratio = np.abs(a_con).sum() / np.abs(a_unc).sum()
     flips, flips_unc = int((a_con <= 0).sum()), int((a_unc <= 0).sum())
-    timings["constraints"] = time.perf_counter() - t0
     if area_ratio < 1e-2:
         warnings.append(f"degenerate layout: the constraints shrink the island to "
                         f"{100 * area_ratio:.2g}% of its unconstrained UV area (LSCM "
@@ -755,21 +575,3 @@ def solve_constrained(geom, H, free, b, zc, z_unc, constraints, reduction, n_rea
     if flips > flips_unc:
         warnings.append(f"degenerate layout: {flips} flipped triangles with constraints "
                         f"({flips_unc} without)")
-    UV = np.column_stack([z.real, z.imag])[:n_real]
-    residuals = constraint_residuals(UV, geom.F[:m_real], constraints,
-                                     replace(reduction, locks=all_locks))
-    for r in residuals:
-        if not r.satisfied and by_name[r.name].hard:
-            warnings.append(f"{r.type} '{r.name}' not satisfied: residual {r.residual:.3g}")
-    return z, residuals
-
-
-def _support(c, by_name, F) -> np.ndarray:
-    """Island vertices a constraint constrains (for the collapse check)."""
-    if c.type in ("line", "circle", "keep_shape"):
-        return np.unique(np.asarray(c.vertices, dtype=np.int64))
-    if c.type == "keep_region":
-        return np.unique(F[np.asarray(c.faces, dtype=np.int64)])
-    if c.type == "rectangle":
-        return np.unique(np.concatenate([np.asarray(s) for s in c.sides]))
-    return np.zeros(0, dtype=np.int64)

@@ -62,6 +62,19 @@ def as_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
+
+def as_layout(V, F, UV) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`as_mesh` plus a layout of the island: UV (n,2) float64, checked finite and of the
+    island's size. Raises MeshError naming what is wrong."""
+    V, F = as_mesh(V, F)
+    UV = np.asarray(UV, dtype=np.float64)
+    if UV.shape != (len(V), 2):
+        raise MeshError(f"UV array must have shape ({len(V)},2), got {UV.shape}")
+    if not np.isfinite(UV).all():
+        raise MeshError("UVs contain NaN or infinity")
+    return V, F, UV
+
+
 def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z component of the cross product of 2D vectors: a_x b_y - a_y b_x.
 
@@ -401,7 +414,7 @@ class MeshGeometry:
     def _check_finite_geometry(self) -> None:
         """Raise when a face's edge lengths or area overflow float64 (finite coordinates
         beyond ~1e154, whose squares are infinite): the matrices built from them would hold
-        NaN. `methods.solve_island` rescales such islands first; direct calls land here."""
+        NaN. `solve.solve_island` rescales such islands first; direct calls land here."""
         with np.errstate(over="ignore", invalid="ignore"):     # the overflow is the finding
             lengths = np.linalg.norm(self.edge_vectors, axis=2)
             bad = ~(np.isfinite(self.double_areas) & np.isfinite(lengths).all(axis=1))

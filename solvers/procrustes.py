@@ -33,7 +33,7 @@ fine and coarse regions) the vertex average is pulled towards the dense part, an
 it rotates the whole curve around the wrong point.
 
 Kept shapes and regions: the 3D shape is projected onto its best-fit plane
-(`constraints.reduce.plane_fit` / `project`, normal along the surface so the projection keeps
+(`planar.plane_fit` / `project`, normal along the surface so the projection keeps
 the layout's counter-clockwise orientation) and fitted onto the current UVs.
 """
 from __future__ import annotations
@@ -171,7 +171,7 @@ def planar_shape(X: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
     up : (3,) the surface normal direction the plane's normal should agree with, so the
     projected shape has the layout's orientation (counter-clockwise where the surface is).
     """
-    from ..constraints.reduce import plane_fit, project
+    from .planar import plane_fit, project
     centroid, frame, _ = plane_fit(np.asarray(X, dtype=np.float64), up)
     q = project(X, centroid, frame)
     return np.column_stack([q.real, q.imag])

@@ -524,7 +524,7 @@ def solve_case(case) -> list[IslandResult]:
     """Run the product on a case (raises what the product raises)."""
     from constrained_unwrap.constraints.chains import IslandTopology, resolve
     from constrained_unwrap.constraints.io import load_constraints_json, parse_constraints
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     with tempfile.TemporaryDirectory() as tmpdir:
         if case.route == "blender":
             n_vertices, n_faces = len(case.mesh.V), len(case.mesh.face_sizes)

@@ -16,6 +16,8 @@ features, 3.5 for whole-boundary rectangles.
 import numpy as np
 import pytest
 
+from constrained_unwrap.solve import solve_island
+from constrained_unwrap.constraints.compile import compile_island
 from constrained_unwrap.constraints.model import Constraint as C
 from constrained_unwrap.solvers.arap import arap
 from constrained_unwrap.solvers.errors import ConstraintError
@@ -105,7 +107,7 @@ CASES = ([("lion.off", c) for c in ALL]
 def test_constraints_hold_without_flips(name, label):
     V, F, w, e0 = mesh(name)
     cons = make_case(label, V, F, w)
-    UV, info = arap(V, F, constraints=cons)
+    UV, info = solve_island("ARAP", V, F, constraints=cons)
     assert np.isfinite(UV).all()
     for r in info.residuals:
         assert r.satisfied and abs(r.residual) <= RESIDUAL_TOL, (r.name, r.residual)
@@ -116,7 +118,7 @@ def test_constraints_hold_without_flips(name, label):
     if name != "halftunnel.off":
         assert not info.spill
     assert any("overlaps itself" in s for s in info.warnings) == info.spill
-    _, plain = arap(V, F, constraints=cons, refine=False)
+    _, plain = solve_island("ARAP", V, F, constraints=cons, refine=False)
     factor = RECTANGLE_ENERGY_FACTOR if label == "rectangle" else ENERGY_FACTOR
     assert plain.energy <= factor * e0, plain.energy / e0
     if label == "line U":
@@ -132,7 +134,7 @@ def test_exact_lengths_are_kept():
     closed = np.r_[ring, ring[:1]]
     L3 = np.linalg.norm(np.diff(V[closed], axis=0), axis=1).sum()
     for scale in (1.0, 1.5):
-        UV, info = arap(V, F, constraints=[C("circle", "O", vertices=ring, mode="exact",
+        UV, info = solve_island("ARAP", V, F, constraints=[C("circle", "O", vertices=ring, mode="exact",
                                              scale=scale)], refine=False)
         L2 = np.linalg.norm(np.diff(UV[closed], axis=0), axis=1).sum()
         # a chord polygon inscribed in the circle whose arc is the 3D length: the perimeter
@@ -146,7 +148,7 @@ def test_energy_never_increases_with_constraints():
     V, F, w, _ = mesh("camelhead.off")
     parts = boundary_parts(V, F)
     cons = [C("keep_shape", "K", vertices=parts[0]), C("line", "S", vertices=parts[2])]
-    UV, info = arap(V, F, constraints=cons, iterations=10, tolerance=0, refine=False)
+    UV, info = solve_island("ARAP", V, F, constraints=cons, iterations=10, tolerance=0, refine=False)
     e = np.array(info.energies)
     assert info.iterations == 10 and len(e) == 11
     # each phase minimises E exactly (direct solves): a rise above rounding is a bug
@@ -162,11 +164,11 @@ def test_exact_lengths_that_cannot_close_are_named():
     cons = [C("rectangle", "Q", sides=sides, size=(bottom, bottom), mode="exact"),
             C("line", "E", vertices=sides[0], mode="exact", scale=2.0)]
     with pytest.raises(ConstraintError) as err:
-        arap(V, F, constraints=cons)
+        solve_island("ARAP", V, F, constraints=cons)
     assert "'Q'" in str(err.value) and "'E'" in str(err.value)
     soft = [C("rectangle", "Q", sides=sides, size=(bottom, bottom), mode="exact", hard=False),
             C("line", "E", vertices=sides[0], mode="exact", scale=2.0, hard=False)]
-    UV, info = arap(V, F, constraints=soft)
+    UV, info = solve_island("ARAP", V, F, constraints=soft)
     assert np.isfinite(UV).all()
 
 
@@ -197,7 +199,7 @@ def test_field_rows_hold_and_do_not_depend_on_the_chains_direction():
     for rev in (False, True):
         o = slice(None, None, -1) if rev else slice(None)
         cons = [C("line", "L", vertices=line[o]), C("circle", "O", vertices=ring[o])]
-        s = ARAPSolver(V, F, constraints=cons)
+        s = ARAPSolver(V, F, rows=compile_island(V, F, cons))
         dual = _DualGraph(s.geom)
         rows = init_rows(s.reduction, cons)
         r = rotation_field(s.geom, rows, region_turns(s.geom, s.reduction, dual))
@@ -217,7 +219,7 @@ def test_kept_region_does_not_depend_on_which_corner_a_face_lists_first():
     nothing beyond the direct solves' rounding."""
     V, F, w, _ = mesh("lion.off")
     cons = [C("keep_region", "R", faces=w.disc(1)[0])]
-    UV0, _ = arap(V, F, constraints=cons, refine=False)
-    UV1, _ = arap(V, np.roll(F, 1, axis=1), constraints=cons, refine=False)
+    UV0, _ = solve_island("ARAP", V, F, constraints=cons, refine=False)
+    UV1, _ = solve_island("ARAP", V, np.roll(F, 1, axis=1), constraints=cons, refine=False)
     z0, z1 = UV0[:, 0] + 1j * UV0[:, 1], UV1[:, 0] + 1j * UV1[:, 1]
     assert _similarity_deviation(z0, z1) <= 1e-9

@@ -5,7 +5,7 @@ import pytest
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.lscm import lscm
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 from constrained_unwrap.solvers.metrics import distortion
 
 from meshgen import Walker, real_mesh
@@ -44,8 +44,8 @@ def test_interior_line_on_lion_kkt_agrees_with_schur():
     w = Walker(V, F)
     cons = [Constraint("line", "L", vertices=w.chord(22, turn=0.25))]
     assert len(cons[0].vertices) - 1 >= 30
-    UV1, info1 = lscm(V, F, constraints=cons)                       # Schur complement
-    UV2, info2 = lscm(V, F, constraints=cons, schur_max_rows=0)     # KKT, SuperLU
+    UV1, info1 = solve_island("LSCM", V, F, constraints=cons)                       # Schur complement
+    UV2, info2 = solve_island("LSCM", V, F, constraints=cons, schur_max_rows=0)     # KKT, SuperLU
     assert info1.residuals[0].residual <= 1e-8 and info2.residuals[0].residual <= 1e-8
     np.testing.assert_allclose(UV1, UV2, atol=1e-8 * np.ptp(UV1))
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from constrained_unwrap.constraints.model import Constraint
-from constrained_unwrap.solvers.deform import (Deformer, deform, enforce_constraints,
-                                               flipped_faces)
+from constrained_unwrap.solve import enforce_constraints
+from constrained_unwrap.solvers.deform import Deformer, deform, flipped_faces
 from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.lscm import lscm
 from constrained_unwrap.solvers.mesh import MeshGeometry

@@ -19,8 +19,8 @@ import pytest
 
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.constraints.residuals import roundness, straightness
-from constrained_unwrap.solvers.deform import (HandleDeformer, deform, enforce_constraints,
-                                               similarity_targets)
+from constrained_unwrap.solve import enforce_constraints, handle_deformer
+from constrained_unwrap.solvers.deform import HandleDeformer, deform, similarity_targets
 from constrained_unwrap.solvers.errors import ConstraintError
 
 from meshgen import grid, lion_layout, stored_uv
@@ -135,7 +135,7 @@ def test_handles_follow_the_transform_and_constraints_stay_enforced():
     row = np.arange(13) + 13 * 3                       # a line, away from the handles
     handles = np.arange(13) + 13 * 11                  # the second row from the top
     line = Constraint("line", "l", vertices=row)
-    h = HandleDeformer(V, F, UV, handles, [line])
+    h = handle_deformer(V, F, UV, handles, [line])
     T = similarity_targets(UV[handles], h.pivot, (0.05, -0.02), 0.2)
     for k in range(1, 6):                              # a drag in 5 frames
         out = h.update(np.array([0.05, -0.02]) * k / 5, 0.2 * k / 5)
@@ -154,7 +154,7 @@ def test_handles_follow_the_transform_and_constraints_stay_enforced():
 def test_a_constraint_under_the_handles_moves_with_them():
     V, F, UV = wavy(12)
     row = np.arange(13) + 13 * 10
-    h = HandleDeformer(V, F, UV, row[5:8], [Constraint("line", "l", vertices=row)])
+    h = handle_deformer(V, F, UV, row[5:8], [Constraint("line", "l", vertices=row)])
     assert h.carried == ["l"] and h.moving[np.searchsorted(h.b, row)].all()
     out, _ = h.finish((0.02, 0.03), 0.3, (1.1, 1.1))
     # a similarity of a straight line is straight; its edge lengths scale by 1.1
@@ -166,7 +166,7 @@ def test_a_constraint_under_the_handles_moves_with_them():
 
 def test_update_offsets_moves_only_the_handles():
     V, F, UV = wavy(8)
-    h = HandleDeformer(V, F, UV, [80], [Constraint("pin", "p", vertex=0, uv=(0.0, 0.0))])
+    h = handle_deformer(V, F, UV, [80], [Constraint("pin", "p", vertex=0, uv=(0.0, 0.0))])
     out = h.update_offsets([0.1, 0.0])
     np.testing.assert_allclose(out[80], UV[80] + [0.1, 0.0], atol=1e-15)
     np.testing.assert_array_equal(out[0], [0.0, 0.0])

@@ -30,7 +30,7 @@ import pytest
 from constrained_unwrap.constraints.chains import IslandTopology, resolve
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.solvers.mesh import MeshGeometry, cross2
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 
 from meshgen import Walker, real_mesh
 

@@ -10,7 +10,7 @@ from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.solvers.errors import ConstraintError, MeshError
 from constrained_unwrap.solvers.linabf import flatten_angles, linabf
 from constrained_unwrap.solvers.mesh import MeshGeometry, cross2
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 from constrained_unwrap.solvers.metrics import distortion
 
 from meshgen import Walker, grid, real_mesh
@@ -111,7 +111,7 @@ def test_line_holds_in_angles_and_in_uv(real, where):
     path = _interior_chord(name, w) if where == "interior" else w.geom.boundary_loops[0][:40]
     assert len(path) - 1 >= 13
     cons = [Constraint("line", "L", vertices=path)]
-    UV, info, sol = linabf(V, F, constraints=cons, return_angles=True)
+    UV, info, sol = solve_island("ABF", V, F, constraints=cons, return_angles=True)
     rows = _rows(sol, "L")
     assert len(rows) == len(path) - 2                 # one turning-angle row per inner vertex
     assert rows.max() <= ANGLE_ROW_TOL
@@ -145,7 +145,7 @@ def test_perpendicular_pair(camel):
     assert len(b) == 8
     cons = [Constraint("line", "a", vertices=a), Constraint("line", "b", vertices=b),
             Constraint("angle", "perp", a="a", b="b", degrees=90)]
-    UV, info, sol = linabf(V, F, constraints=cons, return_angles=True)
+    UV, info, sol = solve_island("ABF", V, F, constraints=cons, return_angles=True)
     for n in ("a", "b", "perp"):
         assert _rows(sol, n).max() <= ANGLE_ROW_TOL
     r = _res(info)
@@ -160,7 +160,7 @@ def test_perpendicular_pair(camel):
 def test_kept_region_is_a_similarity(camel):
     V, F, w = camel
     faces, _ = w.disc(4)
-    UV, info, sol = linabf(V, F, constraints=[Constraint("keep_region", "patch", faces=faces)],
+    UV, info, sol = solve_island("ABF", V, F, constraints=[Constraint("keep_region", "patch", faces=faces)],
                            return_angles=True)
     # the region's corners left the unknowns: they are exactly its flat target's angles ...
     assert not sol.free[faces].any()
@@ -180,7 +180,7 @@ def test_kept_region_is_a_similarity(camel):
 def test_circle_is_round(camel):
     V, F, w = camel
     _, loop = w.disc(5)
-    UV, info, sol = linabf(V, F, constraints=[Constraint("circle", "eye", vertices=loop)],
+    UV, info, sol = solve_island("ABF", V, F, constraints=[Constraint("circle", "eye", vertices=loop)],
                            return_angles=True)
     # one row per loop vertex (the cyclic polygon's turning angles); the last follows from
     # the others, the regularised solve still meets all of them
@@ -219,7 +219,7 @@ def test_holes_get_a_line_too():
     geom = MeshGeometry(V, F)
     loop = geom.boundary_loops[1]
     cons = [Constraint("line", "rim", vertices=loop[:8])]
-    UV, info, sol = linabf(V, F, constraints=cons, return_angles=True)
+    UV, info, sol = solve_island("ABF", V, F, constraints=cons, return_angles=True)
     assert _rows(sol, "rim").max() <= ANGLE_ROW_TOL
     assert _res(info)["rim"].residual <= STRAIGHT_TOL
     assert np.isfinite(UV).all()
@@ -268,7 +268,7 @@ def test_contradictory_angles_name_them_and_count_rows(camel):
     cons += [Constraint("angle", "par", a="a", b="b", degrees=0),
              Constraint("angle", "perp", a="a", b="b", degrees=90)]
     with pytest.raises(ConstraintError) as err:
-        linabf(V, F, constraints=cons)
+        solve_island("ABF", V, F, constraints=cons)
     assert {"par", "perp"} <= set(err.value.names)
     msg = str(err.value)
     assert "'par'" in msg and "'perp'" in msg
@@ -281,7 +281,7 @@ def test_triangle_chain_as_a_line_is_refused(camel, closed):
     f = F[5000]
     path = np.r_[f, f[:1]] if closed else f
     with pytest.raises(ConstraintError) as err:
-        linabf(V, F, constraints=[Constraint("line", "tri", vertices=path)])
+        solve_island("ABF", V, F, constraints=[Constraint("line", "tri", vertices=path)])
     assert list(err.value.names) == ["tri"] and "'tri'" in str(err.value)
 
 
@@ -291,7 +291,7 @@ def test_soft_contradiction_is_least_squares(camel):
     cons = [Constraint("line", n, vertices=p[2:12]) for n, p in zip("ab", lines)]
     cons += [Constraint("angle", "par", a="a", b="b", degrees=0, hard=False),
              Constraint("angle", "perp", a="a", b="b", degrees=90, hard=False)]
-    UV, info, sol = linabf(V, F, constraints=cons, return_angles=True)
+    UV, info, sol = solve_island("ABF", V, F, constraints=cons, return_angles=True)
     assert np.isfinite(UV).all() and np.isfinite(sol.angles).all()
     r = _res(info)
     # the hard lines hold; the two soft angles share the 90 degrees they disagree by

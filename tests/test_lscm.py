@@ -5,7 +5,7 @@ import pytest
 from constrained_unwrap.solvers.errors import MeshError
 from constrained_unwrap.solvers.lscm import lscm
 from constrained_unwrap.solvers.metrics import jacobians, singular_values, distortion
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 
 from meshgen import cylinder_patch, disc, grid, real_mesh
 

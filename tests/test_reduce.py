@@ -181,7 +181,7 @@ def test_a_line_through_two_edges_of_one_triangle_is_refused_by_every_method(met
     """Straightening two edges of one triangle collapses it: every method names the line
     instead of returning a degenerate map."""
     from constrained_unwrap.solvers.errors import ConstraintError
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     V, F = grid(4, 4)
     f = F[5]
     for path, message in [(f, "runs along two edges of triangle"),
@@ -248,7 +248,7 @@ def test_a_circle_holds_without_flips_in_both_loop_directions(method, mesh, whic
     """A loop marked circle is round and flip-free whichever way its vertices run: the
     whole outer boundary of lion (run clockwise it used to turn the layout inside out), a
     hole of halftunnel, an interior ring of lion."""
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     V, F, loop = _circle_case(mesh, which)
     loop = loop[::-1] if reverse else loop
     UV, info = solve_island(method, V, F, constraints=[Constraint("circle", "C",
@@ -310,7 +310,7 @@ def test_a_target_that_collapses_or_turns_over_a_triangle_is_refused(method, cas
     """Every method used to return zero-area or turned-over triangles here and report the
     constraint satisfied; now each names the constraint, the triangle and the edge to split."""
     from constrained_unwrap.solvers.errors import ConstraintError
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     V, F, con = case()
     with pytest.raises(ConstraintError, match="subdivide its edge") as err:
         solve_island(method, V, F, constraints=[con])
@@ -325,7 +325,7 @@ def test_a_target_that_collapses_or_turns_over_a_triangle_is_refused(method, cas
 def test_targets_with_every_corner_of_a_triangle_on_them_but_no_collapse_are_kept(method, case):
     """Controls: a rectangle corner on a corner triangle (a right angle), a triangle inscribed
     in a circle, an ear of a kept planar shape: solved, held, no degenerate triangle."""
-    from constrained_unwrap.solvers.methods import solve_island
+    from constrained_unwrap.solve import solve_island
     V, F, con = case()
     chain = np.concatenate(con.sides) if con.sides else con.vertices
     assert np.isin(F, chain).all(axis=1).sum() >= 1          # a triangle with every corner on it

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from constrained_unwrap.solve import solve_island
 from constrained_unwrap.constraints.model import Constraint as C
 from constrained_unwrap.solvers.arap import arap
 from constrained_unwrap.solvers.errors import MeshError
@@ -82,7 +83,7 @@ def test_slit_embedding_refuses_a_chain_with_a_shortcut_edge():
 def test_long_interior_line_ends_flip_free(camelhead, mode):
     V, F, chain, sd0 = camelhead
     assert len(chain) - 1 == 98
-    UV, info = arap(V, F, constraints=[C("line", "L", vertices=chain, mode=mode)])
+    UV, info = solve_island("ARAP", V, F, constraints=[C("line", "L", vertices=chain, mode=mode)])
     m = distortion(V, F, UV)
     assert info.flipped == 0 and m["flipped"] == 0
     (res,) = info.residuals
@@ -106,7 +107,7 @@ def test_flips_left_name_the_line_and_say_why(camelhead):
     loop = MeshGeometry(V, F).boundary_loops[0]
     b = np.array([loop[0], loop[len(loop) // 2]])
     UV0, _ = arap(V, F)
-    UV, info = arap(V, F, b=b, bc=UV0[b], constraints=[C("line", "L", vertices=chain)])
+    UV, info = solve_island("ARAP", V, F, b=b, bc=UV0[b], constraints=[C("line", "L", vertices=chain)])
     assert info.flipped > 0
     (note,) = [w for w in info.warnings if "still flipped" in w]
     assert f"{info.flipped} triangles" in note and "line 'L'" in note

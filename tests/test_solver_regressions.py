@@ -11,10 +11,12 @@ import time
 import numpy as np
 import pytest
 
+from constrained_unwrap.constraints.compile import compile_island
 from constrained_unwrap.constraints.model import Constraint as C
 from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.mesh import cross2
-from constrained_unwrap.solvers.methods import METHODS, solve_island
+from constrained_unwrap.solve import solve_island
+from constrained_unwrap.solvers.methods import METHODS
 from constrained_unwrap.solvers.metrics import distortion
 
 from meshgen import grid
@@ -366,7 +368,7 @@ def test_zero_area_start_names_its_faces():
     from constrained_unwrap.solvers.errors import MeshError
     from constrained_unwrap.solvers.refine import laplacian_proxy, refine_symmetric_dirichlet
     V, F, idx, _ = curved_grid(6, 4)
-    solver = ARAPSolver(V, F, constraints=[C("line", "L", vertices=idx[2, :])])
+    solver = ARAPSolver(V, F, rows=compile_island(V, F, [C("line", "L", vertices=idx[2, :])]))
     solver.initial_rotations()
     z = V[:, 0] + 1j * V[:, 1]
     z[idx[2, 3]] = z[idx[2, 2]]           # collapses the triangles between the two

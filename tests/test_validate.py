@@ -14,7 +14,7 @@ from constrained_unwrap.constraints.io import load_constraints_json, parse_const
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.constraints.validate import validate_constraint
 from constrained_unwrap.solvers.errors import ConstraintError, MeshError
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 
 from meshgen import grid
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from constrained_unwrap.solvers.methods import solve_island
+from constrained_unwrap.solve import solve_island
 from constrained_unwrap.solvers.metrics import distortion
 
 from meshgen import real_mesh

@@ -1,0 +1,31 @@
+"""What a solver reports about one island (shared by every method)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SolveInfo:
+    """What a solver reports about one island.
+
+    method : name of the method that ran.
+    time_s : wall time of the solve in seconds.
+    pins : (k,) int64 island-vertex indices that were held fixed (chosen or user-given).
+    warnings : human-readable notes for the report (never errors: those raise).
+    timings : seconds per phase (for profiles in benchmarks and reports).
+    residuals : one `constraints.model.Residual` per high-level constraint of the island,
+        measured by the caller on the result (`solve.solve_island`; empty without
+        constraints).
+    flipped : number of triangles of the island whose UV signed area is <= 0 relative to
+        the island's orientation (`metrics.flipped_triangles`); a warning names them when
+        there are any (ARAP: reversed triangles, see `arap.ARAPInfo`).
+    """
+    method: str
+    time_s: float
+    pins: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    residuals: list = field(default_factory=list)
+    flipped: int = 0
