@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import pipeline
 from .solvers.errors import ConstraintError, MeshError, UnwrapError
 from .solvers.mesh import cross2
 
@@ -129,70 +130,24 @@ def island_uv(island, loop_uv: np.ndarray) -> np.ndarray:
     return UV
 
 
-def _island_constraints(mesh, islands, constraints, warnings, n_vertices, n_faces):
-    """Island-level constraint lists per island (stored constraints when None is given).
-
-    n_vertices, n_faces : the mesh's counts, so that an index beyond the mesh is an error
-    naming the constraint, not a constraint "outside the selected faces" skipped."""
-    notes: list[str] = []
-    if constraints is None:
-        from .bridge.constraint_storage import read_constraints
-        constraints, notes = read_constraints(mesh)
-    warnings.extend(notes)
-    if not constraints:
-        return [[] for _ in islands]
-    from .constraints.chains import IslandTopology, resolve
-    tops = [IslandTopology(F=isl.F, mesh_vertex=isl.vert_index, face_index=isl.face_index)
-            for isl in islands]
-    per_island, resolve_notes = resolve(list(constraints), tops, n_vertices, n_faces)
-    warnings.extend(resolve_notes)
-    return per_island
+def _prepare(arrays, face_mask, constraints, mesh, use_pins: bool):
+    """Islands, loop UVs, pins and per-island constraint lists (shared by both paths)."""
+    n_loops = len(arrays.corner_verts)
+    mask = pipeline.face_mask_of(arrays, face_mask)
+    islands = uv_islands(arrays, mask).islands
+    loop_uv = arrays.uv.astype(np.float64)
+    pins = arrays.pins if use_pins else np.zeros(n_loops, dtype=bool)
+    warnings: list[str] = []
+    per_island = pipeline.island_constraints(islands, constraints, len(arrays.positions),
+                                             len(arrays.face_sizes), warnings, mesh)
+    return islands, loop_uv, pins, per_island, warnings
 
 
 def _pin_constraints(island, pins, loop_uv, taken: set):
     """Pin constraints at the stored UV of the island's pinned vertices (the first pinned
     corner of a vertex gives its UV, as in the unwrap), and the pinned corners."""
-    from .unwrap import _island_pins, pin_constraints
-    b, bc, pinned = _island_pins(island, pins, loop_uv, 0, [])
-    return pin_constraints(island, b, bc, taken), pinned
-
-
-def _residual_dicts(residuals) -> list[dict]:
-    return [{"name": r.name, "type": r.type, "residual": float(r.residual),
-             "satisfied": bool(r.satisfied)} for r in residuals]
-
-
-def _metrics(islands, which: str) -> dict:
-    from .solvers.metrics import distortion
-    offsets = np.cumsum([0] + [len(r.V) for r in islands])
-    V = np.vstack([r.V for r in islands])
-    F = np.vstack([r.F + o for r, o in zip(islands, offsets)])
-    UV = np.vstack([getattr(r, which) for r in islands])
-    labels = np.concatenate([np.full(len(r.F), k) for k, r in enumerate(islands)])
-    return distortion(V, F, UV, labels)
-
-
-def _with_prefix(err: UnwrapError, prefix: str) -> UnwrapError:
-    new = type(err)(prefix + str(err))
-    if hasattr(err, "names"):
-        new.names = err.names
-    return new
-
-
-def _prepare(arrays, face_mask, constraints, mesh, use_pins: bool):
-    """Islands, loop UVs, pins and per-island constraint lists (shared by both paths)."""
-    n_loops = len(arrays.corner_verts)
-    mask = arrays.face_select if face_mask is None else np.asarray(face_mask, dtype=bool)
-    if mask.shape != arrays.face_sizes.shape:
-        raise UnwrapError(f"face mask has {mask.size} entries for "
-                          f"{len(arrays.face_sizes)} faces")
-    islands = uv_islands(arrays, mask).islands
-    loop_uv = arrays.uv.astype(np.float64)
-    pins = arrays.pins if use_pins else np.zeros(n_loops, dtype=bool)
-    warnings: list[str] = []
-    per_island = _island_constraints(mesh, islands, constraints, warnings,
-                                     len(arrays.positions), len(arrays.face_sizes))
-    return islands, loop_uv, pins, per_island, warnings
+    b, bc, pinned = pipeline.island_pins(island, pins, loop_uv, 0, [])
+    return pipeline.pin_constraints(island, b, bc, taken), pinned
 
 
 def _check_layout(i, isl, UV):
@@ -209,11 +164,6 @@ def enforce_arrays(arrays, settings: EnforceSettings, face_mask=None, constraint
                    mesh=None) -> EnforceSolution:
     """``solve_mesh`` on ``bridge.mesh_data.MeshArrays`` (no bpy unless constraints is None,
     which reads the ones stored on ``mesh``). Writes nothing."""
-    from .solvers.deform import enforce_constraints
-    from .solvers.deform import _ORDER as ENFORCED
-    from .solvers.mesh import MeshGeometry
-    from .constraints.reduce import reduce_island
-    from .constraints.residuals import constraint_residuals
     t0 = time.perf_counter()
     if settings.steps < 1:
         raise UnwrapError(f"steps must be at least 1, got {settings.steps}")
@@ -224,45 +174,67 @@ def enforce_arrays(arrays, settings: EnforceSettings, face_mask=None, constraint
     residuals_before, checks = [], []
     for i, isl in enumerate(islands):
         cons = list(per_island[i])
-        kinds = {c.type for c in cons if c.enabled}
-        if not kinds:
-            continue
-        if not kinds & set(ENFORCED):
-            warnings.append(f"island {i}: its constraints ({', '.join(sorted(kinds))}) are "
-                            "not enforced on an existing layout; left as it is")
+        if not _enforceable(i, cons, warnings):
             continue
         UV = island_uv(isl, loop_uv)
         pin_cons, pinned = _pin_constraints(isl, pins, loop_uv, {c.name for c in cons})
         cons += pin_cons
-        try:
-            _check_layout(i, isl, UV)
-            out, info = enforce_constraints(isl.V, isl.F, UV, cons, steps=settings.steps)
-            before = constraint_residuals(UV, isl.F, [c for c in cons if c.enabled],
-                                          reduce_island(isl.V, isl.F,
-                                                        [c for c in cons if c.enabled]),
-                                          isl.V)
-        except UnwrapError as err:
-            raise _with_prefix(err, f"island {i} (face {int(isl.face_index.min())}): ") \
-                from err
+        out, info, before = _enforce_island(i, isl, UV, cons, settings.steps)
         warnings.extend(f"island {i}: {w}" for w in info.warnings)
-        residuals_before += _residual_dicts(before)
+        residuals_before += pipeline.residual_dicts(before)
         checks.append((isl, cons, 1.0))         # enforce never moves an island afterwards
-        new_uv[isl.corners] = out[isl.corner_vertex]
-        new_uv[pinned] = loop_uv[pinned]        # pinned loops keep their stored UV exactly
+        pipeline.scatter(new_uv, loop_uv, isl, out, pinned)
         mask[isl.corners] = True
         done.append(EnforcedIsland(isl.V, isl.F, out, UV, isl.face_index, info,
-                                   float(MeshGeometry(isl.V, isl.F).areas.sum())))
+                                   _area3d(isl)))
     if not done:
         if any(per_island):
             raise ConstraintError("no line, circle, kept shape, kept region or pin on the "
                                   "selected islands to enforce")
         raise ConstraintError("the selected islands have no constraints: mark lines, "
                               "circles, kept shapes or regions first")
-    from .unwrap import verify_islands
-    status, problems, residuals = verify_islands(new_uv, checks)
-    return EnforceSolution(new_uv, mask, done, _metrics(done, "UV"),
-                           _metrics(done, "UV_before"), time.perf_counter() - t0, warnings,
-                           residuals, residuals_before, status, problems)
+    status, problems, residuals = pipeline.verify_islands(new_uv, checks)
+    return EnforceSolution(new_uv, mask, done, pipeline.metrics(done, "UV"),
+                           pipeline.metrics(done, "UV_before"), time.perf_counter() - t0,
+                           warnings, residuals, residuals_before, status, problems)
+
+
+def _enforceable(index: int, constraints: list, warnings: list[str]) -> bool:
+    """True when an island has an enabled constraint the enforce solver applies; a warning
+    when all of its constraints are of the reported-only kinds (angle, rectangle)."""
+    from .solvers.deform import _ORDER as ENFORCED
+    kinds = {c.type for c in constraints if c.enabled}
+    if not kinds:
+        return False
+    if not kinds & set(ENFORCED):
+        warnings.append(f"island {index}: its constraints ({', '.join(sorted(kinds))}) are "
+                        "not enforced on an existing layout; left as it is")
+        return False
+    return True
+
+
+def _enforce_island(index: int, island, UV: np.ndarray, constraints: list, steps: int):
+    """The per-island enforce solve (``solvers.deform.enforce_constraints``) and the
+    residuals of the layout it started from; its errors name the island.
+
+    Returns (UV after (n,2), DeformInfo, residuals before)."""
+    from .constraints.reduce import reduce_island
+    from .constraints.residuals import constraint_residuals
+    from .solvers.deform import enforce_constraints
+    try:
+        _check_layout(index, island, UV)
+        out, info = enforce_constraints(island.V, island.F, UV, constraints, steps=steps)
+        enabled = [c for c in constraints if c.enabled]
+        before = constraint_residuals(UV, island.F, enabled,
+                                      reduce_island(island.V, island.F, enabled), island.V)
+    except UnwrapError as err:
+        raise pipeline.island_error(err, index, island) from err
+    return out, info, before
+
+
+def _area3d(island) -> float:
+    from .solvers.mesh import MeshGeometry
+    return float(MeshGeometry(island.V, island.F).areas.sum())
 
 
 def solve_mesh(mesh, settings: EnforceSettings | None = None, face_mask=None,
@@ -283,10 +255,9 @@ def solve_mesh(mesh, settings: EnforceSettings | None = None, face_mask=None,
 
 
 def write_solution(mesh, solution) -> None:
-    """Write the masked loops of a solution (``unwrap.write_solution``: the rest of the map
+    """Write the masked loops of a solution (``pipeline.write_solution``: the rest of the map
     keeps its bytes)."""
-    from .unwrap import write_solution as write
-    write(mesh, solution)
+    pipeline.write_solution(mesh, solution)
 
 
 def enforce_mesh(mesh, steps: int = 1, use_pins: bool = True, face_mask=None,
@@ -341,8 +312,7 @@ class HandleSession:
                 _check_layout(i, isl, UV)
                 d = HandleDeformer(isl.V, isl.F, UV, hv, cons + pin_cons, iterations)
             except UnwrapError as err:
-                raise _with_prefix(err, f"island {i} (face {int(isl.face_index.min())}): ") \
-                    from err
+                raise pipeline.island_error(err, i, isl) from err
             self.warnings += [f"island {i}: {w}" for w in d.warnings]
             self.parts.append((i, isl, d, pinned))
             self._checked[i] = cons + pin_cons
@@ -383,7 +353,6 @@ class HandleSession:
         """The converged result (``HandleDeformer.finish`` per island) as an
         ``EnforceSolution`` to write."""
         t0 = time.perf_counter()
-        from .unwrap import verify_islands
         done = []
         for i, isl, d, _ in self.parts:
             out, info = d.finish(offset, angle, scale)
@@ -391,8 +360,9 @@ class HandleSession:
         warnings = self._notes + [f"island {i}: {w}" for (i, _, _, _), r in
                                   zip(self.parts, done) for w in r.info.warnings]
         loop_uv = self._scatter([r.UV for r in done])
-        status, problems, residuals = verify_islands(
+        status, problems, residuals = pipeline.verify_islands(
             loop_uv, [(isl, self._checked[i], 1.0) for i, isl, _, _ in self.parts])
-        return EnforceSolution(loop_uv, self.loop_mask.copy(), done, _metrics(done, "UV"),
-                               _metrics(done, "UV_before"), time.perf_counter() - t0,
+        return EnforceSolution(loop_uv, self.loop_mask.copy(), done,
+                               pipeline.metrics(done, "UV"), pipeline.metrics(done, "UV_before"),
+                               time.perf_counter() - t0,
                                warnings, residuals, [], status, problems)

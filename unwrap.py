@@ -30,9 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bridge import mesh_data
+from . import pipeline
 from .bridge.islands import build_islands
-from .solvers.errors import ConstraintError, ConstraintInputError, MeshError, UnwrapError
+from .pipeline import pin_constraints, placement_scale, verify_islands  # noqa: F401 (API)
+from .solvers.errors import MeshError, UnwrapError
 from .solvers.mesh import cross2
 from .solvers.methods import METHODS, SolveInfo, solve_island
 
@@ -101,21 +102,6 @@ def _degenerate(points: np.ndarray) -> bool:
     return not (eig[1] > 0 and eig[0] > _DEGENERATE_SPREAD * eig[1])
 
 
-def _island_pins(island, pins: np.ndarray, old_uv: np.ndarray, index: int, warnings: list[str]):
-    """Pinned island vertices ``b`` and their UVs ``bc`` from the pinned loops of an island."""
-    pinned = island.corners[pins[island.corners]]
-    if len(pinned) == 0:
-        return None, None, pinned
-    verts = island.corner_vertex[np.searchsorted(island.corners, pinned)]
-    b, first = np.unique(verts, return_index=True)
-    bc = old_uv[pinned[first]]
-    # several pinned loops of one vertex with different UVs: the first one wins
-    if len(b) < len(pinned) and not np.array_equal(old_uv[pinned], bc[np.searchsorted(b, verts)]):
-        warnings.append(f"island {index}: pinned loops of one vertex have different UVs; "
-                        "the lowest loop's UV is used as the pin")
-    return b, bc, pinned
-
-
 def _check_positions(arrays, mask: np.ndarray) -> None:
     """MeshError naming the first vertex of a selected face with a NaN or infinite
     coordinate (nothing downstream can use it)."""
@@ -136,14 +122,6 @@ def _fixes_orientation(constraints) -> bool:
     """True when an island's constraints fix a direction in UV space (placement keeps it)."""
     return any((c.type == "line" and c.direction != "FREE")
                or (c.type == "rectangle" and c.axis_aligned) for c in constraints or ())
-
-
-def _with_prefix(err: UnwrapError, prefix: str) -> UnwrapError:
-    """The same kind of error with ``prefix`` before its message (names kept)."""
-    new = type(err)(prefix + str(err))
-    if hasattr(err, "names"):
-        new.names = err.names
-    return new
 
 
 def solve_mesh(mesh, settings: UnwrapSettings, face_mask: np.ndarray | None = None,
@@ -171,158 +149,125 @@ def solve_mesh(mesh, settings: UnwrapSettings, face_mask: np.ndarray | None = No
     """
     t0 = time.perf_counter()
     _check_settings(settings)
+    from .bridge import mesh_data
     arrays = mesh_data.read_mesh(mesh)
-    n_loops = len(arrays.corner_verts)
+    solution = solve_arrays(arrays, settings, face_mask, constraints, mesh)
+    solution.time_s = time.perf_counter() - t0
+    return solution
+
+
+def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None = None,
+                 constraints: list | None = None, mesh=None) -> MeshSolution:
+    """``solve_mesh`` on ``bridge.mesh_data.MeshArrays`` (the batch's mesh files come this way,
+    without a Blender mesh). Writes nothing.
+
+    constraints : mesh-level constraints; None reads the ones stored on ``mesh`` (none when
+    ``mesh`` is None). Raises what ``solve_mesh`` raises.
+    """
+    t0 = time.perf_counter()
+    _check_settings(settings)
     if not np.array_equal(arrays.loop_start, np.cumsum(arrays.face_sizes) - arrays.face_sizes):
         raise MeshError("mesh loops are not stored in polygon order")
-    mask = arrays.face_select if face_mask is None else np.asarray(face_mask, dtype=bool)
-    if mask.shape != arrays.face_sizes.shape:
-        raise UnwrapError(f"face mask has {mask.size} entries for {len(arrays.face_sizes)} faces")
+    mask = pipeline.face_mask_of(arrays, face_mask)
     _check_positions(arrays, mask)
     islands = build_islands(arrays.positions, arrays.face_sizes, arrays.corner_verts,
                             arrays.corner_edges, arrays.seams, mask,
                             arrays.corner_tris, arrays.tri_faces)
+    n_loops = len(arrays.corner_verts)
     old_uv = (np.zeros((n_loops, 2)) if arrays.uv is None
               else arrays.uv.astype(np.float64))
     pins = arrays.pins if settings.use_pins else np.zeros(n_loops, dtype=bool)
     warnings: list[str] = []
-    per_island = _island_constraints(mesh, islands.islands, constraints, warnings)
-
-    solved = []     # (island, UV, info, pinned loops)
-    pin_checks = []  # Blender pins of each island, as pin constraints for the check
-    for i, isl in enumerate(islands.islands):
-        b, bc, pinned = _island_pins(isl, pins, old_uv, i, warnings)
-        try:
-            UV, info = solve_island(settings.method, isl.V, isl.F, b, bc,
-                                    constraints=per_island[i] or None)
-        except UnwrapError as err:
-            raise _with_prefix(err, f"island {i} (face {int(isl.face_index.min())}): ") from err
-        warnings.extend(f"island {i}: {w}" for w in info.warnings)
-        solved.append((isl, UV, info, pinned))
-        pin_checks.append(pin_constraints(isl, b, bc, {c.name for c in per_island[i]}))
-    unplaced = [UV for _, UV, _, _ in solved]
-
+    per_island = pipeline.island_constraints(islands.islands, constraints,
+                                             len(arrays.positions), len(arrays.face_sizes),
+                                             warnings, mesh)
+    solved = _solve_islands(settings.method, islands.islands, per_island, pins, old_uv,
+                            warnings)
+    unplaced = [s.UV for s in solved]
     areas = [_area3d(isl.V, isl.F) for isl in islands.islands]
-    # Placement of the islands without pins (pinned ones stay where their pins put them).
-    to_pack = []
-    for i, (isl, UV, info, pinned) in enumerate(solved):
-        if len(pinned) or _has_pin(per_island[i]):
-            continue
-        if settings.placement == "IN_PLACE":
-            dst = old_uv[isl.corners]
-            if arrays.uv is None or _degenerate(dst):
-                warnings.append(f"island {i}: previous UVs have no area; packed instead of "
-                                "kept in place")
-                to_pack.append(i)
-                continue
-            if _fixes_orientation(per_island[i]):
-                solved[i] = (isl, _fit_scale_translation(UV, isl.corner_vertex, dst), info,
-                             pinned)
-                continue
-            from .solvers.placement import fit_similarity
-            scale, R, t = fit_similarity(UV[isl.corner_vertex], dst)
-            solved[i] = (isl, scale * UV @ R.T + t, info, pinned)
-        else:
-            to_pack.append(i)
-    if to_pack:
-        locked = [_fixes_orientation(per_island[i]) for i in to_pack]
-        packed = _pack([solved[i][1] for i in to_pack], [solved[i][0].F for i in to_pack],
-                       [areas[i] for i in to_pack],
-                       settings.margin, locked)
-        for i, UV in zip(to_pack, packed):
-            isl, _, info, pinned = solved[i]
-            solved[i] = (isl, UV, info, pinned)
+    # islands with pins stay where their pins put them; the others are placed
+    stay = [len(s.pinned) > 0 or _has_pin(c) for s, c in zip(solved, per_island)]
+    locked = [_fixes_orientation(c) for c in per_island]
+    placed = _place(settings, islands.islands, unplaced, stay, locked,
+                    None if arrays.uv is None else old_uv, areas, warnings)
 
     loop_uv = old_uv.copy()
-    loop_mask = islands.corner_island >= 0
     results = []
-    for (isl, UV, info, pinned), area in zip(solved, areas):
-        loop_uv[isl.corners] = UV[isl.corner_vertex]
-        # pinned loops keep their stored UV bit for bit
-        loop_uv[pinned] = old_uv[pinned]
-        results.append(IslandSolution(isl.V, isl.F, UV, isl.face_index, info, area))
-    metrics = _metrics(results)
-    checks = [(isl, list(per_island[i]) + pin_checks[i],
-               placement_scale(unplaced[i], solved[i][1]))
+    for isl, s, UV, area in zip(islands.islands, solved, placed, areas):
+        pipeline.scatter(loop_uv, old_uv, isl, UV, s.pinned)
+        results.append(IslandSolution(isl.V, isl.F, UV, isl.face_index, s.info, area))
+    checks = [(isl, list(per_island[i]) + solved[i].pin_checks,
+               placement_scale(unplaced[i], placed[i]))
               for i, isl in enumerate(islands.islands)]
     status, problems, residuals = verify_islands(loop_uv, checks)
-    return MeshSolution(loop_uv, loop_mask, results, metrics, time.perf_counter() - t0, warnings,
+    return MeshSolution(loop_uv, islands.corner_island >= 0, results,
+                        pipeline.metrics(results), time.perf_counter() - t0, warnings,
                         residuals, status, problems)
 
 
-def pin_constraints(island, b, bc, taken=frozenset()) -> list:
-    """Blender UV pins ``b`` (island vertices), ``bc`` (their UVs) as pin constraints named
-    "UV pin <mesh vertex>" (primed when the name is taken): the constraint form the check
-    and the enforce solver take."""
-    if b is None:
-        return []
-    from .constraints.model import Constraint
+@dataclass
+class _Solved:
+    UV: np.ndarray                # (n,2) the solver's layout, before placement
+    info: SolveInfo
+    pinned: np.ndarray            # (q,) pinned corners of the island
+    pin_checks: list              # its Blender pins as pin constraints, for the check
+
+
+def _solve_islands(method: str, islands, per_island, pins, old_uv, warnings) -> list[_Solved]:
+    """Solve every island with its Blender pins (fixed vertices) and constraints."""
     out = []
-    for v, p in zip(b, bc):
-        name = f"UV pin {int(island.vert_index[v])}"
-        while name in taken:
-            name += "'"
-        out.append(Constraint("pin", name, vertex=int(v), uv=(float(p[0]), float(p[1]))))
+    for i, isl in enumerate(islands):
+        b, bc, pinned = pipeline.island_pins(isl, pins, old_uv, i, warnings)
+        UV, info = _solve_island(method, i, isl, b, bc, per_island[i])
+        warnings.extend(f"island {i}: {w}" for w in info.warnings)
+        taken = {c.name for c in per_island[i]}
+        out.append(_Solved(UV, info, pinned, pin_constraints(isl, b, bc, taken)))
     return out
 
 
-def placement_scale(before: np.ndarray, after: np.ndarray) -> float:
-    """The factor a similarity placement multiplied a layout by: |after - mean| / |before -
-    mean| (exact for a similarity; 1 for an island that was not moved)."""
-    a = np.linalg.norm(after - after.mean(axis=0))
-    b = np.linalg.norm(before - before.mean(axis=0))
-    return float(a / b) if b > 0 else 1.0
+def _solve_island(method: str, index: int, island, b, bc, constraints):
+    """The per-island solve (``solvers.methods.solve_island``); its errors name the island.
 
-
-def verify_islands(loop_uv: np.ndarray, checks: list) -> tuple[str, list[str], list[dict]]:
-    """Measure islands as they will be stored (float32) with `constraints.verify`.
-
-    Parameters
-    ----------
-    loop_uv : (L,2) float64 UVs about to be written (rounded to float32 here, as Blender does)
-    checks : [(island, constraints, placement scale)] with island.V, F, corners,
-        corner_vertex, face_index (bridge.islands.Island or enforce's UV islands)
-
-    Returns
-    -------
-    status ("ok" | "degraded"), problems (one line per fault, naming the island), residual
-    dicts {name, type, residual, satisfied, hard, note} in island order.
-    """
-    from .constraints.verify import check_island
-    stored = loop_uv.astype(np.float32).astype(np.float64)
-    problems, residuals = [], []
-    for i, (isl, cons, scale) in enumerate(checks):
-        check = check_island(isl.V, isl.F, stored[isl.corners], isl.corner_vertex, cons, scale)
-        where = f"island {i} (face {int(isl.face_index.min())})"
-        problems.extend(f"{where}: {p}" for p in check.problems)
-        hard = {c.name: c.hard for c in cons}
-        residuals.extend({"name": r.name, "type": r.type, "residual": float(r.residual),
-                          "satisfied": bool(r.satisfied), "hard": bool(hard[r.name]),
-                          "note": r.note} for r in check.residuals)
-    return ("degraded" if problems else "ok"), problems, residuals
-
-
-def _island_constraints(mesh, islands, constraints, warnings: list[str]) -> list[list]:
-    """Island-level constraint lists (one per island) of the stored or given constraints."""
-    notes: list[str] = []
-    if constraints is None:
-        from .bridge.constraint_storage import read_constraints
-        constraints, notes = read_constraints(mesh)
-    if not constraints:
-        warnings.extend(notes)
-        return [[] for _ in islands]
-    from .constraints.chains import IslandTopology, resolve
-    topologies = [IslandTopology(F=isl.F, mesh_vertex=isl.vert_index,
-                                 face_index=isl.face_index) for isl in islands]
+    Returns (UV (n,2), SolveInfo)."""
     try:
-        # the mesh's counts: an index beyond the mesh is an error, not "outside the selection"
-        per_island, resolve_notes = resolve(list(constraints), topologies,
-                                            len(mesh.vertices), len(mesh.polygons))
-    except ConstraintError as err:
-        # a constraint that does not fit this mesh is bad input, not a failed solve
-        raise ConstraintInputError(str(err), err.names) from err
-    warnings.extend(notes + resolve_notes)
-    return per_island
+        return solve_island(method, island.V, island.F, b, bc,
+                            constraints=constraints or None)
+    except UnwrapError as err:
+        raise pipeline.island_error(err, index, island) from err
+
+
+def _place(settings: UnwrapSettings, islands, uvs: list, stay: list[bool],
+           locked: list[bool], previous: np.ndarray | None, areas: list[float],
+           warnings: list[str]) -> list[np.ndarray]:
+    """Placed layouts: islands that ``stay`` unchanged, the others fitted onto their
+    ``previous`` corner UVs (IN_PLACE; scale and translation only when ``locked``) or packed
+    into the unit square (PACK, and IN_PLACE islands whose previous UVs span no area)."""
+    placed = list(uvs)
+    to_pack = []
+    for i, isl in enumerate(islands):
+        if stay[i]:
+            continue
+        if settings.placement != "IN_PLACE":
+            to_pack.append(i)
+            continue
+        dst = None if previous is None else previous[isl.corners]
+        if dst is None or _degenerate(dst):
+            warnings.append(f"island {i}: previous UVs have no area; packed instead of "
+                            "kept in place")
+            to_pack.append(i)
+        elif locked[i]:
+            placed[i] = _fit_scale_translation(uvs[i], isl.corner_vertex, dst)
+        else:
+            from .solvers.placement import fit_similarity
+            scale, R, t = fit_similarity(uvs[i][isl.corner_vertex], dst)
+            placed[i] = scale * uvs[i] @ R.T + t
+    if to_pack:
+        packed = _pack([uvs[i] for i in to_pack], [islands[i].F for i in to_pack],
+                       [areas[i] for i in to_pack], settings.margin,
+                       [locked[i] for i in to_pack])
+        for i, UV in zip(to_pack, packed):
+            placed[i] = UV
+    return placed
 
 
 def _fit_scale_translation(UV: np.ndarray, corner_vertex: np.ndarray,
@@ -381,26 +326,7 @@ def _pack(uvs, faces, areas3d, margin: float, locked: list[bool]) -> list[np.nda
     return out
 
 
-def _metrics(results: list[IslandSolution]) -> dict:
-    """solvers.metrics.distortion over all islands, labelled per face."""
-    from .solvers.metrics import distortion
-    offsets = np.cumsum([0] + [len(r.V) for r in results])
-    V = np.vstack([r.V for r in results])
-    F = np.vstack([r.F + o for r, o in zip(results, offsets)])
-    UV = np.vstack([r.UV for r in results])
-    labels = np.concatenate([np.full(len(r.F), k) for k, r in enumerate(results)])
-    return distortion(V, F, UV, labels)
-
-
 def write_solution(mesh, solution: MeshSolution) -> None:
-    """Write ``solution.loop_uv`` for exactly the masked loops into the active UV map.
-
-    Creates 'UVMap' if the mesh has none. Unmasked loops are written back with their own
-    float32 bytes, so they are byte-identical; selection and pins are not touched.
-    """
-    if len(solution.loop_mask) != len(mesh.loops):
-        raise UnwrapError("solution does not match the mesh (loop count changed)")
-    layer = mesh_data.ensure_uv_layer(mesh)
-    current = mesh_data.read_uv(mesh, layer)
-    current[solution.loop_mask] = solution.loop_uv[solution.loop_mask].astype(np.float32)
-    mesh_data.write_uv(mesh, current, layer)
+    """Write ``solution.loop_uv`` for exactly the masked loops into the active UV map
+    (``pipeline.write_solution``: unmasked loops keep their bytes)."""
+    pipeline.write_solution(mesh, solution)

@@ -1,13 +1,12 @@
 """The Constrained Unwrap operator (``uv.constrained_unwrap``)."""
 from __future__ import annotations
 
-import numpy as np
-
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from . import registration
 from .. import compat
+from ..pipeline import residual_summary as format_residuals  # noqa: F401 (handles)
 from ..solvers.errors import UnwrapError
 from ..solvers.methods import METHODS
 
@@ -25,20 +24,6 @@ def method_items():
 def format_report(n_islands: int, time_s: float, conformal_mean: float, flipped: int) -> str:
     return (f"{n_islands} island{'s' if n_islands != 1 else ''}, {time_s:.3f} s, conformal "
             f"mean {conformal_mean:.4f}, flips {flipped}")
-
-
-def format_residuals(residuals: list[dict]) -> str:
-    """", 3 constraints, worst residual 2.1e-09 (Seam A)" (+ the ones not satisfied)."""
-    if not residuals:
-        return ""
-    worst = max(residuals, key=lambda r: r["residual"] if np.isfinite(r["residual"]) else np.inf)
-    text = (f", {len(residuals)} constraint{'s' if len(residuals) != 1 else ''}, worst "
-            f"residual {worst['residual']:.2e} ({worst['name']})")
-    failed = [r["name"] for r in residuals if not r["satisfied"]]
-    if failed:
-        more = f" and {len(failed) - 5} more" if len(failed) > 5 else ""
-        text += f", not satisfied: {', '.join(failed[:5])}{more}"
-    return text
 
 
 def solve_in_object_mode(op, context, solve, write_solution, nothing_selected: str):
