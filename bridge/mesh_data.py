@@ -5,38 +5,10 @@ mode switch; callers take care of that.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .. import compat
-
-
-@dataclass
-class MeshArrays:
-    """Topology and attributes of one mesh.
-
-    positions : (nv,3) float64
-    face_sizes : (P,) int64 corners per polygon; loop_start : (P,) int64 first corner
-    corner_verts, corner_edges : (L,) int64
-    seams : (E,) bool ``use_seam``
-    face_select : (P,) bool
-    corner_tris : (T,3) int64 Blender's triangulation (``loop_triangles``) as corner indices
-    tri_faces : (T,) int64 polygon of each triangle
-    uv : (L,2) float32 active UV map as stored, or None when the mesh has no UV map
-    pins : (L,) bool UV pins of the active map (all False when none)
-    """
-    positions: np.ndarray
-    face_sizes: np.ndarray
-    loop_start: np.ndarray
-    corner_verts: np.ndarray
-    corner_edges: np.ndarray
-    seams: np.ndarray
-    face_select: np.ndarray
-    corner_tris: np.ndarray
-    tri_faces: np.ndarray
-    uv: np.ndarray | None
-    pins: np.ndarray
+from .arrays import MeshArrays
 
 
 def _get(collection, attr: str, n: int, dtype, width: int = 1) -> np.ndarray:
