@@ -10,6 +10,8 @@ Known differences handled here:
   ``MeshUVLoopLayer.pin``. In 4.x that collection creates the attribute on first access (even
   a read); 5.0 returns an empty collection until ``pin_ensure()``. Reading goes through the
   attribute so that it never adds a pin layer to the user's mesh.
+* Boolean attributes in Edit Mode. Blender 4.3+ exposes them as BMesh layers
+  (``bm.edges.layers.bool``); 4.2 has no such layer collection.
 
 Selection rules are predicates (``mesh -> (P,) bool``) so callers never test versions.
 """
@@ -106,6 +108,29 @@ def read_uv_vertex_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
     if attr is not None and attr.domain == 'CORNER' and len(attr.data) == len(mesh.loops):
         attr.data.foreach_get("value", values)
     return values
+
+
+def read_uv_edge_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
+    """(L,) bool UV edge selection of the active map's corners (the edge from each corner to
+    the next; Object-Mode data): 4.x keeps it per map in ``.es.<map>``, 5.0 mesh-wide in
+    ``.uv_select_edge``; all False when the attribute is absent."""
+    values = np.zeros(len(mesh.loops), dtype=bool)
+    if blender_version() >= (5, 0, 0):
+        name = ".uv_select_edge"
+    elif uv_layer is not None:
+        name = f".es.{uv_layer.name}"
+    else:
+        return values
+    attr = mesh.attributes.get(name)
+    if attr is not None and attr.domain == 'CORNER' and len(attr.data) == len(mesh.loops):
+        attr.data.foreach_get("value", values)
+    return values
+
+
+def bmesh_bool_layers(layers):
+    """The boolean attribute layers of a BMesh element sequence's ``layers`` (e.g.
+    ``bm.edges.layers``), or None on Blender 4.2, which has none."""
+    return getattr(layers, "bool", None)
 
 
 def objects_in_edit_mode(context) -> list:

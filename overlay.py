@@ -12,6 +12,7 @@ import numpy as np
 
 import bpy
 
+from . import compat
 from .bridge import constraint_storage as storage
 
 _handles: list[tuple] = []
@@ -66,8 +67,8 @@ def _edit_mesh_geometry(ob):
     bm.edges.ensure_lookup_table()
     bm.faces.ensure_lookup_table()
     uv_layer = bm.loops.layers.uv.active
-    bool_edges = getattr(bm.edges.layers, "bool", None)
-    bool_faces = getattr(bm.faces.layers, "bool", None)
+    bool_edges = compat.bmesh_bool_layers(bm.edges.layers)
+    bool_faces = compat.bmesh_bool_layers(bm.faces.layers)
     out = []
     for item in me.constrained_unwrap.constraints:
         if not item.enabled:

@@ -28,6 +28,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, PointerProperty, StringProperty)
 
+from .. import compat
 from ..constraints.chains import order_chain
 from ..constraints.model import RECTANGLE_SIDES, Constraint
 from ..solvers.errors import ConstraintError
@@ -454,25 +455,6 @@ def _flags(collection, n: int) -> np.ndarray:
     return values
 
 
-def _corner_flags(mesh, name: str) -> np.ndarray | None:
-    attr = mesh.attributes.get(name)
-    if attr is None or attr.domain != 'CORNER':
-        return None
-    values = np.zeros(len(mesh.loops), dtype=bool)
-    attr.data.foreach_get("value", values)
-    return values
-
-
-def _uv_edge_flags(mesh) -> np.ndarray:
-    """(L,) bool UV edge selection of the corners (the edge from each corner to the next)."""
-    from .. import compat
-    layer = mesh.uv_layers.active
-    name = (".uv_select_edge" if compat.blender_version() >= (5, 0, 0)
-            else f".es.{layer.name}" if layer is not None else "")
-    flags = _corner_flags(mesh, name) if name else None
-    return np.zeros(len(mesh.loops), dtype=bool) if flags is None else flags
-
-
 def selected_edges(mesh, uv_selection: bool = False) -> np.ndarray:
     """(E,) bool selected edges.
 
@@ -487,7 +469,8 @@ def selected_edges(mesh, uv_selection: bool = False) -> np.ndarray:
     mesh.polygons.foreach_get("loop_total", sizes)
     corner_edges = np.zeros(len(mesh.loops), dtype=np.int32)
     mesh.loops.foreach_get("edge_index", corner_edges)
-    on = np.repeat(face_sel, sizes) & _uv_edge_flags(mesh)
+    uv_edges = compat.read_uv_edge_selection(mesh, mesh.uv_layers.active)
+    on = np.repeat(face_sel, sizes) & uv_edges
     mask = np.zeros(len(mesh.edges), dtype=bool)
     mask[corner_edges[on]] = True
     return mask
@@ -502,7 +485,7 @@ def selected_polygons(mesh, uv_selection: bool = False) -> np.ndarray:
     sizes = np.zeros(len(mesh.polygons), dtype=np.int32)
     mesh.polygons.foreach_get("loop_total", sizes)
     corner_face = np.repeat(np.arange(len(sizes)), sizes)
-    flags = _uv_edge_flags(mesh)
+    flags = compat.read_uv_edge_selection(mesh, mesh.uv_layers.active)
     unselected = np.zeros(len(sizes), dtype=bool)
     unselected[corner_face[~flags]] = True
     return face_sel & ~unselected
@@ -560,55 +543,6 @@ def validate(mesh, constraints: list[Constraint]) -> list[str]:
     from ..constraints.chains import resolve
     _, notes = resolve(constraints, [whole_mesh_topology(mesh)])
     return notes
-
-
-# A loop vertex is a rectangle corner candidate when the chain turns there by more than this.
-_MIN_CORNER_TURN_DEGREES = 20.0
-
-
-def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarray,
-                    name: str) -> list[np.ndarray]:
-    """Split a closed vertex loop into four sides at its corners, labelled by UV position.
-
-    Parameters
-    ----------
-    loop : (k,) int mesh vertices of a closed loop (first not repeated)
-    positions : (nv,3) float64 vertex positions; corners are the four vertices where the loop
-        turns most sharply in 3D
-    vertex_uv : (nv,2) float64 current UV of every vertex (mean of its corners)
-    name : the rectangle's name, for messages
-
-    Returns
-    -------
-    four (k_i,) int paths bottom, right, top, left: counter-clockwise in UV, each starting at
-    the previous one's last vertex; bottom is the side of lowest mean V.
-    """
-    loop = np.asarray(loop, dtype=np.int64)
-    if len(loop) < 4:
-        raise ConstraintError(f"rectangle '{name}' needs a loop of at least 4 edges")
-    uv = vertex_uv[loop]
-    signed = 0.5 * np.sum(uv[:, 0] * np.roll(uv[:, 1], -1) - np.roll(uv[:, 0], -1) * uv[:, 1])
-    if signed < 0:                  # walk counter-clockwise in UV
-        loop, uv = loop[::-1], uv[::-1]
-    p = positions[loop]
-    d_in = p - np.roll(p, 1, axis=0)
-    d_out = np.roll(p, -1, axis=0) - p
-    cos = np.einsum("ij,ij->i", d_in, d_out) / (
-        np.linalg.norm(d_in, axis=1) * np.linalg.norm(d_out, axis=1))
-    turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-    corners = np.sort(np.argsort(-turn, kind="stable")[:4])
-    if turn[corners].min() < _MIN_CORNER_TURN_DEGREES:
-        raise ConstraintError(
-            f"rectangle '{name}': the selected loop has fewer than four corners (turns above "
-            f"{_MIN_CORNER_TURN_DEGREES:g}°): select a loop with four corners or mark from "
-            "four constraints")
-    closed = np.concatenate([loop, loop])
-    k = len(loop)
-    sides = [closed[corners[s]: (corners[(s + 1) % 4] + (k if s == 3 else 0)) + 1]
-             for s in range(4)]
-    mean_v = [vertex_uv[side, 1].mean() for side in sides]
-    first = int(np.argmin(mean_v))
-    return sides[first:] + sides[:first]
 
 
 def vertex_uvs(mesh) -> np.ndarray | None:

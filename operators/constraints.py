@@ -17,6 +17,7 @@ from . import registration
 from .. import overlay
 from ..bridge import constraint_storage as storage
 from ..constraints.model import Constraint
+from ..constraints.rectangle import split_rectangle
 from ..solvers.errors import UnwrapError
 
 
@@ -258,7 +259,7 @@ class UV_OT_cu_mark_rectangle(_EditMeshOperator, bpy.types.Operator):
                                   "first or mark from four constraints")
             positions = np.zeros(3 * len(mesh.vertices), dtype=np.float32)
             mesh.vertices.foreach_get("co", positions)
-            paths = storage.split_rectangle(loop, positions.reshape(-1, 3).astype(np.float64),
+            paths = split_rectangle(loop, positions.reshape(-1, 3).astype(np.float64),
                                             uv, name)
             sides = [storage.path_mask(mesh, p) for p in paths]
         else:
