@@ -176,44 +176,68 @@ def build_islands(positions: np.ndarray, face_sizes: np.ndarray, corner_verts: n
     corner_edges = np.asarray(corner_edges, dtype=np.int64)
     edge_is_cut = np.asarray(edge_is_cut, dtype=bool)
     face_mask = np.asarray(face_mask, dtype=bool)
+    faces = _selected_faces(positions, face_sizes, corner_verts, corner_edges, face_mask)
+    loop_start = np.cumsum(face_sizes) - face_sizes
+    corner_face = np.repeat(np.arange(len(face_sizes)), face_sizes)
+    corners = np.flatnonzero(face_mask[corner_face])
+    # next corner inside the same polygon (wraps to the polygon's first corner)
+    nxt = np.arange(len(corner_verts)) + 1
+    nxt[loop_start + face_sizes - 1] = loop_start
+
+    _check_duplicates(faces, face_sizes, loop_start, corner_verts)
+    tris, tri_face = _triangles(positions, corner_verts, face_sizes, loop_start, faces,
+                                face_mask, corner_tris, tri_faces)
+    # polygon areas from the triangles (their sum handles non-planar n-gons)
+    _check_areas(positions, corner_verts, faces, face_sizes, loop_start, nxt, tris, tri_face)
+    ua, ub = _joined_pairs(corners, corner_edges, edge_is_cut, corner_verts, corner_face)
+    island_of_face = _island_of_face(len(face_sizes), faces, corners, corner_face, ua, ub)
+    corner_island = np.full(len(corner_verts), -1, dtype=np.int64)
+    corner_island[corners] = island_of_face[corner_face[corners]]
+    # consistent orientation: ua runs u->v, ub runs v->u; corner at u of A meets nxt of B
+    corner_label = _components(len(corner_verts), np.concatenate([ua, nxt[ua]]),
+                               np.concatenate([nxt[ub], ub]))
+    corner_to_island_vertex, gv_mesh_vert, first_vertex = _island_vertices(
+        corners, corner_label, corner_island, corner_verts)
+    islands = _assemble(positions, corners, corner_island, corner_to_island_vertex,
+                        gv_mesh_vert, first_vertex, tris, tri_face)
+    return IslandSet(islands, corner_island, corner_to_island_vertex)
+
+
+def _selected_faces(positions, face_sizes, corner_verts, corner_edges, face_mask):
+    """(S,) int64 the masked polygons, after the checks of the input arrays."""
     n_poly, n_corner = len(face_sizes), len(corner_verts)
     if face_mask.shape != (n_poly,):
         raise MeshError(f"face mask has shape {face_mask.shape}, expected ({n_poly},)")
     if face_sizes.sum() != n_corner or len(corner_edges) != n_corner:
         raise MeshError("polygon sizes do not match the number of corners")
     _check_corner_vertices(corner_verts, face_sizes, len(positions))
-
     faces = np.flatnonzero(face_mask)
     if len(faces) == 0:
         raise MeshError("no faces selected: select the faces to unwrap")
     small = faces[face_sizes[faces] < 3]
     if len(small):
         raise MeshError(f"face {small[0]} has {face_sizes[small[0]]} corners (needs 3 or more)")
+    return faces
 
-    loop_start = np.cumsum(face_sizes) - face_sizes
-    corner_face = np.repeat(np.arange(n_poly), face_sizes)
-    corner_sel = face_mask[corner_face]
-    corners = np.flatnonzero(corner_sel)
-    # next corner inside the same polygon (wraps to the polygon's first corner)
-    nxt = np.arange(n_corner) + 1
-    last = loop_start + face_sizes - 1
-    nxt[last] = loop_start
 
-    _check_duplicates(faces, face_sizes, loop_start, corner_verts)
-
-    # Triangulation, then polygon areas from it (sum of triangle areas handles non-planar n-gons).
+def _triangles(positions, corner_verts, face_sizes, loop_start, faces, face_mask,
+               corner_tris, tri_faces):
+    """(T,3) corner triangles and (T,) polygons of the masked faces: the given triangulation
+    restricted to them, or the fan triangulation when none is given."""
     if corner_tris is None:
-        tris, tri_face = _fan(positions, corner_verts, face_sizes, loop_start, faces)
-    else:
-        if tri_faces is None:
-            raise MeshError("corner_tris given without tri_faces")
-        corner_tris = np.asarray(corner_tris, dtype=np.int64).reshape(-1, 3)
-        tri_faces = np.asarray(tri_faces, dtype=np.int64)
-        keep = face_mask[tri_faces]
-        tris, tri_face = corner_tris[keep], tri_faces[keep]
-    _check_areas(positions, corner_verts, faces, face_sizes, loop_start, nxt, tris, tri_face)
+        return _fan(positions, corner_verts, face_sizes, loop_start, faces)
+    if tri_faces is None:
+        raise MeshError("corner_tris given without tri_faces")
+    corner_tris = np.asarray(corner_tris, dtype=np.int64).reshape(-1, 3)
+    tri_faces = np.asarray(tri_faces, dtype=np.int64)
+    keep = face_mask[tri_faces]
+    return corner_tris[keep], tri_faces[keep]
 
-    # Edge uses by selected corners: >2 is non-manifold, exactly 2 on a non-cut edge joins.
+
+def _joined_pairs(corners, corner_edges, edge_is_cut, corner_verts, corner_face):
+    """The two selected corners (ua, ub) of every edge that joins two faces of an island:
+    used twice by selected corners and not cut. Raises MeshError for an edge used more than
+    twice (non-manifold) and for two faces of opposite orientation across an edge."""
     use_edge = corner_edges[corners]
     n_edge = len(edge_is_cut)
     if len(use_edge) and use_edge.max() >= n_edge:
@@ -235,20 +259,18 @@ def build_islands(positions: np.ndarray, face_sizes: np.ndarray, corner_verts: n
         e = corner_edges[ua[same_dir][0]]
         raise MeshError(f"faces {corner_face[ua[same_dir][0]]} and {corner_face[ub[same_dir][0]]} "
                         f"have opposite orientation across edge {e}: recalculate normals")
-    # consistent orientation: ua runs u->v, ub runs v->u; corner at u of A meets nxt of B
-    join_a = np.concatenate([ua, nxt[ua]])
-    join_b = np.concatenate([nxt[ub], ub])
+    return ua, ub
 
-    # Island vertices: components of corners joined around shared vertices.
-    corner_label = _components(n_corner, join_a, join_b)
-    # Islands: components of faces joined across shared edges.
+
+def _island_of_face(n_poly: int, faces, corners, corner_face, ua, ub) -> np.ndarray:
+    """(P,) int64 island of every polygon (-1 unselected): components of the faces joined
+    across the pairs, numbered by their smallest polygon. Raises MeshError for an island
+    without boundary (no selected corner whose edge is not joined)."""
     face_label = _components(n_poly, corner_face[ua], corner_face[ub])
     island_of_face = np.full(n_poly, -1, dtype=np.int64)
     island_of_face[faces] = _rank_by_min(_compact(face_label[faces]), faces)
     n_island = island_of_face.max() + 1
-
-    # Every island needs a boundary: some selected corner whose edge is not joined.
-    is_joined = np.zeros(n_corner, dtype=bool)
+    is_joined = np.zeros(len(corner_face), dtype=bool)
     is_joined[ua] = True
     is_joined[ub] = True
     has_boundary = np.zeros(n_island, dtype=bool)
@@ -257,10 +279,17 @@ def build_islands(positions: np.ndarray, face_sizes: np.ndarray, corner_verts: n
     closed = np.flatnonzero(~has_boundary)
     if len(closed):
         raise MeshError(f"island {closed[0]} is closed: mark seams")
+    return island_of_face
 
-    # Global island-vertex numbering ordered by (island, smallest corner).
-    corner_island = np.full(n_corner, -1, dtype=np.int64)
-    corner_island[corners] = island_of_face[corner_face[corners]]
+
+def _island_vertices(corners, corner_label, corner_island, corner_verts):
+    """Island vertices: components of corners joined around shared vertices, numbered by
+    (island, smallest corner).
+
+    Returns corner_to_island_vertex (L,) (-1 unselected), the mesh vertex of every global
+    island vertex (G,), and the first global vertex of every island (n_island+1,).
+    """
+    n_island = int(corner_island.max()) + 1
     gvert = _rank_by_min(_compact(corner_label[corners]), corners)
     # components are ranked by smallest corner; re-sort them by island first
     n_gv = gvert.max() + 1
@@ -271,23 +300,27 @@ def build_islands(positions: np.ndarray, face_sizes: np.ndarray, corner_verts: n
     gv_rank[gv_order] = np.arange(n_gv)
     gvert = gv_rank[gvert]
     gv_island = gv_island[gv_order]
-    island_first_vertex = np.searchsorted(gv_island, np.arange(n_island + 1))
-
-    corner_to_island_vertex = np.full(n_corner, -1, dtype=np.int64)
-    corner_to_island_vertex[corners] = gvert - island_first_vertex[corner_island[corners]]
+    first_vertex = np.searchsorted(gv_island, np.arange(n_island + 1))
+    corner_to_island_vertex = np.full(len(corner_verts), -1, dtype=np.int64)
+    corner_to_island_vertex[corners] = gvert - first_vertex[corner_island[corners]]
     gv_mesh_vert = np.empty(n_gv, dtype=np.int64)
     gv_mesh_vert[gvert] = corner_verts[corners]
+    return corner_to_island_vertex, gv_mesh_vert, first_vertex
 
-    tri_island = island_of_face[tri_face]
+
+def _assemble(positions, corners, corner_island, corner_to_island_vertex, gv_mesh_vert,
+              first_vertex, tris, tri_face) -> list[Island]:
+    """One ``Island`` per island from the global numbering (triangles and corners grouped
+    by island, in their order)."""
+    n_island = len(first_vertex) - 1
+    tri_island = corner_island[tris[:, 0]]
     tri_order = np.argsort(tri_island, kind="stable")
     tri_bounds = np.searchsorted(tri_island[tri_order], np.arange(n_island + 1))
     corner_order = np.argsort(corner_island[corners], kind="stable")
     corner_bounds = np.searchsorted(corner_island[corners][corner_order], np.arange(n_island + 1))
-
     islands = []
     for i in range(n_island):
-        lo, hi = island_first_vertex[i], island_first_vertex[i + 1]
-        vert_index = gv_mesh_vert[lo:hi]
+        vert_index = gv_mesh_vert[first_vertex[i]:first_vertex[i + 1]]
         sel = tri_order[tri_bounds[i]:tri_bounds[i + 1]]
         isl_corners = corners[corner_order[corner_bounds[i]:corner_bounds[i + 1]]]
         islands.append(Island(
@@ -298,7 +331,7 @@ def build_islands(positions: np.ndarray, face_sizes: np.ndarray, corner_verts: n
             corners=isl_corners,
             corner_vertex=corner_to_island_vertex[isl_corners],
         ))
-    return IslandSet(islands, corner_island, corner_to_island_vertex)
+    return islands
 
 
 def _compact(labels: np.ndarray) -> np.ndarray:
