@@ -122,6 +122,32 @@ def test_mesh_inputs_with_baseline(inputs, tmp_path):
     assert patch["islands"] == 1 and disc_entry["islands"] == 1
 
 
+def test_mesh_files_are_solved_from_arrays_without_bpy(inputs, tmp_path):
+    """Quads and triangles in .obj/.ply go arrays -> islands -> solve -> OBJ: bpy is never
+    imported (a fresh interpreter), and the UVs equal those solved on the Blender mesh of
+    the same file, bit for bit."""
+    out = tmp_path / "out"
+    py = REPO / ".venv" / "bin" / "python"
+    code = ("import sys; from constrained_unwrap import batch; "
+            f"rc = batch.main([{str(inputs / 'patch.obj')!r}, {str(inputs / 'disc.ply')!r}, "
+            f"'--out', {str(out)!r}]); print(rc, 'bpy' in sys.modules)")
+    proc = subprocess.run([str(py if py.exists() else sys.executable), "-c", code],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.stdout.splitlines()[-1] == "0 False", proc.stdout + proc.stderr
+    from constrained_unwrap.batch.blender import mesh_arrays
+    from constrained_unwrap.bridge.arrays import polygon_arrays
+    from constrained_unwrap.unwrap import UnwrapSettings, solve_arrays
+    for name in ("patch.obj", "disc.ply"):
+        poly = meshio.read_mesh(inputs / name)
+        ours = polygon_arrays(poly.V, poly.face_sizes, poly.corner_verts)
+        blender = mesh_arrays("m", poly, None, seams_auto=False)
+        a, b = (solve_arrays(x, UnwrapSettings(), np.ones(len(poly.face_sizes), dtype=bool))
+                for x in (ours, blender))
+        assert np.array_equal(a.loop_uv, b.loop_uv), name
+        written = read_obj_output(out / f"{Path(name).stem}.obj")[1]
+        assert np.array_equal(written.astype(np.float32), a.loop_uv.astype(np.float32))
+
+
 def test_closed_mesh_fails_without_auto_seams_but_batch_goes_on(inputs, tmp_path, capsys):
     out = tmp_path / "out"
     rc = batch.main([str(inputs / "cube.off"), str(inputs / "patch.obj"), "--out", str(out)])

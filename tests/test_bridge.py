@@ -236,3 +236,40 @@ def test_packed_islands_share_texel_density(scene):
     assert sol.metrics["flipped"] == 0 and not sol.metrics["boundary_overlap"]
     allp = np.vstack([isl.UV for isl in sol.islands])
     assert allp.min() >= 0.01 * (1 - 1e-9) and allp.max() <= 0.99 * (1 + 1e-9)
+
+
+def _blender_arrays(P, polys):
+    me = bpy.data.meshes.new("tris")
+    try:
+        me.from_pydata([tuple(p) for p in P], [], [tuple(f) for f in polys])
+        me.update()
+        return mesh_data.read_mesh(me)
+    finally:
+        bpy.data.meshes.remove(me)
+
+
+def test_polygon_arrays_are_what_blender_holds():
+    """A mesh file's arrays built without Blender (bridge.arrays) equal Blender's for
+    triangles and quads: float32 positions, corners, the quad split (convex, concave and
+    folded quads, where Blender splits along 1-3) and edges that pair the same corners."""
+    from constrained_unwrap.bridge.arrays import polygon_arrays
+    rng = np.random.default_rng(3)
+    n = 200
+    P = rng.normal(size=(4 * n + 3, 3)) * [1.0, 1.0, 0.3]
+    polys = [list(range(4 * k, 4 * k + 4)) for k in range(n)] + [[4 * n, 4 * n + 1, 4 * n + 2]]
+    sizes = np.array([len(f) for f in polys])
+    ours = polygon_arrays(P, sizes, np.concatenate(polys))
+    theirs = _blender_arrays(P, polys)
+    # the sample holds quads of both splits: first triangle (0,1,2) and (0,1,3)
+    first = theirs.corner_tris[0:2 * n:2] - 4 * np.arange(n)[:, None]
+    split_13 = np.count_nonzero((first == [0, 1, 3]).all(axis=1))
+    assert 0 < split_13 < n
+    np.testing.assert_array_equal(ours.positions, theirs.positions)
+    for key in ("face_sizes", "loop_start", "corner_verts", "corner_tris", "tri_faces",
+                "face_select", "pins"):
+        np.testing.assert_array_equal(getattr(ours, key), getattr(theirs, key), err_msg=key)
+    # edge numbers differ; the corners each edge joins are the same
+    pairs = {tuple(np.flatnonzero(ours.corner_edges == e)) for e in range(ours.seams.size)}
+    assert pairs == {tuple(np.flatnonzero(theirs.corner_edges == e))
+                     for e in range(theirs.seams.size)}
+    assert ours.uv is None and theirs.uv is None and not theirs.seams.any()
