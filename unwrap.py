@@ -1,9 +1,10 @@
 """Unwrap orchestration shared by the operator and the batch command.
 
 ``solve_mesh`` reads an Object-Mode mesh, splits the selection into islands, solves each
-island and places it; it writes nothing. ``write_solution`` then writes exactly the selected
-loops into the active UV map. Keeping the two apart is what lets a multi-object operator
-solve everything first and leave every UV map untouched when anything fails.
+island and places it; it writes nothing (``solve_arrays`` does the same on mesh arrays; the
+steps it shares with ``enforce`` are in ``pipeline``). ``write_solution`` then writes exactly
+the selected loops into the active UV map. Keeping the two apart is what lets a multi-object
+operator solve everything first and leave every UV map untouched when anything fails.
 
 Pins: UV-pinned loops of an island become fixed vertices (``b``/``bc``); pin constraints
 (batch ``--constraints``, the Python API) are fixed vertices too. An island with any pin is

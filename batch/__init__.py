@@ -80,7 +80,6 @@ def _run(argv: list[str] | None) -> int:
     settings = UnwrapSettings(method=args.method, placement=args.placement, margin=args.margin)
     reports_all = []
     for path in inputs:
-        # looked up here, not bound at import, so that a caller may replace them
         if path.suffix.lower() == ".blend":
             reports = process_blend(path, out_dir, settings, args)
         else:

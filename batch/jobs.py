@@ -41,10 +41,10 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
     except UnwrapError as exc:
         fail(report, exc)
         return report
-    baseline_uv = _fill(report, solution, arrays, args)
+    baseline_uv, baseline_s = _fill(report, solution, arrays, args)
     from ..pipeline import written_uv
     corner_uv = written_uv(solution, arrays.uv)
-    report.time_s = time.perf_counter() - t0 - report.time_s
+    report.time_s = time.perf_counter() - t0 - baseline_s
     files.write_mesh_outputs(out_dir, name, poly, settings.method, corner_uv, baseline_uv)
     return report
 
@@ -73,10 +73,10 @@ def _solve(arrays, settings, args, constraints, mesh):
 
 def _fill(report: ObjectReport, solution, arrays, args):
     """Fill the report of a solved object and run the baseline; returns the baseline's
-    corner UVs (L,2) or None. ``report.time_s`` holds the baseline's time (not ours)."""
+    corner UVs (L,2) or None, and the seconds it took (our time excludes them)."""
     fill(report, solution, args.enforce)
     if args.baseline != "xatlas":
-        return None
+        return None, 0.0
     t0 = time.perf_counter()
     try:
         baseline_uv, report.baseline = xatlas_baseline(arrays, solution)
@@ -84,8 +84,7 @@ def _fill(report: ObjectReport, solution, arrays, args):
         baseline_uv = None
         report.baseline = {"method": "xatlas", "time_s": None, "metrics": None,
                            "error": str(exc)}
-    report.time_s = time.perf_counter() - t0      # our time excludes the xatlas baseline
-    return baseline_uv
+    return baseline_uv, time.perf_counter() - t0
 
 
 def file_constraints(n_vertices: int, n_faces: int, args) -> list | None:
@@ -173,8 +172,8 @@ def unwrap_object(obj, settings, args, report: ObjectReport) -> None:
     except UnwrapError as exc:
         fail(report, exc)
         return
-    baseline_uv = _fill(report, solution, arrays, args)
+    baseline_uv, baseline_s = _fill(report, solution, arrays, args)
     write_solution(mesh, solution)
-    report.time_s = time.perf_counter() - t0 - report.time_s
+    report.time_s = time.perf_counter() - t0 - baseline_s
     if baseline_uv is not None:
         write_named_uv_map(mesh, BASELINE_UV_NAME, baseline_uv)

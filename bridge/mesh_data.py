@@ -1,5 +1,7 @@
 """bpy Mesh <-> numpy arrays (bulk ``foreach_get``/``foreach_set``, Object-Mode data).
 
+``read_mesh`` fills a ``bridge.arrays.MeshArrays``, the record every solve reads.
+
 Edit-Mode changes reach ``bpy.types.Mesh`` only after ``obj.update_from_editmode()`` or a
 mode switch; callers take care of that.
 """
