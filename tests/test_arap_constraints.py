@@ -201,7 +201,7 @@ def test_field_rows_hold_and_do_not_depend_on_the_chains_direction():
         cons = [C("line", "L", vertices=line[o]), C("circle", "O", vertices=ring[o])]
         s = ARAPSolver(V, F, rows=compile_island(V, F, cons))
         dual = _DualGraph(s.geom)
-        rows = init_rows(s.reduction, cons)
+        rows = init_rows(s.reduction)
         r = rotation_field(s.geom, rows, region_turns(s.geom, s.reduction, dual))
         for row in rows:
             miss = _wrap(edge_direction(dual, r, row.k, row.l)

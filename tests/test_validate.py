@@ -218,13 +218,12 @@ def test_validate_normalises_the_fields():
     assert type(c.weight) is float and c.hard is False
 
 
-@pytest.mark.parametrize("solver", ["arap", "lscm", "linabf"])
-def test_the_solvers_called_directly_name_the_bad_field(solver):
-    import importlib
-    function = getattr(importlib.import_module(f"constrained_unwrap.solvers.{solver}"), solver)
+def test_the_compile_step_names_the_bad_field():
+    """Solvers take compiled rows only; the one way to rows, `compile_island`, validates."""
+    from constrained_unwrap.constraints.compile import compile_island
     with pytest.raises(ConstraintError, match="line 'bad': vertices must be a list of integer "
                                               "indices, got None"):
-        function(V, F, constraints=[Constraint("line", "bad", vertices=None)])
+        compile_island(V, F, [Constraint("line", "bad", vertices=None)])
 
 
 @pytest.mark.parametrize("constraints, fragment", [
