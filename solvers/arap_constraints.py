@@ -24,7 +24,7 @@ free, by rows linear in z (`constrained.ConstrainedQuadratic`):
 - soft constraints: weighted penalties w mu |C z|^2 (mu = mean diagonal of the Laplacian).
 
 Angles between hard lines are exact: the lines' directions are taken from the field, then
-tied by the angles (`lscm.line_directions` groups them), so they hold to rounding.
+tied by the angles (`assemble.line_directions` groups them), so they hold to rounding.
 """
 from __future__ import annotations
 
@@ -111,8 +111,8 @@ def _mean_direction(angles) -> float:
 
 def line_field_directions(dual, r, reduction):
     """Direction (radians) of each hard line under the field, tied by the hard angles and
-    locks (`lscm.line_directions`), oriented along each chain (first -> last vertex)."""
-    from .lscm import line_directions
+    locks (`assemble.line_directions`), oriented along each chain (first -> last vertex)."""
+    from .assemble import line_directions
     offsets, group_of, free_groups = line_directions(reduction)
     own = {}
     for name, path, _ in reduction.collinear:
@@ -206,7 +206,7 @@ class GlobalRows:
     def __init__(self, geom, V, reduction, r, mu):
         import scipy.sparse as sp
         from .constrained import soft_penalty
-        from .lscm import collinear_rows, constraint_rows
+        from .assemble import collinear_rows, constraint_rows
         dual = _DualGraph(geom)
         reduction = choose_branches(dual, r, reduction)
         exact = reduction.exact

@@ -71,15 +71,20 @@ class ConstrainedQuadratic:
     factor : a `linalg.Factor` of H on the free vertices to reuse, or None
     schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
     ordering : elimination order for the factorization (`linalg.factor_positive_definite`)
+    pinned : (len(bi),) the pinned vertices in the order their positions `zc` are given
+        (default increasing)
     """
 
     def __init__(self, H, free, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, ordering=None):
+                 schur_max_rows=None, ordering=None, pinned=None):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.free = np.asarray(free, dtype=bool)
         self.fi = np.flatnonzero(self.free)
-        self.bi = np.flatnonzero(~self.free)
+        self.bi = np.flatnonzero(~self.free) if pinned is None else \
+            np.asarray(pinned, dtype=np.int64)
+        if len(self.bi) != int((~self.free).sum()) or self.free[self.bi].any():
+            raise ValueError("pinned must list exactly the vertices that are not free")
         H = sp.csr_matrix(H)
         rows = H[self.fi]
         self.Hff = rows[:, self.fi].tocsc()

@@ -727,8 +727,8 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     H = conformal_energy_matrix(work, weight, cotangents=1 / np.tan(ang))
     free = np.ones(work.n, dtype=bool)
     free[b] = False
-    plain = ConstrainedQuadratic(H, free, ordering=order)
-    z = plain.unconstrained(zc=zc[np.argsort(b)])
+    plain = ConstrainedQuadratic(H, free, ordering=order, pinned=b)
+    z = plain.unconstrained(zc=zc)
     timings["rebuild"] = time.perf_counter() - t1
     if rows is not None:
         local: list[str] = []

@@ -37,10 +37,11 @@ import numpy as np
 from .errors import MeshError
 from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic
 from .mesh import MeshGeometry
+from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
-from .rows import MAX_SOFT_WEIGHT, EdgeRelation
+from .rows import EdgeRelation
 
 
 def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=None):
@@ -142,10 +143,10 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     free[b] = False
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    plain = ConstrainedQuadratic(H, free)
+    plain = ConstrainedQuadratic(H, free, pinned=b)
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
-    z = plain.unconstrained(zc=zc[np.argsort(b)])
+    z = plain.unconstrained(zc=zc)
     timings["solve"] = time.perf_counter() - t2
     if rows is not None:
         problem = ConstrainedLSCM(geom, free, b, zc, rows, n_real, m_real, n_user_pins,
@@ -174,37 +175,6 @@ def report_flips(UV, F, warnings, method) -> int:
 
 # ------------------------------------------------------------------------------ constraints
 
-
-def constraint_rows(reduction, n: int, geom_F):
-    """Sparse complex rows C (k,n) with C z = 0 for every low-level row, each of unit norm.
-
-    Returns (C, sources (k,) of constraint names, hard (k,) bool, weight (k,) capped at
-    `constrained.MAX_SOFT_WEIGHT`).
-    EdgeRelation: z_l - z_k - q (z_j - z_i) with q = scale e^{i angle}; SimilarTriangle:
-    sum_k z_k e_k with e_k the target edge opposite corner k (Cauchy-Riemann, ch. 4.2).
-    """
-    import scipy.sparse as sp
-    rows, cols, vals, src, hard, weight = [], [], [], [], [], []
-    for r, rel in enumerate(reduction.relations):
-        q = rel.scale * np.exp(1j * rel.angle)
-        norm = np.sqrt(2 + 2 * abs(q) ** 2)
-        rows += [r] * 4
-        cols += [rel.l, rel.k, rel.j, rel.i]
-        vals += [1 / norm, -1 / norm, -q / norm, q / norm]
-        src.append(rel.source); hard.append(rel.hard); weight.append(rel.weight)
-    k0 = len(reduction.relations)
-    for t, tri in enumerate(reduction.triangles):
-        w = tri.target[:, 0] + 1j * tri.target[:, 1]
-        e = np.roll(w, -2) - np.roll(w, -1)
-        e = e / np.linalg.norm(e)
-        rows += [k0 + t] * 3
-        cols += list(geom_F[tri.face])
-        vals += list(e)
-        src.append(tri.source); hard.append(tri.hard); weight.append(tri.weight)
-    k = k0 + len(reduction.triangles)
-    C = sp.csr_matrix((np.asarray(vals, dtype=np.complex128), (rows, cols)), shape=(k, n))
-    weight = np.minimum(np.array(weight, dtype=np.float64), MAX_SOFT_WEIGHT)
-    return C, np.array(src, dtype=object), np.array(hard, dtype=bool), weight
 
 
 def _choose_branches(rows, z0):
@@ -266,108 +236,14 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
     return rows.solve(psi), psi
 
 
-def line_directions(reduction):
-    """Directions of the hard lines, grouped by the hard angles that tie them.
 
-    Returns (direction, group, free): direction (radians) per line name — exact for groups
-    with a locked line, relative (the group's first line at 0) for the others, whose common
-    rotation the solver then chooses by energy (`line_rows.LineRows`); group id per line
-    name; the set of free group ids. Angles that cannot close around a cycle of lines, or locks that
-    disagree with the angles, raise ConstraintError naming them.
-    """
-    from collections import defaultdict, deque
-    from .errors import ConstraintError, quoted
-    paths = {name: path for name, path, _ in reduction.collinear}
-    locked = {name: th for name, _, th in reduction.collinear if th is not None}
-    adj = defaultdict(list)
-    for name, a, b2, ang in reduction.links:
-        adj[a].append((b2, ang, name))
-        adj[b2].append((a, -ang, name))
-    offset, direction, group_of, free = {}, {}, {}, set()
-    for root in paths:
-        if root in offset:
-            continue
-        gid = len(free) + len({g for g in group_of.values()} - free)
-        offset[root] = 0.0
-        group, used, queue = [root], set(), deque([root])
-        while queue:
-            u = queue.popleft()
-            for v, ang, name in adj[u]:
-                used.add(name)
-                if v not in offset:
-                    offset[v] = offset[u] + ang
-                    group.append(v)
-                    queue.append(v)
-                elif abs(np.sin(offset[v] - offset[u] - ang)) > 1e-9:
-                    raise ConstraintError(
-                        f"angles {quoted(sorted(used))} cannot all hold: "
-                        f"around a cycle of lines they do not add up (modulo 180 degrees); "
-                        "change or remove one of them", sorted(used))
-        locks = [(locked[g] - offset[g]) for g in group if g in locked]
-        base = 0.0
-        if locks:
-            base = locks[0]
-            bad = [g for g in group if g in locked
-                   and abs(np.sin(locked[g] - offset[g] - base)) > 1e-9]
-            if bad:
-                raise ConstraintError(
-                    f"locked directions of {quoted(bad)} disagree with the "
-                    f"angles tying them to {group[0]!r}: set all but one of these lines' "
-                    "direction to Free, or change the angles", sorted(set(bad) | used))
-        else:
-            free.add(gid)
-        for g in group:
-            direction[g] = base + offset[g]
-            group_of[g] = gid
-    return direction, group_of, free
-
-
-def lock_rows(rows, n: int):
-    """Real rows of the hard direction locks that are not hard lines (an axis-aligned
-    rectangle's bottom edge): Im(e^{-i theta}(z_j - z_i)) = 0 on the locked edge (i, j),
-    i.e. Re(w^H z) = 0 with w = i e^{i theta} (e_j - e_i) / sqrt(2).
-
-    Returns (W (n,k) complex columns of unit norm, k source names, k (i, j, theta)).
-    """
-    lines = {name for name, _, _ in rows.collinear}
-    cols, src, edges = [], [], []
-    for name, i, j, theta in rows.locks:
-        if name in lines or not rows.hard[name]:
-            continue
-        q = 1j * np.exp(1j * theta) / np.sqrt(2)
-        col = np.zeros(n, dtype=np.complex128)
-        col[j], col[i] = q, -q
-        cols.append(col)
-        src.append(name)
-        edges.append((i, j, theta))
-    W = np.column_stack(cols) if cols else np.zeros((n, 0), dtype=np.complex128)
-    return W, src, edges
-
-
-def collinear_rows(reduction, directions, n: int):
-    """(n,K) complex W with Re(W^H z) = 0 for every hard line: Im(e^{-i psi}(z_j - z_0)) = 0
-    for each vertex j of the chain after its first (columns of unit norm)."""
-    cols = []
-    for name, path, _ in reduction.collinear:
-        q = 1j * np.exp(1j * directions[name]) / np.sqrt(2)
-        for v in path[1:]:
-            col = np.zeros(n, dtype=np.complex128)
-            col[v], col[path[0]] = q, -q
-            cols.append(col)
-    return np.column_stack(cols) if cols else np.zeros((n, 0), dtype=np.complex128)
 
 
 # Reweighting keeps each face's weight within this factor of the median weight. The bound
-# trades angles against scale: measured with a 98 / 47 / 122-edge interior line on camelhead /
-# lion / face (conformal mean, area distortion, flips, the line's texel density relative to
-# the island's):
-#   no reweighting   6.945 / 3.162 / 1.639   3.01 / 2.50 / 3.06   577 / 141 / 64   0.18 / 0.22 / 0.12
-#   bound 10         1.535 / 1.517 / 1.283   3.52 / 2.87 / 3.72    49 /  32 / 23   0.12 / 0.11 / 0.06
-#   bound 100        1.535 / 1.590 / 1.176   5.10 / 4.52 / 5.45    27 /  15 /  3   0.04 / 0.03 / 0.02
-#   bound 1e4        1.287 / 1.329 / 1.145   9.29 / 7.97 / 8.42    10 /   4 /  4   0.004 (all)
-# Stronger bounds buy angles by crushing the line to a tiny segment (an unusable texel
-# density); without a bound the iteration diverges. 10 keeps the line's scale within a
-# factor of ~2 of plain LSCM while removing most of its flips.
+# trades angles against scale: stronger bounds buy angles by crushing a constrained line to a
+# tiny segment (an unusable texel density), without a bound the iteration diverges; 10 keeps
+# the line's scale within a factor of ~2 of plain LSCM while removing most of its flips
+# (measured on three meshes: README, "Measured choices").
 REWEIGHT_CLAMP = 10.0
 
 
@@ -407,8 +283,8 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        plain = ConstrainedQuadratic(H, problem.free)
-        z_w = plain.unconstrained(zc=problem.zc_sorted)
+        plain = ConstrainedQuadratic(H, problem.free, pinned=problem.b)
+        z_w = plain.unconstrained(zc=problem.zc)
         local: list[str] = []
         try:
             z = solve_constrained(problem, H, z_w, local, timings, plain.factor)
@@ -440,11 +316,6 @@ class ConstrainedLSCM:
     n_user_pins: int
     schur_max_rows: int | None = None
 
-    @property
-    def zc_sorted(self) -> np.ndarray:
-        """The pins' UVs in increasing vertex order (`ConstrainedQuadratic`'s order)."""
-        return self.zc[np.argsort(self.b)]
-
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
     """Constrained LSCM (paper ch. 4.2): min z^H H z subject to the hard rows C z = 0, with
@@ -470,8 +341,8 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         mu = float(np.abs(H.diagonal()).mean())
         Hs, factor = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr(), None
     quad = ConstrainedQuadratic(Hs, p.free, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows)
-    zc = p.zc_sorted
+                                factor=factor, schur_max_rows=p.schur_max_rows, pinned=p.b)
+    zc = p.zc
     z = z_unc.copy()
     psi = {}
     if Wl.shape[1]:

@@ -22,15 +22,11 @@ import numpy as np
 
 # Soft rows are penalties w mu |c z|^2: the rows have unit norm and mu is the mean diagonal
 # of the energy's matrix, so weight 1 weighs a row like one vertex's share of the energy,
-# whatever the mesh's size or units. The weight is capped here because the penalty adds up
-# to w mu to the diagonal and the solve loses accuracy with it: at w = 1e30 the energy
-# drowns in the penalty's rounding and the island folds (a soft line across lion: 39-802
-# flipped triangles, zero-area faces); from w = 1e7 the hard rows solved next to a stiff
-# soft row miss by more than their 1e-9 consistency bound (a soft angle between two hard
-# lines, ABF: 5.6e-9 at 1e7, 1.5e-8 at 1e8) and are refused as contradictory. At 1e6 a
-# soft line misses by about 1e-6 of its misfit at weight 1 (4e-5 relative on a 24-edge
-# line across lion with LSCM, 4e-6 ARAP, 1e-6 ABF, against 3e-2 free): a very stiff soft
-# constraint. Heavier weights are used as this one (reported); hard holds exactly.
+# whatever the mesh's size or units. The weight is capped because the penalty adds up to
+# w mu to the diagonal and the solve loses accuracy with it: from about 1e7 hard rows solved
+# next to a stiff soft row miss their 1e-9 consistency bound, while at 1e6 a soft row
+# already misses by only ~1e-6 of its free misfit (README, "Measured choices"). Heavier
+# weights are used as this one (reported); hard holds exactly.
 MAX_SOFT_WEIGHT = 1e6
 
 
