@@ -233,6 +233,163 @@ def _pieces_per_island(c: Constraint, chain: np.ndarray, closed: bool,
     return result
 
 
+def _place_chain(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
+                 ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """A line, circle or keep_shape mapped into the islands it touches.
+
+    Returns
+    -------
+    placed : (island, island-level copy) per kept piece: `vertices` an island path (a closed
+        keep_shape repeats its first vertex), `edges` empty; a piece of a chain split at a
+        seam is named "<name> [k/N]"
+    notes : chain outside the selection, split at a seam, single-edge pieces skipped
+    """
+    chain, closed = _mesh_chain(c)
+    _check_kind(c, closed, len(chain) + (1 if closed else 0))
+    pieces = _pieces_per_island(c, chain, closed, islands, lookup, f"{c.type} '{c.name}'")
+    if pieces is None:
+        return [], [f"{c.type} '{c.name}' is outside the selected faces: skipped"]
+    notes = []
+    flat = [(k, p, cl) for k, ps in sorted(pieces.items()) for p, cl in ps]
+    if len(flat) > 1:
+        notes.append(f"{c.type} '{c.name}' crosses a seam: split into {len(flat)} "
+                     f"pieces in {len(pieces)} island(s)")
+    placed = []
+    for j, (k, path, cl) in enumerate(flat):
+        name = c.name if len(flat) == 1 else f"{c.name} [{j + 1}/{len(flat)}]"
+        if c.type == "circle" and not cl:
+            raise ConstraintError(f"circle '{c.name}' is cut open by a seam: a circle "
+                                  "must lie in one island", [c.name])
+        # a single edge is straight and keeps its shape under any similarity
+        if c.type in ("line", "keep_shape") and not cl and len(path) < 3:
+            notes.append(f"{c.type} '{name}' has a single edge in island {k}: skipped")
+            continue
+        verts = np.concatenate([path, path[:1]]) if (c.type == "keep_shape" and cl) else path
+        placed.append((k, replace(c, name=name, vertices=verts,
+                                  edges=np.zeros((0, 2), dtype=np.int64))))
+    return placed, notes
+
+
+def _place_region(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
+                  ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """A keep_region's mesh polygons -> island triangle indices, one copy per island touched
+    (`faces` (k,) int island triangles); notes as `_place_chain`."""
+    faces = np.asarray(c.faces, dtype=np.int64)
+    hits = {k: np.flatnonzero(np.isin(t.face_index, faces)) for k, t in enumerate(islands)}
+    hits = {k: h for k, h in hits.items() if len(h)}
+    covered = np.isin(faces, np.concatenate([t.face_index for t in islands])) \
+        if islands else np.zeros(len(faces), dtype=bool)
+    if not covered.any():
+        return [], [f"keep region '{c.name}' is outside the selected faces: skipped"]
+    if not covered.all():
+        raise ConstraintError(f"keep region '{c.name}' leaves the selected faces "
+                              f"({int((~covered).sum())} of its faces are not "
+                              "selected)", [c.name])
+    notes = []
+    if len(hits) > 1:
+        notes.append(f"keep region '{c.name}' crosses a seam: split into "
+                     f"{len(hits)} islands")
+    placed = []
+    for j, (k, h) in enumerate(sorted(hits.items())):
+        name = c.name if len(hits) == 1 else f"{c.name} [{j + 1}/{len(hits)}]"
+        placed.append((k, replace(c, name=name, faces=h)))
+    return placed, notes
+
+
+def _place_rectangle(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
+                     ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """A rectangle's four mesh-vertex sides -> four island-vertex paths in its one island.
+
+    Validated before: four sides of >= 1 edge, each starting where the previous one ends,
+    together one simple loop. The island loop is rotated (and reversed) so that it starts
+    and runs like the mesh loop, then cut at the same side lengths.
+    """
+    sides = c.sides
+    loop = np.concatenate([s[:-1] for s in sides])
+    side_c = Constraint("keep_shape", c.name, vertices=loop)
+    pieces = _pieces_per_island(side_c, loop, True, islands, lookup,
+                                f"rectangle '{c.name}'",
+                                tuple(zip(RECTANGLE_SIDES, [len(s) - 1 for s in sides])))
+    if pieces is None:
+        return [], [f"rectangle '{c.name}' is outside the selected faces: skipped"]
+    if len(pieces) != 1 or len(pieces[next(iter(pieces))]) != 1 \
+            or not pieces[next(iter(pieces))][0][1]:
+        raise ConstraintError(f"rectangle '{c.name}' crosses a seam: its four "
+                              "sides must lie in one island", [c.name])
+    k = next(iter(pieces))
+    path = pieces[k][0][0]
+    M = islands[k].mesh_vertex
+    start = int(np.flatnonzero(M[path] == loop[0])[0])
+    path = np.roll(path, -start)
+    if M[path[1]] != loop[1]:
+        path = np.roll(path[::-1], 1)
+    bounds = np.cumsum([0] + [len(s) - 1 for s in sides])
+    ring = np.concatenate([path, path[:1]])
+    isl_sides = [ring[bounds[j]:bounds[j + 1] + 1] for j in range(4)]
+    return [(k, replace(c, sides=isl_sides))], []
+
+
+def _place_pin(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
+               ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """A pin's mesh vertex -> every island vertex that copies it (a vertex on a seam is in
+    several islands, or twice in one), named "<name> [k/N]" within an island."""
+    hits = [(k, np.flatnonzero(np.asarray(t.mesh_vertex) == c.vertex))
+            for k, t in enumerate(islands)]
+    hits = [(k, h) for k, h in hits if len(h)]
+    notes = [] if hits else [f"pin '{c.name}' is outside the selected faces: skipped"]
+    placed = []
+    for k, h in hits:
+        for j, v in enumerate(h):
+            name = c.name if len(h) == 1 else f"{c.name} [{j + 1}/{len(h)}]"
+            placed.append((k, replace(c, name=name, vertex=int(v))))
+    return placed, notes
+
+
+_PLACE = {"line": _place_chain, "circle": _place_chain, "keep_shape": _place_chain,
+          "keep_region": _place_region, "rectangle": _place_rectangle, "pin": _place_pin}
+
+
+def _check_angle_refs(c: Constraint, by_name: dict[str, Constraint]) -> None:
+    """Raise ConstraintError unless angle `c` relates two distinct existing lines."""
+    for ref in (c.a, c.b):
+        if ref not in by_name:
+            raise ConstraintError(f"angle '{c.name}' refers to '{ref}', which does not "
+                                  "exist", [c.name, ref])
+        if by_name[ref].type != "line":
+            raise ConstraintError(f"angle '{c.name}' relates '{ref}', a "
+                                  f"{by_name[ref].type}: angles relate two lines",
+                                  [c.name, ref])
+    if c.a == c.b:
+        raise ConstraintError(f"angle '{c.name}' relates line '{c.a}' to itself", [c.name])
+
+
+def _place_angle(c: Constraint, by_name: dict[str, Constraint],
+                 lines: dict[str, dict[int, list[str]]]
+                 ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """An angle between two mesh-level lines -> one copy per island holding a piece of both.
+
+    lines : line name -> {island: [island-level piece names]}; the copy relates the first
+        piece of each line in that island
+    """
+    _check_angle_refs(c, by_name)
+    if not (by_name[c.a].enabled and by_name[c.b].enabled):
+        return [], [f"angle '{c.name}' relates a disabled line: skipped"]
+    pa, pb = lines.get(c.a, {}), lines.get(c.b, {})
+    common = sorted(set(pa) & set(pb))
+    if not pa or not pb:
+        return [], [f"angle '{c.name}': a related line is outside the selected faces: "
+                    "skipped"]
+    if not common:
+        raise ConstraintError(f"angle '{c.name}' relates lines '{c.a}' and '{c.b}' in "
+                              "different islands: an angle needs both in one island",
+                              [c.name, c.a, c.b])
+    placed = []
+    for k in common:
+        name = c.name if len(common) == 1 else f"{c.name} [island {k}]"
+        placed.append((k, replace(c, name=name, a=pa[k][0], b=pb[k][0])))
+    return placed, []
+
+
 def resolve(constraints: list[Constraint], islands: list[IslandTopology],
             n_vertices: int | None = None, n_faces: int | None = None
             ) -> tuple[list[list[Constraint]], list[str]]:
@@ -263,126 +420,27 @@ def resolve(constraints: list[Constraint], islands: list[IslandTopology],
     per_island: list[list[Constraint]] = [[] for _ in islands]
     notes: list[str] = []
     lookup = _IslandEdges(islands)
-    # where each line ended up: name -> {island: [island-level name, ...]}
+    # angles relate lines by name, so they are placed after every chain: where each chain
+    # ended up, name -> {island: [island-level name, ...]}
     placed: dict[str, dict[int, list[str]]] = {}
     enabled = [c for c in constraints if c.enabled]
     for c in enabled:
-        if c.type in CHAIN_TYPES:
-            chain, closed = _mesh_chain(c)
-            _check_kind(c, closed, len(chain) + (1 if closed else 0))
-            pieces = _pieces_per_island(c, chain, closed, islands, lookup,
-                                        f"{c.type} '{c.name}'")
-            if pieces is None:
-                notes.append(f"{c.type} '{c.name}' is outside the selected faces: skipped")
-                continue
-            flat = [(k, p, cl) for k, ps in sorted(pieces.items()) for p, cl in ps]
-            if len(flat) > 1:
-                notes.append(f"{c.type} '{c.name}' crosses a seam: split into {len(flat)} "
-                             f"pieces in {len(pieces)} island(s)")
-            placed[c.name] = {}
-            for j, (k, path, cl) in enumerate(flat):
-                name = c.name if len(flat) == 1 else f"{c.name} [{j + 1}/{len(flat)}]"
-                if c.type == "circle" and not cl:
-                    raise ConstraintError(f"circle '{c.name}' is cut open by a seam: a circle "
-                                          "must lie in one island", [c.name])
-                if c.type in ("line", "keep_shape") and not cl and len(path) < 3:
-                    notes.append(f"{c.type} '{name}' has a single edge in island {k}: skipped")
-                    continue
-                verts = np.concatenate([path, path[:1]]) if (c.type == "keep_shape" and cl) \
-                    else path
-                per_island[k].append(replace(c, name=name, vertices=verts,
-                                             edges=np.zeros((0, 2), dtype=np.int64)))
-                placed[c.name].setdefault(k, []).append(name)
-        elif c.type == "keep_region":
-            faces = np.asarray(c.faces, dtype=np.int64)
-            hits = {k: np.flatnonzero(np.isin(t.face_index, faces))
-                    for k, t in enumerate(islands)}
-            hits = {k: h for k, h in hits.items() if len(h)}
-            covered = np.isin(faces, np.concatenate([t.face_index for t in islands])) \
-                if islands else np.zeros(len(faces), dtype=bool)
-            if not covered.any():
-                notes.append(f"keep region '{c.name}' is outside the selected faces: skipped")
-                continue
-            if not covered.all():
-                raise ConstraintError(f"keep region '{c.name}' leaves the selected faces "
-                                      f"({int((~covered).sum())} of its faces are not "
-                                      "selected)", [c.name])
-            if len(hits) > 1:
-                notes.append(f"keep region '{c.name}' crosses a seam: split into "
-                             f"{len(hits)} islands")
-            for j, (k, h) in enumerate(sorted(hits.items())):
-                name = c.name if len(hits) == 1 else f"{c.name} [{j + 1}/{len(hits)}]"
-                per_island[k].append(replace(c, name=name, faces=h))
-        elif c.type == "rectangle":
-            # validated: four sides of >= 1 edge, each starting where the previous one ends,
-            # one simple loop
-            sides = c.sides
-            loop = np.concatenate([s[:-1] for s in sides])
-            side_c = Constraint("keep_shape", c.name, vertices=loop)
-            pieces = _pieces_per_island(side_c, loop, True, islands, lookup,
-                                        f"rectangle '{c.name}'",
-                                        tuple(zip(RECTANGLE_SIDES, [len(s) - 1 for s in sides])))
-            if pieces is None:
-                notes.append(f"rectangle '{c.name}' is outside the selected faces: skipped")
-                continue
-            if len(pieces) != 1 or len(pieces[next(iter(pieces))]) != 1 \
-                    or not pieces[next(iter(pieces))][0][1]:
-                raise ConstraintError(f"rectangle '{c.name}' crosses a seam: its four "
-                                      "sides must lie in one island", [c.name])
-            k = next(iter(pieces))
-            path = pieces[k][0][0]
-            # map the mesh sides onto the island loop (same vertex order up to rotation)
-            M = islands[k].mesh_vertex
-            start = int(np.flatnonzero(M[path] == loop[0])[0])
-            path = np.roll(path, -start)
-            if M[path[1]] != loop[1]:
-                path = np.roll(path[::-1], 1)
-            bounds = np.cumsum([0] + [len(s) - 1 for s in sides])
-            ring = np.concatenate([path, path[:1]])
-            isl_sides = [ring[bounds[j]:bounds[j + 1] + 1] for j in range(4)]
-            per_island[k].append(replace(c, sides=isl_sides))
-        elif c.type == "pin":
-            hits = [(k, np.flatnonzero(np.asarray(t.mesh_vertex) == c.vertex))
-                    for k, t in enumerate(islands)]
-            hits = [(k, h) for k, h in hits if len(h)]
-            if not hits:
-                notes.append(f"pin '{c.name}' is outside the selected faces: skipped")
-            for k, h in hits:
-                for j, v in enumerate(h):
-                    name = c.name if len(h) == 1 else f"{c.name} [{j + 1}/{len(h)}]"
-                    per_island[k].append(replace(c, name=name, vertex=int(v)))
-        elif c.type != "angle":
+        if c.type == "angle":
+            continue
+        if c.type not in _PLACE:
             raise ConstraintError(f"constraint '{c.name}' has unknown type {c.type!r}",
                                   [c.name])
+        copies, more = _PLACE[c.type](c, islands, lookup)
+        notes += more
+        for k, copy in copies:
+            per_island[k].append(copy)
+            if c.type in CHAIN_TYPES:
+                placed.setdefault(c.name, {}).setdefault(k, []).append(copy.name)
     by_name = {c.name: c for c in constraints}
     for c in enabled:
-        if c.type != "angle":
-            continue
-        for ref in (c.a, c.b):
-            if ref not in by_name:
-                raise ConstraintError(f"angle '{c.name}' refers to '{ref}', which does not "
-                                      "exist", [c.name, ref])
-            if by_name[ref].type != "line":
-                raise ConstraintError(f"angle '{c.name}' relates '{ref}', a "
-                                      f"{by_name[ref].type}: angles relate two lines",
-                                      [c.name, ref])
-        if c.a == c.b:
-            raise ConstraintError(f"angle '{c.name}' relates line '{c.a}' to itself",
-                                  [c.name])
-        if not (by_name[c.a].enabled and by_name[c.b].enabled):
-            notes.append(f"angle '{c.name}' relates a disabled line: skipped")
-            continue
-        pa, pb = placed.get(c.a, {}), placed.get(c.b, {})
-        common = sorted(set(pa) & set(pb))
-        if not pa or not pb:
-            notes.append(f"angle '{c.name}': a related line is outside the selected faces: "
-                         "skipped")
-            continue
-        if not common:
-            raise ConstraintError(f"angle '{c.name}' relates lines '{c.a}' and '{c.b}' in "
-                                  "different islands: an angle needs both in one island",
-                                  [c.name, c.a, c.b])
-        for k in common:
-            name = c.name if len(common) == 1 else f"{c.name} [island {k}]"
-            per_island[k].append(replace(c, name=name, a=pa[k][0], b=pb[k][0]))
+        if c.type == "angle":
+            copies, more = _place_angle(c, by_name, placed)
+            notes += more
+            for k, copy in copies:
+                per_island[k].append(copy)
     return per_island, notes
