@@ -283,6 +283,438 @@ def vertex_order(geom: MeshGeometry) -> np.ndarray:
     return np.asarray(lu.perm_c, dtype=np.int64)
 
 
+@dataclass
+class _ConstraintRows:
+    """The kc constraint rows of an angle system, sum_c sign_c alpha_c = base (mod period)
+    (ch. 5.2): the rows of `constraint_angle_rows`, then one row per corner of a soft kept
+    region (its angle at the flat target's, no branch).
+
+    r, c, v : (t,) int64, int64, float64 triplets (row, corner, sign)
+    base : (kc,) float64 theta - pi_count pi
+    period : (kc,) float64 2 pi, pi (between lines, whose direction flips) or 0 (no branch)
+    long_path : (kc,) bool rows along a path with more than one inner vertex
+    src : (kc,) object constraint name; hard : (kc,) bool; weight : (kc,) float64
+    """
+    r: np.ndarray
+    c: np.ndarray
+    v: np.ndarray
+    base: np.ndarray
+    period: np.ndarray
+    long_path: np.ndarray
+    src: np.ndarray
+    hard: np.ndarray
+    weight: np.ndarray
+
+
+@dataclass
+class _AngleSystem:
+    """One island's angle rows and what their elimination needs (ch. 5.1), built once and
+    solved once per choice of branches.
+
+    target : (3M,) float64 rescaled targets alpha* (kept corners: their fixed angle)
+    free : (3M,) bool corners that are unknowns; fcols : their indices
+    cv : (3M,) int64 vertex of each corner; n, M : vertex and face counts
+    A_lin : (k0 + kc, 3M) csr vertex rows (interior vertices `iv`, k0 of them) then the
+        constraint rows `rows`; A_con : its last kc rows
+    wheel_v : (w,) vertices with a wheel row; w_of (h,) the wheel row of corner cw (h,);
+        c_next, c_prev : (h,) the face's next and previous corner of cw
+    tf : faces with a triangle row; fr (p,) the free corners (positions in fcols) of those
+        faces, frow (p,) their face's position in tf, t_vals (p,) their targets,
+        t_norm (len(tf),) the norm of each face's triangle row in relative errors
+    g_t : (M,) triangle rows' right-hand side in the changes alpha - alpha*
+    mean_angle : mean free target, the unit of soft weights
+    pos : (n,) position of each vertex in the elimination order (`vertex_order`)
+    reduction : the island's `Reduction`, for naming kept regions in errors
+    """
+    target: np.ndarray
+    free: np.ndarray
+    fcols: np.ndarray
+    cv: np.ndarray
+    n: int
+    M: int
+    A_lin: object
+    A_con: object
+    iv: np.ndarray
+    k0: int
+    rows: _ConstraintRows
+    wheel_v: np.ndarray
+    w_of: np.ndarray
+    cw: np.ndarray
+    c_next: np.ndarray
+    c_prev: np.ndarray
+    tf: np.ndarray
+    fr: np.ndarray
+    frow: np.ndarray
+    t_vals: np.ndarray
+    t_norm: np.ndarray
+    g_t: np.ndarray
+    mean_angle: float
+    pos: np.ndarray
+    reduction: object
+
+
+def _check_angles(alpha3d: np.ndarray) -> None:
+    """Raise MeshError for (3M,) 3D corner angles below MIN_ANGLE (slivers)."""
+    small = alpha3d < MIN_ANGLE
+    if small.any():
+        raise MeshError(f"island has {int(small.sum() // 1)} corner angles below "
+                        f"{MIN_ANGLE:g} rad (nearly degenerate triangles): angle-based "
+                        "flattening cannot preserve them; dissolve degenerate geometry or "
+                        "use LSCM")
+
+
+def _kept_corners(reduction, M: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """Corners of kept regions (ch. 5.2): a hard region's corners leave the unknowns, fixed
+    at the flat target's angles; a soft region's get soft rows towards them.
+
+    Returns free (3M,) bool, fixed_value (3M,) float64 (0 at free corners) and a list of
+    (corner, target angle, source, weight) of soft region corners.
+    """
+    free = np.ones(3 * M, dtype=bool)
+    fixed_value = np.zeros(3 * M)
+    soft_corner = []
+    if reduction is not None:
+        for tri in reduction.triangles:
+            w = tri.target[:, 0] + 1j * tri.target[:, 1]
+            ang = _triangle_angles(w[None])[0]
+            cs = 3 * tri.face + np.arange(3)
+            if tri.hard:
+                free[cs] = False
+                fixed_value[cs] = ang
+            elif tri.weight > 0:
+                soft_corner += [(int(c), float(a), tri.source, tri.weight)
+                                for c, a in zip(cs, ang)]
+    return free, fixed_value, soft_corner
+
+
+def _rescaled_targets(alpha3d, cv, interior, free, fixed_value, reduction) -> np.ndarray:
+    """(3M,) targets alpha* (ch. 5.1): the free 3D angles (3M,) around an interior vertex
+    (interior (n,) bool; cv (3M,) corner vertex) rescaled to share 2 pi minus the kept
+    corners' fixed_value (3M,); boundary vertices keep their 3D angles.
+
+    Raises ConstraintError naming the kept regions that use 2 pi or more at a vertex.
+    """
+    n = len(interior)
+    free_sum = np.bincount(cv, weights=np.where(free, alpha3d, 0.0), minlength=n)
+    fixed_sum = np.bincount(cv, weights=np.where(free, 0.0, fixed_value), minlength=n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(interior & (free_sum > 0), (2 * np.pi - fixed_sum) / free_sum, 1.0)
+    if (scale <= 0).any():
+        bad = np.flatnonzero(scale <= 0)
+        names = _region_names(reduction, bad, cv, free)
+        raise ConstraintError(f"kept regions {quoted(names)} already use 2 pi or "
+                              f"more around {len(bad)} interior vertices (first "
+                              f"{listing(bad.tolist())}): no angle is left for the rest of "
+                              "the surface there; shrink or unmark a region around them", names)
+    return np.where(free, alpha3d * scale[cv], fixed_value)
+
+
+def _constraint_rows(geom: MeshGeometry, reduction, corners: _Corners, n_real: int,
+                     soft_corner: list) -> _ConstraintRows:
+    """The constraint rows (ch. 5.2) of the island's reduction and its soft region corners;
+    paths between edges run over the real island (the first n_real vertices), not the hole
+    fans."""
+    crow_r, crow_c, crow_v, bases, periods, long_path, src, hard, weight = ([] for _ in range(9))
+    if reduction is not None:
+        F = geom.F
+        finder = _PathFinder(MeshGeometry(geom.V[:n_real], F[:_real_faces(F, n_real)]))
+        for r, (terms, npi, theta, period, name, h, w) in enumerate(
+                constraint_angle_rows(reduction, corners, finder, geom.V)):
+            cs = np.fromiter(terms.keys(), dtype=np.int64)
+            sg = np.fromiter(terms.values(), dtype=np.float64)
+            crow_r += [r] * len(cs); crow_c += cs.tolist(); crow_v += sg.tolist()
+            bases.append(theta - npi * np.pi); periods.append(period)
+            long_path.append(npi > 1)
+            src.append(name); hard.append(h); weight.append(w)
+        for c, a, name, w in soft_corner:
+            crow_r.append(len(bases)); crow_c.append(c); crow_v.append(1.0)
+            bases.append(a); periods.append(0.0); long_path.append(False)
+            src.append(name); hard.append(False); weight.append(w)
+    return _ConstraintRows(np.asarray(crow_r, dtype=np.int64), np.asarray(crow_c, dtype=np.int64),
+                           np.asarray(crow_v, dtype=np.float64),
+                           np.array(bases, dtype=np.float64), np.array(periods, dtype=np.float64),
+                           np.array(long_path, dtype=bool), np.array(src, dtype=object),
+                           np.array(hard, dtype=bool), np.array(weight, dtype=np.float64))
+
+
+def _linear_rows(cv: np.ndarray, interior: np.ndarray, rows: _ConstraintRows, M: int):
+    """Linear rows A alpha = g over the (3M,) corners: a vertex row (angle sum 2 pi) per
+    interior vertex (in vertex order), then the constraint rows: (k0 + kc, 3M) csr."""
+    import scipy.sparse as sp
+    iv = np.flatnonzero(interior)
+    vrow = np.full(len(interior), -1)
+    vrow[iv] = np.arange(len(iv))
+    ci = np.flatnonzero(interior[cv])
+    k0 = len(iv)
+    A_lin = sp.csr_matrix((np.r_[np.ones(len(ci)), rows.v],
+                           (np.r_[vrow[cv[ci]], rows.r + k0], np.r_[ci, rows.c])),
+                          shape=(k0 + len(rows.base), 3 * M))
+    return A_lin
+
+
+def _angle_system(target, free, cv, interior, A_lin, rows, pos, reduction) -> _AngleSystem:
+    """Index the wheel rows and the triangle elimination of an angle system (ch. 5.1).
+
+    Wheel rows sit at interior vertices whose faces are not all kept; triangle rows at faces
+    with a free corner, each as its unit row t_f / |t_f| over the free corners in relative
+    errors (t_f the targets), so that the projector onto its complement is I - t t^T.
+    """
+    n, M = len(interior), len(free) // 3
+    iv = np.flatnonzero(interior)
+    fcols = np.flatnonzero(free)
+    face = np.arange(3 * M) // 3
+    wheel_v = np.flatnonzero(interior & (np.bincount(cv, weights=free, minlength=n) > 0))
+    wrow = np.full(n, -1)
+    wrow[wheel_v] = np.arange(len(wheel_v))
+    cw = np.flatnonzero(wrow[cv] >= 0)
+    tri_free = free.reshape(M, 3).any(axis=1)
+    tf = np.flatnonzero(tri_free)
+    fr = np.flatnonzero(tri_free[face[fcols]])
+    t_vals = target[fcols[fr]]
+    frow = np.searchsorted(tf, face[fcols[fr]])
+    return _AngleSystem(
+        target=target, free=free, fcols=fcols, cv=cv, n=n, M=M, A_lin=A_lin,
+        A_con=A_lin[len(iv):], iv=iv, k0=len(iv), rows=rows, wheel_v=wheel_v,
+        w_of=wrow[cv[cw]], cw=cw, c_next=3 * face[cw] + (cw % 3 + 1) % 3,
+        c_prev=3 * face[cw] + (cw % 3 + 2) % 3, tf=tf, fr=fr, frow=frow, t_vals=t_vals,
+        t_norm=np.sqrt(np.bincount(frow, weights=t_vals ** 2, minlength=len(tf))),
+        g_t=np.pi - target.reshape(M, 3).sum(axis=1),
+        mean_angle=float(target[free].mean()) if free.any() else 1.0, pos=pos,
+        reduction=reduction)
+
+
+def _branches(s: _AngleSystem, x: np.ndarray) -> np.ndarray:
+    """(kc,) constraint targets theta (mod period) on the branch nearest to the (3M,)
+    angles x: each row's direction difference is only defined modulo 2 pi (pi between
+    lines)."""
+    cur = s.A_con @ x
+    periods, bases = s.rows.period, s.rows.base
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(periods > 0, np.round((cur - bases) / np.where(periods > 0, periods,
+                                                                     1.0)), 0.0)
+    return bases + periods * k
+
+
+def _wheel_rows(s: _AngleSystem, x: np.ndarray):
+    """The sine-law wheel rows linearised at the (3M,) angles x (ch. 5.1): A_w (w, 3M)
+    with cot(alpha_next), -cot(alpha_prev), and s_x (w,) the log sine ratio sum at x."""
+    import scipy.sparse as sp
+    cot_n, cot_p = 1 / np.tan(x[s.c_next]), 1 / np.tan(x[s.c_prev])
+    A_w = sp.csr_matrix((np.r_[cot_n, -cot_p],
+                         (np.r_[s.w_of, s.w_of], np.r_[s.c_next, s.c_prev])),
+                        shape=(len(s.wheel_v), 3 * s.M))
+    s_x = np.bincount(s.w_of, weights=np.log(np.sin(x[s.c_next])) -
+                      np.log(np.sin(x[s.c_prev])), minlength=len(s.wheel_v))
+    return A_w, s_x
+
+
+def _check_empty_rows(s: _AngleSystem, empty, rhs, hard_use, src_use) -> None:
+    """Raise ConstraintError for hard rows without an unknown that do not hold already (a
+    constraint inside a kept region asking for another angle than the region's shape).
+
+    empty : (k,) bool rows without a free corner; rhs (k,) their misses; hard_use,
+    src_use (k,) the rows' kinds and names ("" for vertex rows)
+    """
+    bad = empty & hard_use & (np.abs(rhs) > ANGLE_TOL)
+    if bad.any():
+        names = sorted(set(src_use[bad]) - {""} |
+                       set(_region_names(s.reduction, np.arange(s.n), s.cv, s.free)))
+        raise ConstraintError(
+            f"constraints {quoted(names)} prescribe angles inside "
+            "a kept region that its shape does not have: move the chain out of "
+            "the region or unmark those faces", names)
+
+
+def _relative_rows(s: _AngleSystem, A_f, is_hard, w_all):
+    """Rows B of B r = rhs in relative errors r = (alpha - alpha*) / alpha* of the free corners:
+    C = A diag(alpha*) (ch. 5.1), and one slack unknown per soft row, scaled so that
+    a miss of one mean angle costs like one corner changed by its own size.
+
+    A_f (k, len(fcols)) the non-empty rows over the free corners, is_hard (k,) and
+    w_all (k,) their kinds and weights. Returns B (k, len(fcols) + soft rows) csr.
+    """
+    import scipy.sparse as sp
+    B = (A_f @ sp.diags(s.target[s.fcols])).tocsr()
+    soft = ~is_hard
+    ns = int(soft.sum())
+    if ns:
+        omega = np.minimum(w_all[soft], MAX_SOFT_WEIGHT) / s.mean_angle ** 2
+        slack = sp.csr_matrix((-1 / np.sqrt(omega), (np.flatnonzero(soft), np.arange(ns))),
+                              shape=(B.shape[0], ns))
+        B = sp.hstack([B, slack]).tocsr()
+    return B
+
+
+def _triangle_elimination(s: _AngleSystem, width: int):
+    """Tm (width, len(tf)) csc, the unit triangle rows as columns over the relative-error
+    unknowns (slacks have none), and r0 (width,) the least-norm part that meets the
+    triangle rows alone."""
+    import scipy.sparse as sp
+    Tm = sp.csc_matrix((s.t_vals / s.t_norm[s.frow], (s.fr, s.frow)), shape=(width, len(s.tf)))
+    return Tm, Tm @ (s.g_t[s.tf] / s.t_norm)
+
+
+def _row_ordering(s: _AngleSystem, n_use: int, keep: np.ndarray) -> np.ndarray:
+    """Elimination order of the Schur complement's rows: a vertex's vertex and wheel rows
+    together in the vertex graph's order (ch. 8.2), constraint rows last, like a separator.
+
+    n_use : vertex plus active constraint rows; keep : (n_use + w,) bool non-empty rows
+    """
+    k0 = s.k0
+    row_v = np.r_[s.iv, np.full(n_use - k0, -1), s.wheel_v][keep]
+    kind = np.r_[np.zeros(k0), np.zeros(n_use - k0), np.ones(len(s.wheel_v))]
+    key = np.where(row_v >= 0, 2.0 * s.pos[np.maximum(row_v, 0)] + kind[keep],
+                   2.0 * s.n + np.arange(len(row_v)))
+    return np.argsort(key, kind="stable")
+
+
+def _regularised_solve(S, rhs, ordering, timings: dict, suffix: str):
+    """Solve the (k,k) Schur complement S lam = rhs (k,) with a relative regularisation
+    and proximal-point refinement towards it vanishing; returns lam (k,) and the
+    refinement steps taken. Records factor/solve seconds in timings under suffix."""
+    import scipy.sparse as sp
+    from .linalg import factor_positive_definite
+    t3 = time.perf_counter()
+    delta = REGULARISATION * float(S.diagonal().mean())
+    fac = factor_positive_definite(S + delta * sp.eye(S.shape[0]), ordering=ordering)
+    t4 = time.perf_counter()
+    timings[f"factor{suffix}"] = t4 - t3
+    # two steps reach the rounding floor (1e-14 relative) on consistent systems; stop when a
+    # step no longer halves the residual (the floor, or what contradictory rows cannot
+    # meet) or when the rows hold 1000 times tighter than ANGLE_TOL: res is exactly the
+    # angle rows' miss C r - d in radians, nothing is gained below that
+    lam = fac.solve(rhs)
+    last = np.inf
+    steps = 0
+    for steps in range(REFINEMENT_STEPS):
+        res = rhs - S @ lam
+        now = float(np.abs(res).max())
+        if now > 0.5 * last or now <= 1e-3 * ANGLE_TOL:
+            break
+        lam, last = lam + fac.solve(res), now
+    timings[f"solve{suffix}"] = time.perf_counter() - t4
+    return lam, steps
+
+
+def _least_norm(s: _AngleSystem, active, g_con, iters: int, tag: str, counts: dict,
+                timings: dict) -> np.ndarray:
+    """(3M,) flattened angles: least-norm relative change meeting the triangle, vertex and
+    wheel rows and the constraint rows `active` (kc,) bool at targets g_con (kc,) (ch. 5.1),
+    re-linearising the wheel rows `iters` times. tag names the timings and counts."""
+    import scipy.sparse as sp
+    k0, rows = s.k0, s.rows
+    x = s.target.copy()
+    use = np.r_[np.ones(k0, dtype=bool), active]
+    A_use = s.A_lin[use]
+    g_use = np.r_[np.full(k0, 2 * np.pi), g_con][use]
+    hard_use = np.r_[np.ones(k0, dtype=bool), rows.hard][use]
+    w_use = np.r_[np.ones(k0), rows.weight][use]
+    src_use = np.r_[np.full(k0, "", dtype=object), rows.src][use]
+    for it in range(max(1, iters)):
+        suffix = f"{tag}{it or ''}"
+        t2 = time.perf_counter()
+        A_w, s_x = _wheel_rows(s, x)
+        A = sp.vstack([A_use, A_w]).tocsr()
+        rhs = np.r_[g_use, A_w @ x - s_x] - A @ s.target
+        is_hard = np.r_[hard_use, np.ones(len(s.wheel_v), dtype=bool)]
+        A_f = A if len(s.fcols) == 3 * s.M else A[:, s.fcols]
+        empty = np.diff(A_f.indptr) == 0
+        if it == 0:
+            _check_empty_rows(s, empty[:len(g_use)], rhs[:len(g_use)], hard_use, src_use)
+            if tag == "":
+                # more equations than unknowns need not contradict (a closed chain's last
+                # turning angle follows from the others): the regularised solve finds out,
+                # and a miss is raised by `_checked_solution` with these counts
+                counts["hard_equations"] = int((~empty & is_hard).sum()) + len(s.tf)
+        keep = ~empty
+        B = _relative_rows(s, A_f[keep], is_hard[keep],
+                           np.r_[w_use, np.ones(len(s.wheel_v))][keep])
+        Tm, r0 = _triangle_elimination(s, B.shape[1])
+        # S = B P B^T with P = I - Tm Tm^T: as B B^T - G G^T, G = B Tm (one column per
+        # face), which multiplies B's own sparsity instead of the denser B P's (the
+        # projection spreads each row over whole faces)
+        G = (B @ Tm).tocsr()
+        S = (B @ B.T - G @ G.T).tocsr()
+        rhs_s = rhs[keep] - B @ r0
+        timings[f"assemble{suffix}"] = time.perf_counter() - t2
+        lam = np.zeros(S.shape[0])
+        if S.shape[0]:
+            lam, steps = _regularised_solve(S, rhs_s, _row_ordering(s, len(g_use), keep),
+                                            timings, suffix)
+            counts[f"refinement_steps{suffix}"] = steps
+        r = r0 + B.T @ lam - Tm @ (G.T @ lam)
+        x = s.target.copy()
+        x[s.fcols] = s.target[s.fcols] * (1 + r[:len(s.fcols)])
+        if not np.isfinite(x).all():
+            names = sorted(set(rows.src))
+            raise ConstraintError(f"the angle solve with constraints {quoted(names)} gave "
+                                  "NaN or infinite angles: they ask for a degenerate "
+                                  "flattening; remove or soften one of them", names)
+    return x
+
+
+def _solve_branches(s: _AngleSystem, iterations: int, counts: dict, timings: dict):
+    """Flattened angles x (3M,) and the constraint targets g_con (kc,) on their branches.
+
+    A row between nearby edges takes the branch nearest to the rescaled targets. Along a
+    longer path the targets' direction difference is off by the curvature the path passes
+    (177 degrees against 26 in the flattening, measured on camelhead), so those rows take
+    the branch nearest to a flattening without them: one more factorization.
+    """
+    long_path = s.rows.long_path
+    x = s.target
+    if long_path.any():
+        x = _least_norm(s, ~long_path, _branches(s, s.target), 1, "_branch", counts, timings)
+    g_con = _branches(s, x)
+    x = _least_norm(s, np.ones(len(long_path), dtype=bool), g_con, iterations, "", counts,
+                    timings)
+    return x, g_con
+
+
+def _checked_solution(s: _AngleSystem, x, g_con, counts: dict, timings: dict) -> AngleSolution:
+    """The AngleSolution of the (3M,) angles x, with every row's residual.
+
+    Raises ConstraintError / MeshError (`_angle_contradiction`) when a hard row misses by
+    more than ANGLE_TOL.
+    """
+    k0, M, rows = s.k0, s.M, s.rows
+    hard, src = rows.hard, rows.src
+    g_lin = np.r_[np.full(k0, 2 * np.pi), g_con]
+    res_lin = np.abs(s.A_lin @ x - g_lin)
+    res_t = np.abs(x.reshape(M, 3).sum(axis=1) - np.pi)
+    base = float(max(res_lin[:k0].max(initial=0.0), res_t.max(initial=0.0)))
+    row_res = res_lin[k0:]
+    log_sin = np.log(np.maximum(np.sin(x), 1e-300))
+    s_fin = np.bincount(s.w_of, weights=log_sin[s.c_next] - log_sin[s.c_prev],
+                        minlength=len(s.wheel_v))
+    bad_rows = np.flatnonzero(hard & (row_res > ANGLE_TOL))
+    if bad_rows.size or base > ANGLE_TOL:
+        touched = np.zeros(3 * M, dtype=bool)
+        touched[np.isin(s.cv, s.iv[res_lin[:k0] > ANGLE_TOL])] = True
+        touched[np.repeat(res_t > ANGLE_TOL, 3)] = True
+        near = np.array([touched[s.A_lin[k0 + i].indices].any() for i in range(len(hard))],
+                        dtype=bool)
+        raise _angle_contradiction(src, hard, near, bad_rows,
+                                   float(max(row_res[hard].max(initial=0.0), base)), counts,
+                                   s.iv[res_lin[:k0] > ANGLE_TOL])
+    warnings = []
+    if counts.get("hard_equations", 0) > counts["unknowns"]:
+        warnings.append(f"over-determined angle system: {counts['hard_equations']} hard "
+                        f"equations ({_count_text(counts)}) for {counts['unknowns']} unknown "
+                        "angles; they are dependent and all hold")
+    angles = x.reshape(M, 3)
+    if (angles < MIN_FLAT_ANGLE).any():
+        k = int((angles < MIN_FLAT_ANGLE).sum())
+        warnings.append(f"{k} flattened angles below {MIN_FLAT_ANGLE:g} rad, lowest "
+                        f"{float(angles.min()):.2g} (the constraints ask for more turning than "
+                        "the linearised angle solve can spread, ch. 5.1): clamped for the "
+                        "position rebuild, expect distortion near the constraints")
+    return AngleSolution(angles, s.target.reshape(M, 3), s.free.reshape(M, 3), counts, base,
+                         float(row_res[hard].max(initial=0.0)),
+                         float(np.abs(s_fin).max(initial=0.0)), src, row_res, warnings,
+                         timings)
+
+
 def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None,
                    iterations: int = 1, order: np.ndarray | None = None) -> AngleSolution:
     """LinABF flattened angles of a disc-like (hole-filled) island, with constraint rows.
@@ -305,278 +737,35 @@ def flatten_angles(geom: MeshGeometry, reduction=None, n_real: int | None = None
     MeshError for nearly degenerate triangles; ConstraintError (naming the constraints) for
     an over-determined or contradictory set of hard constraints.
     """
-    import scipy.sparse as sp
-    from .linalg import factor_positive_definite
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    warnings: list[str] = []
     F, n, M = geom.F, geom.n, geom.m
     n_real = n if n_real is None else n_real
     alpha3d = geom.angles.ravel().copy()
-    small = alpha3d < MIN_ANGLE
-    if small.any():
-        raise MeshError(f"island has {int(small.sum() // 1)} corner angles below "
-                        f"{MIN_ANGLE:g} rad (nearly degenerate triangles): angle-based "
-                        "flattening cannot preserve them; dissolve degenerate geometry or "
-                        "use LSCM")
+    _check_angles(alpha3d)
     if order is None:
         t1 = time.perf_counter()
         order = vertex_order(geom)
         timings["order"] = time.perf_counter() - t1
-    pos = order
     corners = _Corners(F, n)
-    cv = corners.vertex
     interior = np.ones(n, dtype=bool)
     interior[geom.boundary_vertices] = False
-
-    # kept regions: their corners leave the unknowns, fixed at the flat target's angles
-    free = np.ones(3 * M, dtype=bool)
-    fixed_value = np.zeros(3 * M)
-    soft_corner = []        # (corner, target, source, weight) of soft regions
-    if reduction is not None:
-        for tri in reduction.triangles:
-            w = tri.target[:, 0] + 1j * tri.target[:, 1]
-            ang = _triangle_angles(w[None])[0]
-            cs = 3 * tri.face + np.arange(3)
-            if tri.hard:
-                free[cs] = False
-                fixed_value[cs] = ang
-            elif tri.weight > 0:
-                soft_corner += [(int(c), float(a), tri.source, tri.weight)
-                                for c, a in zip(cs, ang)]
-    # rescaling (ch. 5.1): free angles around an interior vertex share 2 pi minus the kept ones
-    free_sum = np.bincount(cv, weights=np.where(free, alpha3d, 0.0), minlength=n)
-    fixed_sum = np.bincount(cv, weights=np.where(free, 0.0, fixed_value), minlength=n)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(interior & (free_sum > 0), (2 * np.pi - fixed_sum) / free_sum, 1.0)
-    if (scale <= 0).any():
-        bad = np.flatnonzero(scale <= 0)
-        names = _region_names(reduction, bad, cv, free)
-        raise ConstraintError(f"kept regions {quoted(names)} already use 2 pi or "
-                              f"more around {len(bad)} interior vertices (first "
-                              f"{listing(bad.tolist())}): no angle is left for the rest of "
-                              "the surface there; shrink or unmark a region around them", names)
-    target = np.where(free, alpha3d * scale[cv], fixed_value)
+    free, fixed_value, soft_corner = _kept_corners(reduction, M)
+    target = _rescaled_targets(alpha3d, corners.vertex, interior, free, fixed_value, reduction)
     timings["setup"] = time.perf_counter() - t0
 
-    # linear rows A alpha = g: vertex rows then constraint rows (triangle rows apart)
     t1 = time.perf_counter()
-    iv = np.flatnonzero(interior)
-    vrow = np.full(n, -1)
-    vrow[iv] = np.arange(len(iv))
-    at_interior = interior[cv]
-    ci = np.flatnonzero(at_interior)
-    rows_v = (vrow[cv[ci]], ci, np.ones(len(ci)))
-    g_v = np.full(len(iv), 2 * np.pi)
-    k0 = len(iv)
-    crow_r, crow_c, crow_v, g_c, src, hard, weight = [], [], [], [], [], [], []
-    bases, periods, long_path = [], [], []
-    if reduction is not None:
-        finder = _PathFinder(MeshGeometry(geom.V[:n_real], F[:_real_faces(F, n_real)]))
-        for r, (terms, npi, theta, period, name, h, w) in enumerate(
-                constraint_angle_rows(reduction, corners, finder, geom.V)):
-            cs = np.fromiter(terms.keys(), dtype=np.int64)
-            sg = np.fromiter(terms.values(), dtype=np.float64)
-            crow_r += [r] * len(cs); crow_c += cs.tolist(); crow_v += sg.tolist()
-            bases.append(theta - npi * np.pi); periods.append(period)
-            long_path.append(npi > 1)
-            src.append(name); hard.append(h); weight.append(w)
-        for c, a, name, w in soft_corner:
-            crow_r.append(len(bases)); crow_c.append(c); crow_v.append(1.0)
-            bases.append(a); periods.append(0.0); long_path.append(False)
-            src.append(name); hard.append(False); weight.append(w)
-    kc = len(bases)
-    src = np.array(src, dtype=object)
-    hard = np.array(hard, dtype=bool)
-    weight = np.array(weight, dtype=np.float64)
-    bases, periods = np.array(bases, dtype=np.float64), np.array(periods, dtype=np.float64)
-    long_path = np.array(long_path, dtype=bool)
-    A_lin = sp.csr_matrix((np.r_[rows_v[2], np.asarray(crow_v, dtype=np.float64)],
-                           (np.r_[rows_v[0], np.asarray(crow_r, dtype=np.int64) + k0],
-                            np.r_[rows_v[1], np.asarray(crow_c, dtype=np.int64)])),
-                          shape=(k0 + kc, 3 * M))
-    A_con = A_lin[k0:]
-
-    def branches(x):
-        """Constraint targets theta (mod period) on the branch nearest to the angles x:
-        each row's direction difference is only defined modulo 2 pi (pi between lines)."""
-        cur = A_con @ x
-        with np.errstate(invalid="ignore", divide="ignore"):
-            k = np.where(periods > 0, np.round((cur - bases) / np.where(periods > 0, periods,
-                                                                         1.0)), 0.0)
-        return bases + periods * k
-    # triangle rows: faces with a free corner
-    tri_free = free.reshape(M, 3).any(axis=1)
-    # (their right-hand side in the changes e = alpha - alpha*)
-    g_t = np.pi - target.reshape(M, 3).sum(axis=1)
+    rows = _constraint_rows(geom, reduction, corners, n_real, soft_corner)
+    A_lin = _linear_rows(corners.vertex, interior, rows, M)
     timings["rows"] = time.perf_counter() - t1
-
-    fcols = np.flatnonzero(free)
-    face = np.arange(3 * M) // 3
-    # wheel rows at interior vertices whose faces are not all kept
-    wheel_v = np.flatnonzero(interior & (np.bincount(cv, weights=free, minlength=n) > 0))
-    wrow = np.full(n, -1)
-    wrow[wheel_v] = np.arange(len(wheel_v))
-    cw = np.flatnonzero(wrow[cv] >= 0)                 # corners at a wheel vertex
-    c_next = 3 * face[cw] + (cw % 3 + 1) % 3
-    c_prev = 3 * face[cw] + (cw % 3 + 2) % 3
-    mean_angle = float(target[free].mean()) if free.any() else 1.0
-    # triangle elimination: unit row t_f / |t_f| of each face over its free corners
-    tf = np.flatnonzero(tri_free)
-    fr = np.flatnonzero(tri_free[face[fcols]])
-    t_vals = target[fcols[fr]]
-    frow = np.searchsorted(tf, face[fcols[fr]])
-    t_norm = np.sqrt(np.bincount(frow, weights=t_vals ** 2, minlength=len(tf)))
-
-    counts = dict(triangle=int(tri_free.sum()), vertex=k0, wheel=len(wheel_v),
-                  constraint=int(hard.sum()), soft=int((~hard).sum()),
-                  unknowns=len(fcols))
-
-    def least_norm(active, g_con, iters, tag):
-        """Flattened angles with the constraint rows `active` (kc,) bool at targets g_con."""
-        x = target.copy()
-        use = np.r_[np.ones(k0, dtype=bool), active]
-        A_use = A_lin[use]
-        g_use = np.r_[np.full(k0, 2 * np.pi), g_con][use]
-        hard_use = np.r_[np.ones(k0, dtype=bool), hard][use]
-        w_use = np.r_[np.ones(k0), weight][use]
-        src_use = np.r_[np.full(k0, "", dtype=object), src][use]
-        for it in range(max(1, iters)):
-            t2 = time.perf_counter()
-            cot_n, cot_p = 1 / np.tan(x[c_next]), 1 / np.tan(x[c_prev])
-            A_w = sp.csr_matrix((np.r_[cot_n, -cot_p],
-                                 (np.r_[wrow[cv[cw]], wrow[cv[cw]]], np.r_[c_next, c_prev])),
-                                shape=(len(wheel_v), 3 * M))
-            s_x = np.bincount(wrow[cv[cw]], weights=np.log(np.sin(x[c_next])) -
-                              np.log(np.sin(x[c_prev])), minlength=len(wheel_v))
-            A = sp.vstack([A_use, A_w]).tocsr()
-            rhs = np.r_[g_use, A_w @ x - s_x] - A @ target
-            is_hard = np.r_[hard_use, np.ones(len(wheel_v), dtype=bool)]
-            # rows without an unknown must already hold (a constraint inside a kept region)
-            A_f = A if len(fcols) == 3 * M else A[:, fcols]
-            empty = np.diff(A_f.indptr) == 0
-            if it == 0:
-                bad = empty[:len(g_use)] & hard_use & (np.abs(rhs[:len(g_use)]) > ANGLE_TOL)
-                if bad.any():
-                    names = sorted(set(src_use[bad]) - {""} |
-                                   set(_region_names(reduction, np.arange(n), cv, free)))
-                    raise ConstraintError(
-                        f"constraints {quoted(names)} prescribe angles inside "
-                        "a kept region that its shape does not have: move the chain out of "
-                        "the region or unmark those faces", names)
-                n_hard = int((~empty & is_hard).sum()) + len(tf)
-                if tag == "":
-                    # more equations than unknowns need not contradict (a closed chain's
-                    # last turning angle follows from the others): the regularised solve
-                    # finds out, and a miss is raised below with these counts
-                    counts["hard_equations"] = n_hard
-            keep = ~empty
-            # in relative errors r = (alpha - alpha*) / alpha*: C = A diag(alpha*)
-            B = (A_f[keep] @ sp.diags(target[fcols])).tocsr()
-            bB = rhs[keep]
-            soft = ~is_hard[keep]
-            ns = int(soft.sum())
-            if ns:
-                omega = np.minimum(np.r_[w_use, np.ones(len(wheel_v))][keep][soft],
-                                   MAX_SOFT_WEIGHT) / mean_angle ** 2
-                slack = sp.csr_matrix((-1 / np.sqrt(omega), (np.flatnonzero(soft),
-                                                             np.arange(ns))),
-                                      shape=(B.shape[0], ns))
-                B = sp.hstack([B, slack]).tocsr()
-            Tm = sp.csc_matrix((t_vals / t_norm[frow], (fr, frow)), shape=(B.shape[1], len(tf)))
-            r0 = Tm @ (g_t[tf] / t_norm)
-            # S = B P B^T with P = I - Tm Tm^T: as B B^T - G G^T, G = B Tm (one column per
-            # face), which multiplies B's own sparsity instead of the denser B P's (the
-            # projection spreads each row over whole faces): half the assembly at 200k
-            G = (B @ Tm).tocsr()
-            S = (B @ B.T - G @ G.T).tocsr()
-            rhs_s = bB - B @ r0
-            t3 = time.perf_counter()
-            timings[f"assemble{tag}{it or ''}"] = t3 - t2
-            lam = np.zeros(S.shape[0])
-            if S.shape[0]:
-                delta = REGULARISATION * float(S.diagonal().mean())
-                # rows in the vertex graph's elimination order (a vertex's vertex and
-                # wheel rows together), constraint rows last, like a separator
-                row_v = np.r_[iv, np.full(len(g_use) - k0, -1), wheel_v][keep]
-                kind = np.r_[np.zeros(k0), np.zeros(len(g_use) - k0), np.ones(len(wheel_v))]
-                key = np.where(row_v >= 0, 2.0 * pos[np.maximum(row_v, 0)] + kind[keep],
-                               2.0 * n + np.arange(len(row_v)))
-                fac = factor_positive_definite(S + delta * sp.eye(S.shape[0]),
-                                               ordering=np.argsort(key, kind="stable"))
-                t4 = time.perf_counter()
-                timings[f"factor{tag}{it or ''}"] = t4 - t3
-                # proximal-point refinement towards delta = 0: two steps reach the rounding
-                # floor (1e-14 relative) on consistent systems; stop when a step no longer
-                # halves the residual (the floor, or what contradictory rows cannot meet)
-                # or when the rows hold 1000 times tighter than ANGLE_TOL: res is exactly
-                # the angle rows' miss C r - d in radians, nothing is gained below that
-                lam = fac.solve(rhs_s)
-                last = np.inf
-                steps = 0
-                for steps in range(REFINEMENT_STEPS):
-                    res = rhs_s - S @ lam
-                    now = float(np.abs(res).max())
-                    if now > 0.5 * last or now <= 1e-3 * ANGLE_TOL:
-                        break
-                    lam, last = lam + fac.solve(res), now
-                timings[f"solve{tag}{it or ''}"] = time.perf_counter() - t4
-                counts[f"refinement_steps{tag}{it or ''}"] = steps
-            r = r0 + B.T @ lam - Tm @ (G.T @ lam)
-            x = target.copy()
-            x[fcols] = target[fcols] * (1 + r[:len(fcols)])
-            if not np.isfinite(x).all():
-                names = sorted(set(src))
-                raise ConstraintError(f"the angle solve with constraints {quoted(names)} gave "
-                                      "NaN or infinite angles: they ask for a degenerate "
-                                      "flattening; remove or soften one of them", names)
-        return x
-
-    # Branches. A row between nearby edges takes the branch nearest to the rescaled targets.
-    # Along a longer path the targets' direction difference is off by the curvature the path
-    # passes (measured on camelhead: 177 degrees against 26 in the flattening), so those rows
-    # take the branch nearest to a flattening without them: one more factorization.
-    active = np.ones(kc, dtype=bool)
-    x = target
-    if long_path.any():
-        x = least_norm(~long_path, branches(target), 1, "_branch")
-    g_con = branches(x)
-    x = least_norm(active, g_con, iterations, "")
-    g_lin = np.r_[np.full(k0, 2 * np.pi), g_con]
-    # residuals of the final angles
-    res_lin = np.abs(A_lin @ x - g_lin)
-    res_t = np.abs(x.reshape(M, 3).sum(axis=1) - np.pi)
-    base = float(max(res_lin[:k0].max(initial=0.0), res_t.max(initial=0.0)))
-    row_res = res_lin[k0:]
-    log_sin = np.log(np.maximum(np.sin(x), 1e-300))
-    s_fin = np.bincount(wrow[cv[cw]], weights=log_sin[c_next] - log_sin[c_prev],
-                        minlength=len(wheel_v))
-    bad_rows = np.flatnonzero(hard & (row_res > ANGLE_TOL))
-    if bad_rows.size or base > ANGLE_TOL:
-        touched = np.zeros(3 * M, dtype=bool)
-        touched[np.isin(cv, iv[res_lin[:k0] > ANGLE_TOL])] = True
-        touched[np.repeat(res_t > ANGLE_TOL, 3)] = True
-        near = np.array([touched[A_lin[k0 + i].indices].any() for i in range(kc)],
-                        dtype=bool)
-        raise _angle_contradiction(src, hard, near, bad_rows,
-                                   float(max(row_res[hard].max(initial=0.0), base)), counts,
-                                   iv[res_lin[:k0] > ANGLE_TOL])
-    if counts.get("hard_equations", 0) > counts["unknowns"]:
-        warnings.append(f"over-determined angle system: {counts['hard_equations']} hard "
-                        f"equations ({_count_text(counts)}) for {counts['unknowns']} unknown "
-                        "angles; they are dependent and all hold")
-    angles = x.reshape(M, 3)
-    if (angles < MIN_FLAT_ANGLE).any():
-        k = int((angles < MIN_FLAT_ANGLE).sum())
-        warnings.append(f"{k} flattened angles below {MIN_FLAT_ANGLE:g} rad, lowest "
-                        f"{float(angles.min()):.2g} (the constraints ask for more turning than "
-                        "the linearised angle solve can spread, ch. 5.1): clamped for the "
-                        "position rebuild, expect distortion near the constraints")
+    s = _angle_system(target, free, corners.vertex, interior, A_lin, rows, order, reduction)
+    counts = dict(triangle=len(s.tf), vertex=s.k0, wheel=len(s.wheel_v),
+                  constraint=int(rows.hard.sum()), soft=int((~rows.hard).sum()),
+                  unknowns=len(s.fcols))
+    x, g_con = _solve_branches(s, iterations, counts, timings)
+    sol = _checked_solution(s, x, g_con, counts, timings)
     timings["angles"] = time.perf_counter() - t0
-    return AngleSolution(angles, target.reshape(M, 3), free.reshape(M, 3), counts, base,
-                         float(row_res[hard].max(initial=0.0)),
-                         float(np.abs(s_fin).max(initial=0.0)), src, row_res, warnings,
-                         timings)
+    return sol
 
 
 def _angle_contradiction(src, hard, near, bad_rows, worst, counts, vertices):
