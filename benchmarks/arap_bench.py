@@ -1,6 +1,6 @@
 """`python benchmarks/arap_bench.py [--full]`: our ARAP against Blender's SLIM and libigl's ARAP.
 
-Issue 4, item 9. Every row is measured in this run on this machine, on the same arrays, with
+Every row is measured in this run on this machine, on the same arrays, with
 the same metrics (`solvers.metrics.distortion`, which rescales each map to the 3D area first,
 so maps of any scale compare). Methods per mesh:
 

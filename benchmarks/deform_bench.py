@@ -2,7 +2,7 @@
 
 The interactive path is `solvers.deform.Deformer.update`: the handles move, k local/global
 rounds run warm-started from the previous state, reusing the factor of L_ff made once per set
-of fixed vertices. Target (issue 6): <= 33 ms per update (30 frames/s) at 20k vertices.
+of fixed vertices. Target: <= 33 ms per update (30 frames/s) at 20k vertices.
 
 Meshes: jittered triangulated grids (irregular triangles, the layout is the grid itself) at
 about each vertex count; with ``--face`` the face.obj ladder (`meshes.face_ladder`, cached in

@@ -5,7 +5,7 @@ ANGLE_BASED), selects the chain's UVs and runs UV > Align > Straighten
 (``bpy.ops.uv.align(axis='ALIGN_S')``), which moves the chain's inner vertices onto the
 segment between its ends and leaves every other vertex where it was: the triangles next to
 the chain absorb the whole correction. Ours solves LSCM with the chain as a hard line
-constraint (issue 3), so the correction spreads over the island.
+constraint, so the correction spreads over the island.
 
 Per mesh one interior chain (a shortest path between two interior vertices, at least 30
 edges, touching no boundary vertex; see :func:`interior_chain`) and these methods:

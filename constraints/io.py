@@ -1,6 +1,6 @@
 """Constraints from JSON (the batch command's ``--constraints FILE.json``); pure, no bpy.
 
-The format (issue 3, item 9), vertex indices and face indices of the input mesh::
+The format, vertex indices and face indices of the input mesh::
 
     {"constraints": [
         {"type": "line", "vertices": [3, 4, 5, ...], "direction": "U"},

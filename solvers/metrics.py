@@ -1,4 +1,4 @@
-"""Distortion metrics of a UV map (issue 2, item 5; paper ch. 3.2 on singular values).
+"""Distortion metrics of a UV map (paper ch. 3.2 on singular values).
 
 Per triangle, the Jacobian J of the map from the flattened 3D triangle to its UV image has
 singular values sigma1 >= sigma2 (sigma2 signed: negative when the triangle is flipped).

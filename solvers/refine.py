@@ -1,4 +1,4 @@
-"""Flip-free symmetric-Dirichlet refinement of a parameterization (issue 4, items 5 and 9).
+"""Flip-free symmetric-Dirichlet refinement of a parameterization.
 
 ARAP with overlap prevention (paper ch. 6.3) ends flip-free but leaves the stiffened regions
 compressed. This module descends the symmetric Dirichlet energy from such a start without

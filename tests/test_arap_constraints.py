@@ -1,4 +1,4 @@
-"""ARAP with constraints on real meshes (issue 4, paper ch. 6.2, 8.4).
+"""ARAP with constraints on real meshes (paper ch. 6.2, 8.4).
 
 Every satisfiable case must hold its constraints to 1e-6 (the rows are solved directly, so the
 residuals are rounding: 1e-16 to 1e-12 measured), end with no flipped triangle and no

@@ -200,7 +200,7 @@ def test_enforce_bad_input():
         enforce_constraints(V, F, UVc, [Constraint("circle", "c", vertices=tri)])
     with pytest.raises(ConstraintError, match="nothing|no line"):
         enforce_constraints(V, F, UV, [])
-    # every vertex constrained: nothing is left to deform (issue 6, bad input)
+    # every vertex constrained: nothing is left to deform (bad input)
     with pytest.raises(ConstraintError, match="every vertex of the island is constrained"):
         enforce_constraints(V, F, UV, [Constraint("keep_region", "all",
                                                   faces=np.arange(len(F)))])

@@ -1,4 +1,4 @@
-"""Enforce Constraints on an existing layout and ARAP handles (paper ch. 7, issue 6).
+"""Enforce Constraints on an existing layout and ARAP handles (paper ch. 7).
 
 Solver-level tests first (numpy only), then the Blender side: the operator, Python and the
 batch agree; cancel restores byte-identical UVs; the modal drag equals the one-shot path.

@@ -1,4 +1,4 @@
-"""Flip-free symmetric-Dirichlet refinement (solvers/refine.py; issue 4, items 5 and 9)."""
+"""Flip-free symmetric-Dirichlet refinement (solvers/refine.py)."""
 import numpy as np
 import pytest
 
@@ -14,8 +14,8 @@ from constrained_unwrap.solvers.refine import (laplacian_proxy, max_flip_free_st
 
 from meshgen import disc, grid, real_mesh
 
-# Blender MINIMUM_STRETCH (SLIM) on the same meshes (DESIGN.md, measured facts); issue 4 asks
-# for symmetric Dirichlet within 10 % of these
+# Blender MINIMUM_STRETCH (SLIM) on the same meshes (DESIGN.md, measured facts); the refinement
+# must reach symmetric Dirichlet within 10 % of these
 SLIM_SD = {"lion.off": 1.64, "camelhead.off": 1.87, "face.obj": 1.76}
 
 

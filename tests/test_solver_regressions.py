@@ -1,4 +1,4 @@
-"""Regressions of the solvers found by trying them as a new user would (issue "Trust").
+"""Regressions of the solvers found by trying them as a new user would.
 
 Every case here reproduced a wrong result, a hang or a silent success before its fix. The
 bounds: hard rows are solved directly, so their residuals are rounding (1e-15 to 1e-13

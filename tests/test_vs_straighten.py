@@ -66,7 +66,7 @@ def test_straightness_measure():
 # conformal mean is 1.517 against ANGLE_BASED + Straighten's 1.504 (it wins the 2-ring, the
 # flips and against CONFORMAL + Straighten): a strict expected failure, so a fix shows up.
 LION = pytest.param("lion.off", marks=pytest.mark.xfail(
-    strict=True, reason="conformal mean 1.517 vs ANGLE_BASED + Straighten 1.504 (issue 3)"))
+    strict=True, reason="conformal mean 1.517 vs ANGLE_BASED + Straighten 1.504"))
 
 
 @pytest.mark.parametrize("name", ["camelhead.off", "face.obj", LION])
