@@ -18,13 +18,10 @@ so maps of any scale compare). Methods per mesh:
   regularisation and no fixed vertex), 10 iterations. One change: the mesh is scaled to the
   unit circle's area (pi) first, as the tutorial's camelhead (area 1.3) nearly is. The
   regularisation term M (U - U0) is in absolute units, so it is only the weak pull the
-  tutorial relies on when mesh and initial map have the same size. Measured after 10
-  iterations, triangles flipped: face.obj (area 1850, 51 712 triangles) 20 260 with the
-  tutorial's set-up as it is, 13 041 with the initial map scaled up to the mesh instead, 28
-  with the mesh scaled down; camelhead 522 as it is, 20 scaled. Scaling the mesh changes
-  nothing else in ARAP (the metrics rescale), and it is timed. libigl's ARAP has no overlap
-  prevention, so its flips are its own (ours without overlap prevention leaves 404 on
-  face.obj, measured).
+  tutorial relies on when mesh and initial map have the same size (unscaled, face.obj, of
+  area 1850, ends with far more flipped triangles). Scaling the mesh changes nothing else in
+  ARAP (the metrics rescale), and it is timed. libigl's ARAP has no overlap prevention, so
+  its flips are its own.
 
 ``x ours`` is the row's time divided by ours unconstrained on the same mesh (above 1: we are
 faster); ``SD / SLIM`` is the row's symmetric Dirichlet mean divided by SLIM's on that mesh
@@ -32,12 +29,11 @@ faster); ``SD / SLIM`` is the row's symmetric Dirichlet mean divided by SLIM's o
 of our time over the face ladder (log-log least squares), and a profile per size from
 `ARAPInfo.timings` ("setup": the solver's construction, the rest of the wall time).
 
-Quick mode runs SLIM only up to 50k vertices (it takes about 48 s at 50k and 560 s at 200k
-here) and ours with constraints only up to 100k (at 200k the 183-edge line and the kept part
-give 256 constraint rows, the global phase takes its KKT path and the solve took 387 s,
-measured), so it stays under about 10 minutes; `--full` runs every row at every size and adds an 800k
-rung, measured in a subprocess that reports its peak memory, without SLIM (48 s at 50k and
-560 s at 200k is n^1.8: about two hours at 800k).
+Quick mode runs SLIM only up to 50k vertices and ours with constraints only up to 100k (at
+200k the line and the kept part give 256 constraint rows and the global phase takes its
+slow KKT path), so it stays under about 10 minutes; `--full` runs every row at every size
+and adds an 800k rung, measured in a subprocess that reports its peak memory, without SLIM
+(its time grows like n^1.8: about two hours at 800k).
 
 OpenBLAS is pinned to one thread (before numpy loads) unless `--blas-threads`, as in
 `abf_bench.py`: SuperLU calls level-2 BLAS per supernode, and threaded OpenBLAS on a loaded

@@ -7,9 +7,10 @@
 
 Both steps use direct factorizations cached on the geometry, so every further distance query
 is two back-substitutions; `prefactor` computes the two at once on two threads (SuperLU
-releases the GIL for real matrices: 1.5 s -> 1.0 s for both at 100k vertices). Step 1 is well conditioned, but its solution decays like
-exp(-d/h) away from the source: an iterative solve stopped at a residual tolerance loses the
-far field entirely (measured: errors of ~1 on a unit patch), a sparse Cholesky keeps it.
+releases the GIL for real matrices; measured: 1.5 s -> 1.0 s for both at 100k vertices).
+Step 1 is well conditioned, but its solution decays like exp(-d/h) away from the source: an
+iterative solve stopped at a residual tolerance loses the far field entirely (errors of ~1 on
+a unit patch), a sparse Cholesky keeps it.
 """
 from __future__ import annotations
 

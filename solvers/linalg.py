@@ -3,21 +3,14 @@
 Factor once, solve many times: a `Factor` keeps the numeric factorization so later solvers
 (ARAP iterations, both UV coordinates, geodesic sweeps) reuse it with back-substitution only.
 
-Choice of solver, by measurement on this machine (face.obj subdivided, cotangent Laplacian):
-
-| n       | SuperLU MMD(A^T+A) | SuperLU COLAMD | CHOLMOD (cholespy) | complex Hermitian, SuperLU MMD |
-|---------|--------------------|----------------|--------------------|--------------------------------|
-| 103 521 | 0.64 s             | 1.08 s         | 0.79 s             | 1.27 s                         |
-| 413 889 | 6.5 s              | 8.6 s          | 4.6 s              | 11.2 s                         |
-
-Solving the LSCM problem as an n x n complex Hermitian system costs about half of the
-equivalent 2n x 2n real system (3.3 s at 103k, 36 s at 414k with SuperLU; 2.5 / 19 s with
-CHOLMOD), so LSCM uses the complex form. SuperLU ships with scipy (no extra wheel for four
-platforms and two Python versions) and is within 1.5x of CHOLMOD up to 400k vertices, so it is
-the one backend. For symmetric (Hermitian) positive definite matrices we use the minimum
-degree ordering on A^T + A with diagonal pivots (`SymmetricMode`, no threshold pivoting),
-which is a Cholesky factorization in LU clothing: stable for SPD/HPD, and it keeps the
-symmetric ordering's fill (COLAMD's fill is 55 % higher on these matrices).
+Choice of solver (the measurements are in the README, "Sparse solver: chosen by
+measurement"): LSCM is solved as an n x n complex Hermitian system, about half the cost of
+the equivalent 2n x 2n real one. SuperLU ships with scipy (no extra wheel for four platforms
+and two Python versions) and is within 1.5x of CHOLMOD up to 400k vertices, so it is the one
+backend. For symmetric (Hermitian) positive definite matrices we use the minimum degree
+ordering on A^T + A with diagonal pivots (`SymmetricMode`, no threshold pivoting), which is a
+Cholesky factorization in LU clothing: stable for SPD/HPD, and it keeps the symmetric
+ordering's fill (COLAMD's is 55 % higher).
 """
 from __future__ import annotations
 

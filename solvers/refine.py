@@ -26,13 +26,12 @@ also projects on the island's linear constraints. Each iteration
    six per-face arrays, without touching the mesh;
 4. when the constraints allow it (`free_scale`), rescales the map optimally in closed form:
    E(s z) = s^2 D + s^-2 I is least at s^4 = I / D. ARAP (with or without overlap prevention)
-   ends far from the SD-optimal scale on curved meshes (UV / 3D area 0.53 on lion, 0.38 on camelhead), and
-   a proxy step cannot fix the scale while a few near-degenerate triangles limit its length.
-Measured against the paper's accelerated variant (Nesterov momentum with adaptive restart and
-Armijo backtracking from the flip-free bound), this plain variant reaches lower energies in 30
-iterations on lion, camelhead and face (e.g. 1.65 against 1.77 on lion): extrapolated points
-keep landing next to det J = 0, which forces restarts and tiny steps. The energies
-never increase: every step is a line-search decrease, every rescaling an exact minimum.
+   ends far from the SD-optimal scale on curved meshes, and a proxy step cannot fix the scale
+   while a few near-degenerate triangles limit its length.
+No acceleration: the accelerated variant (Nesterov momentum with adaptive restart) reached
+higher energies in 30 iterations on the shared meshes (measured), its extrapolated points
+landing next to det J = 0, which forces restarts and tiny steps. The energies never
+increase: every step is a line-search decrease, every rescaling an exact minimum.
 """
 from __future__ import annotations
 
