@@ -85,8 +85,8 @@ def check_mesh_output(src: Path, out: Path, baseline: bool) -> dict:
     if entry["method"] == "LSCM":
         assert entry["metrics"]["conformal_mean"] < 1.1
     else:
-        # ARAP + refinement (the default): Blender's SLIM reaches 1.64 on lion, the issue's
-        # bar is SLIM + 10 % (1.8); developable inputs unroll isometrically (SD = 1)
+        # ARAP + refinement (the default): Blender's SLIM reaches 1.64 on lion, the bar
+        # is SLIM + 10 % (1.8); developable inputs unroll isometrically (SD = 1)
         assert entry["metrics"]["symmetric_dirichlet_mean"] < 1.8
     if baseline:
         xv, xvt, xrefs = read_obj_output(out / f"{name}.xatlas.obj")

@@ -18,7 +18,7 @@ from meshgen import Walker, grid, real_mesh
 # Tolerances. A hard angle row is an equation of the least-norm solve, which is refined to
 # the rounding floor: about 1e-13 rad on these meshes (cond ~1e3 times 1e-16), so 1e-8 leaves
 # five orders of margin. UV rows of the rebuild (collinearity, similarity) are equations of
-# its KKT/Schur solve: 1e-14..1e-12 measured, asserted at the issue's 1e-6 (straightness) and
+# its KKT/Schur solve: 1e-14..1e-12 measured, asserted at the project's 1e-6 (straightness) and
 # 1e-8 (regions, circles).
 ANGLE_ROW_TOL = 1e-8
 STRAIGHT_TOL = 1e-6
@@ -238,7 +238,7 @@ def test_as_conformal_as_blender_angle_based(name):
     theirs = distortion(V, F, blender_unwrap(V, F, "ANGLE_BASED")[0])
     print(name, "ours", ours["conformal_mean"], "Blender ANGLE_BASED", theirs["conformal_mean"])
     # measured: camelhead 1.07470 vs 1.07402, face 1.029277 vs 1.029279 (ABF++ iterates the
-    # nonlinear problem; one linearisation is within 0.1 %); the issue asks for 2 %
+    # nonlinear problem; one linearisation is within 0.1 %); required: within 2 %
     assert ours["conformal_mean"] <= 1.02 * theirs["conformal_mean"]
     assert ours["flipped"] == 0 and not ours["boundary_overlap"]
 
