@@ -18,7 +18,7 @@ LTS_PY := $(LTS_VENV)/bin/python
 NEXT_VENV := .venv-next
 NEXT_PY := $(NEXT_VENV)/bin/python
 
-.PHONY: demo test build test-lts test-next print-python-next bench bench-full fuzz venv venv-lts venv-next clean
+.PHONY: demo test check build test-lts test-next print-python-next bench bench-full fuzz venv venv-lts venv-next clean
 
 # The editable install maps the repository root to `constrained_unwrap` (see pyproject.toml);
 # --no-deps because the pinned requirements are installed first and must not be replaced.
@@ -56,6 +56,10 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
+
+# The fast set for feedback while editing: every test not marked `slow` (5 s or more each).
+check: $(VENV)/.installed
+	$(PY) -m pytest -q -m "not slow"
 
 # Thousands of generated cases (tests/fuzz_strategies.py) judged by an independent oracle
 # (tests/fuzz_oracle.py): a table of outcomes per family, fuzz_out/summary.json with every
