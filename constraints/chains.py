@@ -209,28 +209,36 @@ def _pieces_per_island(c: Constraint, chain: np.ndarray, closed: bool,
             for row in h[h[:, 0] == k]:
                 u, v = int(row[1]), int(row[2])
                 edges.append((u, v) if M[u] == a[t] else (v, u))
-        E = np.array(edges, dtype=np.int64)
-        # split into connected pieces; each piece is a simple path or loop in the island
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-        n = len(M)
-        _, lab = connected_components(coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])),
-                                                 shape=(n, n)), directed=False)
-        paths = []
-        for comp in np.unique(lab[E[:, 0]]):
-            sub = E[lab[E[:, 0]] == comp]
-            path, sub_closed = order_chain(sub, c.name)
-            # keep the mesh chain's direction: orient the path along its first edge
-            if not sub_closed and len(path) > 1:
-                first = [tuple(e) for e in sub]
-                if (int(path[0]), int(path[1])) not in first:
-                    path = path[::-1]
-            elif sub_closed:
-                if (int(path[0]), int(path[1])) not in {tuple(e) for e in sub}:
-                    path = np.roll(path[::-1], 1)
-            paths.append((path, sub_closed))
-        result[int(k)] = paths
+        result[int(k)] = _island_paths(np.array(edges, dtype=np.int64), len(M), c.name)
     return result
+
+
+def _island_paths(E: np.ndarray, n: int, name: str) -> list[tuple[np.ndarray, bool]]:
+    """The connected pieces of a chain's island edges, each a simple path or loop.
+
+    E : (k,2) int64 island-vertex edges, each directed along the mesh chain
+    n : island vertex count
+
+    Returns (path, closed) per piece, the path running in the mesh chain's direction.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    _, lab = connected_components(coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])),
+                                             shape=(n, n)), directed=False)
+    paths = []
+    for comp in np.unique(lab[E[:, 0]]):
+        sub = E[lab[E[:, 0]] == comp]
+        path, sub_closed = order_chain(sub, name)
+        # keep the mesh chain's direction: orient the path along its first edge
+        if not sub_closed and len(path) > 1:
+            first = [tuple(e) for e in sub]
+            if (int(path[0]), int(path[1])) not in first:
+                path = path[::-1]
+        elif sub_closed:
+            if (int(path[0]), int(path[1])) not in {tuple(e) for e in sub}:
+                path = np.roll(path[::-1], 1)
+        paths.append((path, sub_closed))
+    return paths
 
 
 def _place_chain(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
