@@ -99,6 +99,10 @@ CASES = ([("lion.off", c) for c in ALL]
          + [("decimated-max.obj", c) for c in ("line", "circle exact", "kept + straight",
                                                "kept + circle", "rectangle")]
          + [("nefertiti.obj", c) for c in ("line", "kept + straight")])
+# the larger meshes (face, nefertiti) and camelhead's rectangle take 5 s or more each
+CASES = [pytest.param(*c, marks=pytest.mark.slow)
+         if c[0] in ("face.obj", "nefertiti.obj") or c == ("camelhead.off", "rectangle") else c
+         for c in CASES]
 
 
 @pytest.mark.parametrize("name,label", CASES)

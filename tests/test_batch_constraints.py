@@ -113,6 +113,7 @@ def test_generated_mesh_line_angle_region(tmp_path, capsys):
     assert f"4 constraints, worst residual {worst['residual']:.2e} ({worst['name']})" in printed
 
 
+@pytest.mark.slow
 def test_camelhead_and_face(tmp_path, capsys):
     """A real mesh: a row-like interior shortest path (>= 30 edges) marked Straight."""
     import sys

@@ -63,6 +63,7 @@ def test_two_chains_made_perpendicular(camel):
     assert r["a"].residual <= 1e-8 and r["b"].residual <= 1e-8
 
 
+@pytest.mark.slow
 def test_kept_region_is_a_similarity(camel):
     V, F, w = camel
     faces, _ = w.disc(4)
@@ -72,6 +73,7 @@ def test_kept_region_is_a_similarity(camel):
     assert any("from planar" in s for s in info.warnings)
 
 
+@pytest.mark.slow
 def test_interior_circle_is_round(camel):
     V, F, w = camel
     _, loop = w.disc(5)
@@ -80,6 +82,7 @@ def test_interior_circle_is_round(camel):
     assert m["flipped"] == 0
 
 
+@pytest.mark.slow
 def test_keep_shape_closed_loop(camel):
     V, F, w = camel
     _, loop = w.disc(5)

@@ -39,7 +39,8 @@ def _res(info):
     return {r.name: r for r in info.residuals}
 
 
-@pytest.fixture(scope="module", params=["camelhead.off", "face.obj"])
+@pytest.fixture(scope="module",
+                params=["camelhead.off", pytest.param("face.obj", marks=pytest.mark.slow)])
 def real(request):
     V, F = real_mesh(request.param)
     return request.param, V, F, Walker(V, F)
@@ -227,6 +228,7 @@ def test_holes_get_a_line_too():
 
 # ----------------------------------------------------------------------------- Blender
 @pytest.mark.blender
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["camelhead.off", "face.obj"])
 def test_as_conformal_as_blender_angle_based(name):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

@@ -67,10 +67,13 @@ def _explain(case, out) -> str:
             f"{json.dumps(case.describe(), default=str)[:3000]}")
 
 
-def _params(keys, known):
-    return [pytest.param(*k if isinstance(k, tuple) else (k,),
-                         marks=pytest.mark.xfail(strict=True, reason=known[k]))
-            if k in known else k for k in keys]
+def _params(keys, known, slow=()):
+    """Parameters `keys`, the `known` failures as strict xfails, the `slow` ones marked."""
+    def marks(k):
+        return ([pytest.mark.xfail(strict=True, reason=known[k])] if k in known else []) + \
+            ([pytest.mark.slow] if k in slow else [])
+    return [pytest.param(*k if isinstance(k, tuple) else (k,), marks=marks(k))
+            if marks(k) else k for k in keys]
 
 
 def _check(strategy, examples: int):
@@ -83,7 +86,8 @@ def _check(strategy, examples: int):
 
 
 @pytest.mark.parametrize("family, method", _params(
-    [(f, m) for f in VALID_FAMILIES for m in METHODS], KNOWN_VALID))
+    [(f, m) for f in VALID_FAMILIES for m in METHODS], KNOWN_VALID,
+    slow={("polygons", "LSCM"), ("grid", "LSCM")}))
 def test_valid_discs_with_random_constraints(family, method):
     """Generated discs and constraint sets through the array API and the file reader: ok
     (and right), degraded, or a named error; never a crash, NaN, hang, silent wrong
@@ -92,7 +96,7 @@ def test_valid_discs_with_random_constraints(family, method):
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("method", _params(METHODS, KNOWN_BLENDER))
+@pytest.mark.parametrize("method", _params(METHODS, KNOWN_BLENDER, slow={"LSCM"}))
 def test_valid_discs_through_solve_mesh(method):
     """The same through a bpy Mesh, ``unwrap.solve_mesh`` and PACK placement (the
     operator's and the batch's path): the placed UVs are judged."""

@@ -78,6 +78,7 @@ def test_slit_embedding_refuses_a_chain_with_a_shortcut_edge():
         slit_embedding(geom, np.array([f[0], f[1], f[2]]), np.array([0.0, 1.0, 2.0]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["similar", "exact"])
 def test_long_interior_line_ends_flip_free(camelhead, mode):
     V, F, chain, sd0 = camelhead
@@ -99,6 +100,7 @@ def test_long_interior_line_ends_flip_free(camelhead, mode):
         assert np.abs(d - arc).max() <= RESIDUAL_TOL * arc[-1]
 
 
+@pytest.mark.slow
 def test_flips_left_name_the_line_and_say_why(camelhead):
     """With two UV pins the slit start does not apply (a similarity cannot put the line and
     both pins in place): the flips stay, and the report names the line and the reason."""
