@@ -99,10 +99,11 @@ CASES = ([("lion.off", c) for c in ALL]
          + [("decimated-max.obj", c) for c in ("line", "circle exact", "kept + straight",
                                                "kept + circle", "rectangle")]
          + [("nefertiti.obj", c) for c in ("line", "kept + straight")])
-# the larger meshes (face, nefertiti) and camelhead's rectangle take 5 s or more each
+# lion, halftunnel and the decimated bust run in about a second per case; the larger meshes
+# and lion's regions are slow
 CASES = [pytest.param(*c, marks=pytest.mark.slow)
-         if c[0] in ("face.obj", "nefertiti.obj") or c == ("camelhead.off", "rectangle") else c
-         for c in CASES]
+         if c[0] in ("camelhead.off", "face.obj", "nefertiti.obj") or (c[1].startswith("region")
+         and c[0] == "lion.off") else c for c in CASES]
 
 
 @pytest.mark.parametrize("name,label", CASES)

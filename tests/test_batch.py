@@ -218,6 +218,7 @@ def test_blend_input_every_object_and_baseline_uv_map(tmp_path):
     assert not seams.any()      # the open grid needed no seams: --seams auto left it alone
 
 
+@pytest.mark.slow
 def test_lion(tmp_path):
     out = tmp_path / "out"
     rc = batch.main([str(mesh_path("lion.off")), "--out", str(out), "--baseline", "xatlas"])

@@ -27,6 +27,7 @@ def _res(info):
     return {r.name: r for r in info.residuals}
 
 
+@pytest.mark.slow
 def test_interior_line_is_straight(camel):
     V, F, w = camel
     path = w.chord(18)
@@ -39,6 +40,7 @@ def test_interior_line_is_straight(camel):
     assert any("flipped" in s for s in info.warnings) == (m["flipped"] > 0)
 
 
+@pytest.mark.slow
 def test_interior_line_on_lion_kkt_agrees_with_schur():
     V, F = real_mesh("lion.off")
     w = Walker(V, F)
@@ -50,6 +52,7 @@ def test_interior_line_on_lion_kkt_agrees_with_schur():
     np.testing.assert_allclose(UV1, UV2, atol=1e-8 * np.ptp(UV1))
 
 
+@pytest.mark.slow
 def test_two_chains_made_perpendicular(camel):
     V, F, w = camel
     a, b = w.chord(18), w.chord(12, turn=0.25)
@@ -91,6 +94,7 @@ def test_keep_shape_closed_loop(camel):
     assert m["flipped"] == 0
 
 
+@pytest.mark.slow
 def test_boundary_line_holds_without_collapse(camel):
     # The paper (4.3) reports degenerate results for partially constrained boundaries. With
     # pins on the boundary, measured on camelhead: a straight boundary chain of 40 edges and
@@ -131,6 +135,7 @@ def test_angles_that_cannot_close_contradict(camel):
     assert {"ab", "bc", "ac"} <= set(err.value.names)
 
 
+@pytest.mark.slow
 def test_soft_line_is_between_free_and_hard(camel):
     V, F, w = camel
     path = w.chord(18)
@@ -141,6 +146,7 @@ def test_soft_line_is_between_free_and_hard(camel):
     assert not _res(soft[1])["s"].satisfied or r1 <= 1e-6
 
 
+@pytest.mark.slow
 def test_exact_mode_and_direction_lock(camel):
     V, F, w = camel
     path = w.chord(18)

@@ -116,6 +116,7 @@ def residuals(info):
     return {r.name: r.residual for r in info.residuals}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("steps", [1, 3])
 def test_enforce_line_and_circle_on_lion(lion, steps):
     V, F, UV, chain, loop = lion
@@ -136,6 +137,7 @@ def test_enforce_line_and_circle_on_lion(lion, steps):
                                    np.linalg.norm(UV[nxt] - UV[cur], axis=1), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_satisfied_constraints_stay_satisfied(lion):
     V, F, UV, chain, loop = lion
     line = Constraint("line", "seam", vertices=chain)
@@ -150,6 +152,7 @@ def test_satisfied_constraints_stay_satisfied(lion):
     assert residuals(info)["seam"] <= 1e-6 and residuals(info)["rim"] <= 1e-6
 
 
+@pytest.mark.slow
 def test_enforce_kept_region_shape_and_pin():
     V, F = real_mesh("lion.off")
     UV, _ = lscm(V, F)

@@ -63,6 +63,7 @@ def lion():
 
 
 # ------------------------------------------------------------------------ mode exact
+@pytest.mark.slow
 @pytest.mark.parametrize("steps", [1, 3])
 def test_exact_line_and_circle_take_their_3d_lengths_times_scale(lion, steps):
     V, F, UV, chain, loop = lion

@@ -352,6 +352,7 @@ def _linux_wheel_versions(zip_path: Path, python_tag: str) -> dict[str, str]:
     return {dist: v[0] for dist, v in versions.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.network
 def test_installed_extension_unwraps_with_bundled_wheels(built_zips, tmp_path):
     # The wheels of the Python running this test: cp311 under `make test` / `make test-lts`

@@ -134,6 +134,7 @@ VARIANTS = {"reverse": _reversed, "rotate loop": _rotated_loop, "relabel": _rela
             "rigid motion and scale": _moved, "split resolve": _split,
             "scale 1e300": _huge, "scale 1e-300": _tiny}
 
+@pytest.mark.slow
 def test_the_base_layouts_hold_every_constraint_without_flips():
     """The comparisons below are between good layouts, not between two failures."""
     V, F, _ = _case()
@@ -147,8 +148,10 @@ def test_the_base_layouts_hold_every_constraint_without_flips():
         assert all(r.satisfied for r in info.residuals), (method, info.residuals)
 
 
-@pytest.mark.parametrize("method, variant", [pytest.param(m, v, id=f"{m}-{v}")
-                                             for m in METHODS for v in VARIANTS])
+@pytest.mark.parametrize("method, variant", [
+    pytest.param(m, v, id=f"{m}-{v}",
+                 marks=pytest.mark.slow if m == "LSCM" and v.startswith("scale") else ())
+    for m in METHODS for v in VARIANTS])
 def test_the_layout_does_not_depend_on_how_the_input_is_written(method, variant):
     V, F, m = _case()
     Vv, Fv, lists, back = VARIANTS[variant](V, F, m)
@@ -160,6 +163,7 @@ def test_the_layout_does_not_depend_on_how_the_input_is_written(method, variant)
     assert all(r.satisfied for r in info.residuals)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("exponent", [1000, -1000])
 def test_islands_beyond_the_range_of_squares_are_solved_scaled_exactly(method, exponent):
@@ -192,6 +196,7 @@ def test_islands_beyond_the_range_of_squares_are_solved_scaled_exactly(method, e
     assert np.abs(UV0[vertex] - [0.3, 0.0]).max() <= 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["LSCM", "ABF"])
 def test_a_soft_angle_does_not_depend_on_the_direction_of_its_lines(method):
     """Soft lines and a soft angle: the angle's relation is taken modulo pi between the

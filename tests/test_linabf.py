@@ -39,8 +39,8 @@ def _res(info):
     return {r.name: r for r in info.residuals}
 
 
-@pytest.fixture(scope="module",
-                params=["camelhead.off", pytest.param("face.obj", marks=pytest.mark.slow)])
+@pytest.fixture(scope="module", params=[pytest.param(name, marks=pytest.mark.slow)
+                                        for name in ("camelhead.off", "face.obj")])
 def real(request):
     V, F = real_mesh(request.param)
     return request.param, V, F, Walker(V, F)

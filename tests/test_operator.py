@@ -316,6 +316,7 @@ def _vertex_uvs(ob):
     return arrays.positions, F, UV
 
 
+@pytest.mark.slow
 def test_camelhead_vs_blender_conformal(scene):
     path = mesh_path("camelhead.off")
     from constrained_unwrap.bridge.meshio import read_mesh

@@ -85,9 +85,9 @@ def _check(strategy, examples: int):
     check()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family, method", _params(
-    [(f, m) for f in VALID_FAMILIES for m in METHODS], KNOWN_VALID,
-    slow={("polygons", "LSCM"), ("grid", "LSCM")}))
+    [(f, m) for f in VALID_FAMILIES for m in METHODS], KNOWN_VALID))
 def test_valid_discs_with_random_constraints(family, method):
     """Generated discs and constraint sets through the array API and the file reader: ok
     (and right), degraded, or a named error; never a crash, NaN, hang, silent wrong
@@ -96,7 +96,8 @@ def test_valid_discs_with_random_constraints(family, method):
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("method", _params(METHODS, KNOWN_BLENDER, slow={"LSCM"}))
+@pytest.mark.slow
+@pytest.mark.parametrize("method", _params(METHODS, KNOWN_BLENDER))
 def test_valid_discs_through_solve_mesh(method):
     """The same through a bpy Mesh, ``unwrap.solve_mesh`` and PACK placement (the
     operator's and the batch's path): the placed UVs are judged."""
@@ -110,7 +111,8 @@ def test_mesh_pathologies(kind):
     _check(cases("mesh_pathology", kind=kind), PATHOLOGY_EXAMPLES)
 
 
-@pytest.mark.parametrize("kind", _params(CONSTRAINT_PATHOLOGIES, KNOWN_CONSTRAINT))
+@pytest.mark.parametrize("kind", _params(CONSTRAINT_PATHOLOGIES, KNOWN_CONSTRAINT,
+                                         slow={"many_lines"}))
 def test_constraint_pathologies(kind):
     """Each class of broken constraint input (JSON document, file text or Python API) gives
     a named error naming the constraint (or a right result), with the input untouched."""

@@ -127,7 +127,8 @@ def test_constrained_proxy_keeps_pinned_vertices_and_descends():
     assert e[-1] - e_opt <= 1e-3 * (e[0] - e_opt)
 
 
-@pytest.mark.parametrize("name", ["lion.off", "camelhead.off", "face.obj"])
+@pytest.mark.parametrize("name", ["lion.off", pytest.param("camelhead.off", marks=pytest.mark.slow),
+                                  pytest.param("face.obj", marks=pytest.mark.slow)])
 def test_refined_arap_is_flip_free_and_near_slim(name):
     V, F = real_mesh(name)
     UV, arap_info = ARAPSolver(V, F).solve()

@@ -52,6 +52,7 @@ def camelhead():
     return V, F, interior_chain(V, F), distortion(V, F, UV)["symmetric_dirichlet_mean"]
 
 
+@pytest.mark.slow
 def test_slit_embedding_is_flip_free_with_the_chain_on_its_positions(camelhead):
     V, F, chain, _ = camelhead
     geom = MeshGeometry(V, F)

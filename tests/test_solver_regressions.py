@@ -162,8 +162,8 @@ def lion_line():
     return V, F, Walker(V, F).chord(12)
 
 
-@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m == "LSCM" else m
-                                    for m in METHODS])
+@pytest.mark.slow
+@pytest.mark.parametrize("method", list(METHODS))
 def test_soft_line_weights_never_collapse(method, lion_line):
     """A soft line of weight 1e30 drowned the energy in the penalty's rounding: 39 / 49 /
     802 flipped triangles (LSCM / ABF / ARAP), zero-area faces, infinite distortion, and

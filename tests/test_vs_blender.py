@@ -15,7 +15,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from blender_peers import blender_unwrap  # noqa: E402  (the benchmark's peer runner)
 
 
-@pytest.mark.parametrize("name", ["camelhead.off", pytest.param("face.obj", marks=pytest.mark.slow),
+@pytest.mark.parametrize("name", [pytest.param("camelhead.off", marks=pytest.mark.slow),
+                                  pytest.param("face.obj", marks=pytest.mark.slow),
                                   "lion.off", "halftunnel.off"])
 def test_no_flips_and_at_least_as_conformal_as_blender(name):
     V, F = real_mesh(name)

@@ -69,8 +69,8 @@ LION = pytest.param("lion.off", marks=pytest.mark.xfail(
     strict=True, reason="conformal mean 1.517 vs ANGLE_BASED + Straighten 1.504"))
 
 
-@pytest.mark.parametrize("name", [pytest.param("camelhead.off", marks=pytest.mark.slow),
-                                  pytest.param("face.obj", marks=pytest.mark.slow), LION])
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["camelhead.off", "face.obj", LION])
 def test_ours_straight_and_less_distorted_than_straighten(bpy_scene, name):
     V, F = real_mesh(name)
     rows = straighten.compare(Path(name).stem, V, F, ours_straightened=False)
