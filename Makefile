@@ -57,7 +57,8 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-# The fast set for feedback while editing: every test not marked `slow` (5 s or more each).
+# The fast set for feedback while editing, under 2 minutes on two cores: every test not
+# marked `slow` (about 1.5 s or more each; `make test` runs those too).
 check: $(VENV)/.installed
 	$(PY) -m pytest -q -m "not slow"
 
