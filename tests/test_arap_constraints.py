@@ -1,4 +1,4 @@
-"""ARAP with constraints on real meshes (issue 4, paper ch. 6.2, 8.4).
+"""ARAP with constraints on real meshes (paper ch. 6.2, 8.4).
 
 Every satisfiable case must hold its constraints to 1e-6 (the rows are solved directly, so the
 residuals are rounding: 1e-16 to 1e-12 measured), end with no flipped triangle and no
@@ -101,6 +101,11 @@ CASES = ([("lion.off", c) for c in ALL]
          + [("decimated-max.obj", c) for c in ("line", "circle exact", "kept + straight",
                                                "kept + circle", "rectangle")]
          + [("nefertiti.obj", c) for c in ("line", "kept + straight")])
+# lion, halftunnel and the decimated bust run in about a second per case; the larger meshes
+# and lion's regions are slow
+CASES = [pytest.param(*c, marks=pytest.mark.slow)
+         if c[0] in ("camelhead.off", "face.obj", "nefertiti.obj") or (c[1].startswith("region")
+         and c[0] == "lion.off") else c for c in CASES]
 
 
 @pytest.mark.parametrize("name,label", CASES)

@@ -27,6 +27,7 @@ def _res(info):
     return {r.name: r for r in info.residuals}
 
 
+@pytest.mark.slow
 def test_interior_line_is_straight(camel):
     V, F, w = camel
     path = w.chord(18)
@@ -39,6 +40,7 @@ def test_interior_line_is_straight(camel):
     assert any("flipped" in s for s in info.warnings) == (m["flipped"] > 0)
 
 
+@pytest.mark.slow
 def test_interior_line_on_lion_kkt_agrees_with_schur():
     V, F = real_mesh("lion.off")
     w = Walker(V, F)
@@ -50,6 +52,7 @@ def test_interior_line_on_lion_kkt_agrees_with_schur():
     np.testing.assert_allclose(UV1, UV2, atol=1e-8 * np.ptp(UV1))
 
 
+@pytest.mark.slow
 def test_two_chains_made_perpendicular(camel):
     V, F, w = camel
     a, b = w.chord(18), w.chord(12, turn=0.25)
@@ -63,6 +66,7 @@ def test_two_chains_made_perpendicular(camel):
     assert r["a"].residual <= 1e-8 and r["b"].residual <= 1e-8
 
 
+@pytest.mark.slow
 def test_kept_region_is_a_similarity(camel):
     V, F, w = camel
     faces, _ = w.disc(4)
@@ -72,6 +76,7 @@ def test_kept_region_is_a_similarity(camel):
     assert any("from planar" in s for s in info.warnings)
 
 
+@pytest.mark.slow
 def test_interior_circle_is_round(camel):
     V, F, w = camel
     _, loop = w.disc(5)
@@ -80,6 +85,7 @@ def test_interior_circle_is_round(camel):
     assert m["flipped"] == 0
 
 
+@pytest.mark.slow
 def test_keep_shape_closed_loop(camel):
     V, F, w = camel
     _, loop = w.disc(5)
@@ -88,6 +94,7 @@ def test_keep_shape_closed_loop(camel):
     assert m["flipped"] == 0
 
 
+@pytest.mark.slow
 def test_boundary_line_holds_without_collapse(camel):
     # The paper (4.3) reports degenerate results for partially constrained boundaries. With
     # pins on the boundary, measured on camelhead: a straight boundary chain of 40 edges and
@@ -128,6 +135,7 @@ def test_angles_that_cannot_close_contradict(camel):
     assert {"ab", "bc", "ac"} <= set(err.value.names)
 
 
+@pytest.mark.slow
 def test_soft_line_is_between_free_and_hard(camel):
     V, F, w = camel
     path = w.chord(18)
@@ -138,6 +146,7 @@ def test_soft_line_is_between_free_and_hard(camel):
     assert not _res(soft[1])["s"].satisfied or r1 <= 1e-6
 
 
+@pytest.mark.slow
 def test_exact_mode_and_direction_lock(camel):
     V, F, w = camel
     path = w.chord(18)

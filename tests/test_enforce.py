@@ -1,4 +1,4 @@
-"""Enforce Constraints on an existing layout and ARAP handles (paper ch. 7, issue 6).
+"""Enforce Constraints on an existing layout and ARAP handles (paper ch. 7).
 
 Solver-level tests first (numpy only), then the Blender side: the operator, Python and the
 batch agree; cancel restores byte-identical UVs; the modal drag equals the one-shot path.
@@ -63,6 +63,7 @@ def lion():
 
 
 # ------------------------------------------------------------------------ mode exact
+@pytest.mark.slow
 @pytest.mark.parametrize("steps", [1, 3])
 def test_exact_line_and_circle_take_their_3d_lengths_times_scale(lion, steps):
     V, F, UV, chain, loop = lion

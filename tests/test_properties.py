@@ -67,10 +67,13 @@ def _explain(case, out) -> str:
             f"{json.dumps(case.describe(), default=str)[:3000]}")
 
 
-def _params(keys, known):
-    return [pytest.param(*k if isinstance(k, tuple) else (k,),
-                         marks=pytest.mark.xfail(strict=True, reason=known[k]))
-            if k in known else k for k in keys]
+def _params(keys, known, slow=()):
+    """Parameters `keys`, the `known` failures as strict xfails, the `slow` ones marked."""
+    def marks(k):
+        return ([pytest.mark.xfail(strict=True, reason=known[k])] if k in known else []) + \
+            ([pytest.mark.slow] if k in slow else [])
+    return [pytest.param(*k if isinstance(k, tuple) else (k,), marks=marks(k))
+            if marks(k) else k for k in keys]
 
 
 def _check(strategy, examples: int):
@@ -82,6 +85,7 @@ def _check(strategy, examples: int):
     check()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family, method", _params(
     [(f, m) for f in VALID_FAMILIES for m in METHODS], KNOWN_VALID))
 def test_valid_discs_with_random_constraints(family, method):
@@ -92,6 +96,7 @@ def test_valid_discs_with_random_constraints(family, method):
 
 
 @pytest.mark.blender
+@pytest.mark.slow
 @pytest.mark.parametrize("method", _params(METHODS, KNOWN_BLENDER))
 def test_valid_discs_through_solve_mesh(method):
     """The same through a bpy Mesh, ``unwrap.solve_mesh`` and PACK placement (the
@@ -106,7 +111,8 @@ def test_mesh_pathologies(kind):
     _check(cases("mesh_pathology", kind=kind), PATHOLOGY_EXAMPLES)
 
 
-@pytest.mark.parametrize("kind", _params(CONSTRAINT_PATHOLOGIES, KNOWN_CONSTRAINT))
+@pytest.mark.parametrize("kind", _params(CONSTRAINT_PATHOLOGIES, KNOWN_CONSTRAINT,
+                                         slow={"many_lines"}))
 def test_constraint_pathologies(kind):
     """Each class of broken constraint input (JSON document, file text or Python API) gives
     a named error naming the constraint (or a right result), with the input untouched."""

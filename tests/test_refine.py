@@ -1,4 +1,4 @@
-"""Flip-free symmetric-Dirichlet refinement (solvers/refine.py; issue 4, items 5 and 9)."""
+"""Flip-free symmetric-Dirichlet refinement (solvers/refine.py)."""
 import numpy as np
 import pytest
 
@@ -14,8 +14,8 @@ from constrained_unwrap.solvers.refine import (laplacian_proxy, max_flip_free_st
 
 from meshgen import disc, grid, real_mesh
 
-# Blender MINIMUM_STRETCH (SLIM) on the same meshes (DESIGN.md, measured facts); issue 4 asks
-# for symmetric Dirichlet within 10 % of these
+# Blender MINIMUM_STRETCH (SLIM) on the same meshes (DESIGN.md, measured facts); the refinement
+# must reach symmetric Dirichlet within 10 % of these
 SLIM_SD = {"lion.off": 1.64, "camelhead.off": 1.87, "face.obj": 1.76}
 
 
@@ -127,7 +127,8 @@ def test_constrained_proxy_keeps_pinned_vertices_and_descends():
     assert e[-1] - e_opt <= 1e-3 * (e[0] - e_opt)
 
 
-@pytest.mark.parametrize("name", ["lion.off", "camelhead.off", "face.obj"])
+@pytest.mark.parametrize("name", ["lion.off", pytest.param("camelhead.off", marks=pytest.mark.slow),
+                                  pytest.param("face.obj", marks=pytest.mark.slow)])
 def test_refined_arap_is_flip_free_and_near_slim(name):
     V, F = real_mesh(name)
     UV, arap_info = ARAPSolver(V, F).solve()

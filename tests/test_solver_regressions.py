@@ -1,4 +1,4 @@
-"""Regressions of the solvers found by trying them as a new user would (issue "Trust").
+"""Regressions of the solvers found by trying them as a new user would.
 
 Every case here reproduced a wrong result, a hang or a silent success before its fix. The
 bounds: hard rows are solved directly, so their residuals are rounding (1e-15 to 1e-13
@@ -164,6 +164,7 @@ def lion_line():
     return V, F, Walker(V, F).chord(12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", list(METHODS))
 def test_soft_line_weights_never_collapse(method, lion_line):
     """A soft line of weight 1e30 drowned the energy in the penalty's rounding: 39 / 49 /
