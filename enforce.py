@@ -186,7 +186,7 @@ def enforce_arrays(arrays, settings: EnforceSettings, face_mask=None, constraint
         pipeline.scatter(new_uv, loop_uv, isl, out, pinned)
         mask[isl.corners] = True
         done.append(EnforcedIsland(isl.V, isl.F, out, UV, isl.face_index, info,
-                                   _area3d(isl)))
+                                   pipeline.area3d(isl)))
     if not done:
         if any(per_island):
             raise ConstraintError("no line, circle, kept shape, kept region or pin on the "
@@ -230,11 +230,6 @@ def _enforce_island(index: int, island, UV: np.ndarray, constraints: list, steps
     except UnwrapError as err:
         raise pipeline.island_error(err, index, island) from err
     return out, info, before
-
-
-def _area3d(island) -> float:
-    from .solvers.mesh import MeshGeometry
-    return float(MeshGeometry(island.V, island.F).areas.sum())
 
 
 def solve_mesh(mesh, settings: EnforceSettings | None = None, face_mask=None,

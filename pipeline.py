@@ -170,6 +170,12 @@ def residual_dicts(residuals) -> list[dict]:
              "satisfied": bool(r.satisfied)} for r in residuals]
 
 
+def area3d(island) -> float:
+    """The island's 3D surface area (packing and area-weighted means)."""
+    from .solvers.mesh import MeshGeometry
+    return float(MeshGeometry(island.V, island.F).areas.sum())
+
+
 def metrics(islands, which: str = "UV") -> dict:
     """``solvers.metrics.distortion`` over all islands (each with V, F and the layout named
     ``which``), labelled per island."""

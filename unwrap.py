@@ -91,11 +91,6 @@ def _check_settings(settings: UnwrapSettings) -> None:
                           f"{MAX_MARGIN}")
 
 
-def _area3d(V: np.ndarray, F: np.ndarray) -> float:
-    from .solvers.mesh import MeshGeometry
-    return float(MeshGeometry(V, F).areas.sum())
-
-
 def _degenerate(points: np.ndarray) -> bool:
     """True when 2D points are all coincident or collinear (no area to fit onto)."""
     if len(points) < 3 or not np.isfinite(points).all():
@@ -186,7 +181,7 @@ def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None 
     solved = _solve_islands(settings.method, islands.islands, per_island, pins, old_uv,
                             warnings)
     unplaced = [s.UV for s in solved]
-    areas = [_area3d(isl.V, isl.F) for isl in islands.islands]
+    areas = [pipeline.area3d(isl) for isl in islands.islands]
     # islands with pins stay where their pins put them; the others are placed
     stay = [len(s.pinned) > 0 or _has_pin(c) for s, c in zip(solved, per_island)]
     locked = [_fixes_orientation(c) for c in per_island]

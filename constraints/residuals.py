@@ -1,4 +1,4 @@
-"""How well each high-level constraint holds on a UV layout (issue 3, item 8), pure numpy.
+"""How well each high-level constraint holds on a UV layout, pure numpy.
 
 Every residual is dimensionless (normalised by the constraint's size in UV) except angles,
 which are in degrees:
