@@ -97,28 +97,23 @@ def read_uv_vertex_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
     """(L,) bool UV vertex selection of the active map's corners (Object-Mode data): 4.x
     keeps it per map in ``.vs.<map>``, 5.0 mesh-wide in ``.uv_select_vert``; all False when
     the attribute is absent (nothing selected yet)."""
-    values = np.zeros(len(mesh.loops), dtype=bool)
-    if blender_version() >= (5, 0, 0):
-        name = ".uv_select_vert"
-    elif uv_layer is not None:
-        name = f".vs.{uv_layer.name}"
-    else:
-        return values
-    attr = mesh.attributes.get(name)
-    if attr is not None and attr.domain == 'CORNER' and len(attr.data) == len(mesh.loops):
-        attr.data.foreach_get("value", values)
-    return values
+    return _uv_selection(mesh, uv_layer, ".uv_select_vert", ".vs.")
 
 
 def read_uv_edge_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
     """(L,) bool UV edge selection of the active map's corners (the edge from each corner to
     the next; Object-Mode data): 4.x keeps it per map in ``.es.<map>``, 5.0 mesh-wide in
     ``.uv_select_edge``; all False when the attribute is absent."""
+    return _uv_selection(mesh, uv_layer, ".uv_select_edge", ".es.")
+
+
+def _uv_selection(mesh, uv_layer, name_5x: str, prefix_4x: str) -> np.ndarray:
+    """A corner bool attribute named `name_5x` on 5.0+, `prefix_4x` + the map's name on 4.x."""
     values = np.zeros(len(mesh.loops), dtype=bool)
     if blender_version() >= (5, 0, 0):
-        name = ".uv_select_edge"
+        name = name_5x
     elif uv_layer is not None:
-        name = f".es.{uv_layer.name}"
+        name = prefix_4x + uv_layer.name
     else:
         return values
     attr = mesh.attributes.get(name)

@@ -195,11 +195,8 @@ class ConstrainedQuadratic:
         z[self.fi] = zf
         z[self.bi] = zc
         if not np.isfinite(z).all():
-            from .errors import quoted
-            names = sorted(set(self.sources))
-            raise ConstraintError(f"the solve with constraints {quoted(names)} gave NaN or "
-                                  "infinite positions: they ask for a degenerate layout; "
-                                  "remove or soften one of them", names)
+            from .errors import non_finite
+            raise non_finite(self.sources)
         return z
 
     def line_rows(self, group, zc=None, r=None):

@@ -70,3 +70,11 @@ def collapse(names) -> ConstraintError:
         "contradict each other (angles that cannot close, one chain marked both line and "
         "circle, a rectangle side locked to another direction than the rectangle): remove "
         "one of them or make one soft (give it a weight)", names)
+
+
+def non_finite(names, what: str = "positions") -> ConstraintError:
+    """The error for a solve with constraints that produced NaN or infinite `what`."""
+    names = sorted(set(names))
+    return ConstraintError(f"the solve with constraints {quoted(names)} gave NaN or infinite "
+                           f"{what}: they ask for a degenerate layout; remove or soften one of "
+                           "them", names)

@@ -646,10 +646,8 @@ def _least_norm(s: _AngleSystem, active, g_con, iters: int, tag: str, counts: di
         x = s.target.copy()
         x[s.fcols] = s.target[s.fcols] * (1 + r[:len(s.fcols)])
         if not np.isfinite(x).all():
-            names = sorted(set(rows.src))
-            raise ConstraintError(f"the angle solve with constraints {quoted(names)} gave "
-                                  "NaN or infinite angles: they ask for a degenerate "
-                                  "flattening; remove or soften one of them", names)
+            from .errors import non_finite
+            raise non_finite(rows.src, "angles")
     return x
 
 

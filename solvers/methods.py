@@ -43,7 +43,8 @@ def _abf(V, F, b, bc, rows=None, **options):
 METHODS: dict[str, MethodInfo] = {
     "ARAP": MethodInfo("ARAP", "Isometric (ARAP)",
                        "As-rigid-as-possible with constraints, rotation-field start, overlap "
-                       "prevention and a flip-free distortion refinement (paper ch. 6)", _arap, True),
+                       "prevention and a flip-free distortion refinement (paper ch. 6)", _arap,
+                       keeps_lengths=True),
     "LSCM": MethodInfo("LSCM", "Conformal (LSCM)",
                        "Least-squares conformal map with free boundary (paper ch. 4.1)", _lscm),
     "ABF": MethodInfo("ABF", "Angle based (LinABF)",
