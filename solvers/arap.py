@@ -39,10 +39,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 
+from .arap_core import ARAPEnergy, OverlapSettings, prevent_overlaps
 from .errors import ConstraintError, MeshError
 from .mesh import MeshGeometry
 from .methods import SolveInfo
@@ -107,6 +107,10 @@ class ARAPSolver:
         self.E = geom.flat_edges
         self.weight = np.ones(geom.m)
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
+        # the flat triangles are counter-clockwise; virtual faces never count as flipped
+        orientation = np.zeros(geom.m)
+        orientation[: self.m_real] = 1.0
+        self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation)
         self.warnings: list[str] = []
         self.constraints = list(constraints or [])
         from .lscm import island_pins
@@ -127,7 +131,7 @@ class ARAPSolver:
     def _build_system(self):
         from .constrained import ConstrainedQuadratic
         geom = self.geom
-        L = geom.edge_matrix(geom.cotangent_edge_weights(self.weight))
+        L = self.core.laplacian(self.weight)
         free = np.ones(geom.n, dtype=bool)
         free[self.b] = False
         rows = self.rows
@@ -140,30 +144,7 @@ class ARAPSolver:
     def divergence(self, r: np.ndarray, weight=None) -> np.ndarray:
         """(n,) complex right-hand side b of the global phase for rotations r (m,) (with the
         face weights `weight`, default the current ones)."""
-        weight = self.weight if weight is None else weight
-        S, cE = self._divergence_operator
-        return _real_times_complex(S, ((weight * r)[:, None] * cE).ravel())
-
-    @cached_property
-    def _divergence_operator(self):
-        """(S, cE): the target edge terms t_k = w r (cot_k / 2) E_k of a face go to its corner
-        k+2 with + and to corner k+1 with -; S (n, 3m) does that scatter as one sparse
-        product (called every iteration and every overlap round)."""
-        import scipy.sparse as sp
-        geom = self.geom
-        F = geom.F
-        m = geom.m
-        cols = np.arange(3 * m)
-        plus = F[:, [2, 0, 1]].ravel()          # corner k+2 of entry (f, k)
-        minus = F[:, [1, 2, 0]].ravel()         # corner k+1
-        S = sp.csr_matrix((np.r_[np.ones(3 * m), -np.ones(3 * m)],
-                           (np.r_[plus, minus], np.r_[cols, cols])), shape=(geom.n, 3 * m))
-        return S, 0.5 * geom.cotangents * self.E
-
-    @cached_property
-    def _edge_operator(self):
-        """(3m, n): entry (f, k) is z_{k+2} - z_{k+1}, the transpose of the scatter above."""
-        return self._divergence_operator[0].T.tocsr()
+        return self.core.divergence(r, self.weight if weight is None else weight)
 
     def global_phase(self, r: np.ndarray) -> np.ndarray:
         """(n,) complex z minimising E for the face rotations r (m,) under the constraint
@@ -175,9 +156,7 @@ class ARAPSolver:
 
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations closest to each face's Jacobian."""
-        a = self.holomorphic_derivative(z)
-        mag = np.abs(a)
-        return np.where(mag > 0, a / np.where(mag > 0, mag, 1.0), 1.0)
+        return self.core.local_phase(z)
 
     def holomorphic_derivative(self, z: np.ndarray) -> np.ndarray:
         """(m,) dz/dw per face (MeshGeometry.complex_derivatives)."""
@@ -186,19 +165,15 @@ class ARAPSolver:
     def energy(self, z: np.ndarray, r: np.ndarray, weighted: bool = True) -> float:
         """E above with the current weights, or (weighted=False) the plain ARAP energy
         sum_T A_T ||J_T - R_T||^2 of the real faces."""
-        geom = self.geom
-        # S^T z: per (face, corner k) the UV edge z_{k+2} - z_{k+1}
-        dz = _real_times_complex(self._edge_operator, np.asarray(z)).reshape(-1, 3)
-        d = dz - r[:, None] * self.E
-        per_face = ((d.real ** 2 + d.imag ** 2) * (0.5 * geom.cotangents)).sum(axis=1)
+        per_face = self.core.face_energies(z, r)
         if weighted:
             return float((per_face * self.weight).sum())
         return float(per_face[: self.m_real].sum())
 
     def flipped(self, z: np.ndarray) -> np.ndarray:
-        """(m_real,) bool: real faces whose UV orientation is reversed (|dz/dw_bar| > |dz/dw|)."""
-        a, b = self.geom.complex_derivatives(z)
-        return (np.abs(b) > np.abs(a))[: self.m_real]
+        """(m_real,) bool: real faces whose UV orientation is reversed (negative signed area;
+        the flat reference triangles are all counter-clockwise)."""
+        return self.core.flipped(z)[: self.m_real]
 
     # --------------------------------------------------------------- constraints
     def initial_rotations(self) -> np.ndarray:
@@ -429,85 +404,38 @@ class ARAPSolver:
 
     def prevent_overlaps(self, z: np.ndarray, r: np.ndarray, max_rounds: int = 30,
                          stiffen: float = 2.0, cg_tolerance: float = 1e-5):
-        """Overlap prevention (ch. 6.3): while triangles are flipped, multiply their weights by
-        `stiffen` and solve the global phase again (at most `max_rounds` rounds).
+        """Overlap prevention (ch. 6.3, `arap_core.prevent_overlaps`): while triangles are
+        flipped, multiply their weights by `stiffen` and solve the global phase again (at
+        most `max_rounds` rounds; the weights stay in `self.weight`).
 
         Two departures from re-solving the constrained global phase, both for speed (each
         round would cost a factorization of the whole island and, with constraints, a Schur
-        complement: 13-18 rounds took 80 % of the solve on camelhead, face and a 200k-vertex
-        face):
+        complement):
         - the pins and every vertex of a constraint row stay where the constrained solve put
-          them, so the rows keep holding exactly and the reweighted problem is a plain
-          Dirichlet problem on the other vertices;
-        - that problem L_w x = b is solved by conjugate gradients preconditioned with the
-          unweighted factor: L_w = L + Delta with Delta positive semidefinite and of rank at
-          most 2 per stiffened triangle, so L^-1 L_w has few eigenvalues away from 1 and CG
-          needs few back-substitutions (counted in the report). A relative residual of
-          1e-5 is enough: the rounds only decide which triangles to stiffen and the result
-          is checked for flips as it is (measured, rounds / CG steps / SD after refinement,
-          for 1e-8, 1e-5, 1e-3: camelhead 15/140/2.047, 15/82/2.047, 15/40/2.011; face
-          13/130/1.768, 13/75/1.768, 13/42/1.771; 200k face 18/216/2.077, 18/123/1.998,
-          18/68/1.819). 1e-3 is cheaper but steers the rounds: a rectangle on halftunnel
-          then ends with 1 flip after 30 rounds instead of 0 after 3.
-        Known limit: flips pinned by the constrained vertices stay. Measured: an exact-mode
-        interior line across 24 rings of lion or camelhead keeps 80-160 flipped triangles
-        (its 3D length is far more than the compressed ARAP map around it allows); the
-        paper's form, re-solving the constrained phase per round and even restarting the
-        iterations with it, was tried and left as many; so did it for the 1-2 flips left
-        next to kept boundary chains on halftunnel. `solve` then tries the conformal start
-        and, for one hard line, the slit start; what remains is reported with how many
-        have every corner constrained.
+          them (`_frozen`), so the rows keep holding exactly and the reweighted problem is a
+          plain Dirichlet problem on the other vertices;
+        - that problem is solved by conjugate gradients preconditioned with the unweighted
+          factor (the global phase's own when it has the same free vertices), to a relative
+          residual of `cg_tolerance`: the rounds only decide which triangles to stiffen.
+        The rotations stay those of the last iteration. Known limit: flips held by the
+        constrained vertices stay; `solve` then tries the conformal start and, for one hard
+        line, the slit start, and reports what remains.
 
         Returns (z, rounds, cg_iterations).
         """
-        import scipy.sparse as sp
-        import scipy.sparse.linalg as spla
-        from .linalg import factor_positive_definite
-        geom = self.geom
-        bad = self.flipped(z)
-        if not bad.any():
+        if not self.flipped(z).any():
             return z, 0, 0
         frozen = self._frozen()
-        mi = np.flatnonzero(~frozen)
-        hold = np.flatnonzero(frozen)
-        if self.rows is None and self.n_user_pins == 0 and self._system is not None:
-            factor = self._system.factor           # same free set: reuse
-        else:
-            L0 = geom.edge_matrix(geom.cotangent_edge_weights(self.weight)).tocsr()
-            factor = factor_positive_definite(L0[mi][:, mi].tocsc())
-        nm = len(mi)
-        precond = spla.LinearOperator((nm, nm), matvec=factor.solve, dtype=np.complex128)
-        # L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence: products
-        # with it cost two sparse products, no matrix is assembled per round
-        E = geom.edges
-        ne = len(E)
-        D = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)],
-                           (np.r_[np.arange(ne), np.arange(ne)], np.r_[E[:, 0], E[:, 1]])),
-                          shape=(ne, geom.n))
-        Dm, Dh = D[:, mi].tocsr(), D[:, hold].tocsr()
-        DmT = Dm.T.tocsr()
-        z = z.copy()
-        rounds = cg_iterations = 0
-        while bad.any() and rounds < max_rounds:
-            self.weight[: self.m_real][bad] *= stiffen
-            rounds += 1
-            ew = geom.cotangent_edge_weights(self.weight)
-            A = spla.LinearOperator(
-                (nm, nm), dtype=np.complex128,
-                matvec=lambda x, ew=ew: _real_times_complex(
-                    DmT, ew * _real_times_complex(Dm, np.ravel(x))))
-            rhs = self.divergence(r)[mi] - _real_times_complex(
-                DmT, ew * _real_times_complex(Dh, z[hold]))
-            count = [0]
-
-            def tick(_):
-                count[0] += 1
-            x, _ = spla.cg(A, rhs, x0=z[mi], rtol=cg_tolerance, maxiter=200, M=precond,
-                           callback=tick)
-            cg_iterations += count[0]
-            z[mi] = x
-            bad = self.flipped(z)
-        return z, rounds, cg_iterations
+        system = self._system
+        factor = None
+        if (system is not None and np.array_equal(system.free, ~frozen)
+                and (self.rows is None or self.rows.penalty is None)):
+            factor = system.factor          # the same matrix on the same free vertices
+        settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
+                                   cg_tolerance=cg_tolerance)
+        res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
+        self.weight[:] = res.weight
+        return res.z, res.rounds, res.cg_iterations
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:
         """A flip-free start for the refinement when overlap prevention leaves flips held
@@ -612,12 +540,6 @@ class ARAPSolver:
         diam = float(np.abs(z - c).max()) or 1.0
         res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
-
-
-def _real_times_complex(A, x: np.ndarray) -> np.ndarray:
-    """A @ x for a real sparse A and a complex x without scipy's per-call complex copy of A
-    (measured 5x faster at 200k vertices)."""
-    return A @ x.real + 1j * (A @ x.imag)
 
 
 def arap(V, F, b=None, bc=None, constraints=None, iterations: int = 10,

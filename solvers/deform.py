@@ -62,18 +62,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arap_core import (ARAPEnergy, OverlapSettings, prevent_overlaps,
+                        signed_double_areas as _signed_double_areas)
 from .errors import ConstraintError, MeshError
-from .linalg import factor_positive_definite
 from .methods import SolveInfo
 
 # A UV triangle whose doubled area is below this fraction of the squared mean UV edge length
 # is degenerate for cotangent weights (cot would exceed ~1e12).
 DEGENERATE_AREA = 1e-12
-
-
-def _signed_double_areas(z: np.ndarray, F: np.ndarray) -> np.ndarray:
-    a, b, c = z[F[:, 0]], z[F[:, 1]], z[F[:, 2]]
-    return np.imag(np.conj(b - a) * (c - a))
+# Overlap prevention of the deformation: every round re-iterates the rotations (ten global
+# phases with one matrix), so each round's matrix is factored and solved directly.
+DEFORM_OVERLAP = OverlapSettings(rounds=40, stiffen=4.0, rotation_iterations=10,
+                                 tolerance=1e-8, refactor=True)
 
 
 def _cotangents_2d(z: np.ndarray, F: np.ndarray):
@@ -91,6 +91,61 @@ def _cotangents_2d(z: np.ndarray, F: np.ndarray):
     return cots, bad, E
 
 
+def _layout_energy(z0: np.ndarray, F: np.ndarray, V) -> ARAPEnergy:
+    """The ARAP energy whose reference is the layout z0 (n,) complex (ch. 7.2): its UV edges,
+    its UV cotangents, and for UV triangles of zero area the 3D triangle's cotangents (the
+    best available statement of their intended shape) with their degenerate UV edges.
+
+    Raises MeshError for zero-area UV triangles when V is None.
+    """
+    from .mesh import MeshGeometry
+    cots, bad, E = _cotangents_2d(z0, F)
+    if bad.any():
+        if V is None:
+            raise MeshError(f"{int(bad.sum())} UV triangles have zero area; pass the 3D "
+                            "positions to weight them")
+        cots[bad] = MeshGeometry(V, F[bad]).cotangents
+    # the layout in the plane only gives the topology (edges, edge matrices)
+    topology = MeshGeometry(np.column_stack([z0.real, z0.imag, np.zeros(len(z0))]), F)
+    return ARAPEnergy(topology, E, cots, np.sign(_signed_double_areas(z0, F)))
+
+
+def _check_layout(UV: np.ndarray, F: np.ndarray, fixed: np.ndarray) -> None:
+    """Raise MeshError for a malformed layout or unused vertices, ConstraintError for a
+    fixed set that is empty, out of range or everything."""
+    if UV.ndim != 2 or UV.shape[1] != 2:
+        raise MeshError(f"UV array must have shape (n,2), got {UV.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise MeshError(f"face array must have shape (m,3), m > 0, got {F.shape}")
+    if not np.isfinite(UV).all():
+        raise MeshError("UVs contain NaN or infinity")
+    n = len(UV)
+    if F.min() < 0 or F.max() >= n:
+        raise MeshError(f"face indices out of range 0..{n - 1}")
+    if len(fixed) == 0:
+        raise ConstraintError("no vertex is fixed: select handle vertices (or constrain "
+                              "some) so the deformation has something to follow")
+    if fixed.min() < 0 or fixed.max() >= n:
+        raise ConstraintError(f"fixed vertex index out of range 0..{n - 1}")
+    if len(fixed) == n:
+        raise ConstraintError("every vertex is fixed: nothing is left to deform "
+                              "(deselect some handles)")
+    used = np.zeros(n, dtype=bool)
+    used[F.ravel()] = True
+    if not used.all():
+        raise MeshError(f"{int((~used).sum())} vertices are not used by any triangle")
+
+
+def _check_anchored(L, fixed: np.ndarray) -> None:
+    """A component without a fixed vertex makes L_ff singular: say which problem it is."""
+    from scipy.sparse.csgraph import connected_components
+    ncomp, label = connected_components(abs(L) > 0, directed=False)
+    loose = np.setdiff1d(np.arange(ncomp), label[fixed])
+    if ncomp > 1 and len(loose):
+        raise ConstraintError(f"the island has {ncomp} separate parts and {len(loose)} of "
+                              "them have no fixed vertex")
+
+
 @dataclass
 class DeformInfo(SolveInfo):
     """SolveInfo plus the deformation history: energies after each global phase,
@@ -102,7 +157,8 @@ class DeformInfo(SolveInfo):
 
 
 class Deformer:
-    """Precomputed ARAP deformation of one layout with a fixed set of prescribed vertices.
+    """Precomputed ARAP deformation of one layout with a fixed set of prescribed vertices:
+    the ARAP energy of `arap_core` with the layout as its reference (module docstring).
 
     Parameters
     ----------
@@ -121,76 +177,28 @@ class Deformer:
     """
 
     def __init__(self, UV, F, fixed, V=None, face_weight=None):
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import connected_components
+        from .constrained import ConstrainedQuadratic
         UV = np.asarray(UV, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
-        if UV.ndim != 2 or UV.shape[1] != 2:
-            raise MeshError(f"UV array must have shape (n,2), got {UV.shape}")
-        if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-            raise MeshError(f"face array must have shape (m,3), m > 0, got {F.shape}")
-        if not np.isfinite(UV).all():
-            raise MeshError("UVs contain NaN or infinity")
-        n = len(UV)
-        if F.min() < 0 or F.max() >= n:
-            raise MeshError(f"face indices out of range 0..{n - 1}")
         fixed = np.unique(np.asarray(fixed, dtype=np.int64).ravel())
-        if len(fixed) == 0:
-            raise ConstraintError("no vertex is fixed: select handle vertices (or constrain "
-                                  "some) so the deformation has something to follow")
-        if fixed.min() < 0 or fixed.max() >= n:
-            raise ConstraintError(f"fixed vertex index out of range 0..{n - 1}")
-        if len(fixed) == n:
-            raise ConstraintError("every vertex is fixed: nothing is left to deform "
-                                  "(deselect some handles)")
-        used = np.zeros(n, dtype=bool)
-        used[F.ravel()] = True
-        if not used.all():
-            raise MeshError(f"{int((~used).sum())} vertices are not used by any triangle")
+        _check_layout(UV, F, fixed)
+        n = len(UV)
         self.n, self.m = n, len(F)
         self.F = F
         self.z0 = UV[:, 0] + 1j * UV[:, 1]
-        cots, bad, E = _cotangents_2d(self.z0, F)
-        if bad.any():
-            if V is None:
-                raise MeshError(f"{int(bad.sum())} UV triangles have zero area; pass the 3D "
-                                "positions to weight them")
-            from .mesh import MeshGeometry
-            cots[bad] = MeshGeometry(V, F[bad]).cotangents
+        self.core = _layout_energy(self.z0, F, V)
+        self.E = self.core.E
         self.face_weight = np.ones(self.m) if face_weight is None else \
             np.asarray(face_weight, dtype=np.float64).copy()
-        c = 0.5 * cots * self.face_weight[:, None]                       # (m,3)
-        self.E, self._c = E, c
-        # L: sum over faces of c_k on edge k (opposite corner k)
-        i = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-        j = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
-        w = c.T.ravel()
-        L = sp.coo_matrix((np.concatenate([-w, -w, w, w]),
-                           (np.concatenate([i, j, i, j]), np.concatenate([j, i, i, j]))),
-                          shape=(n, n)).tocsr()
-        # B (n,m): column T holds sum_k c_k E_k (e_{k+2} - e_{k+1}), so b = B r
-        rows = np.concatenate([F[:, (k + 2) % 3] for k in range(3)] +
-                              [F[:, (k + 1) % 3] for k in range(3)])
-        cE = c * E
-        vals = np.concatenate([cE[:, k] for k in range(3)] + [-cE[:, k] for k in range(3)])
-        cols = np.tile(np.arange(self.m), 6)
-        B = sp.coo_matrix((vals, (rows, cols)), shape=(n, self.m)).tocsr()
-        self.L = L
+        self.L = self.core.laplacian(self.face_weight)
         free_mask = np.ones(n, dtype=bool)
         free_mask[fixed] = False
         self.fixed, self.free = fixed, np.flatnonzero(free_mask)
-        # a component without a fixed vertex makes L_ff singular: say which problem it is
-        ncomp, label = connected_components(abs(L) > 0, directed=False)
-        if ncomp > 1 and len(np.setdiff1d(np.arange(ncomp), label[fixed])):
-            raise ConstraintError(f"the island has {ncomp} separate parts and "
-                                  f"{len(np.setdiff1d(np.arange(ncomp), label[fixed]))} of "
-                                  "them have no fixed vertex")
-        self.B_free = B[self.free].tocsr()
-        self.BH = B.conj().T.tocsr()
-        self.L_fb = L[self.free][:, fixed].tocsr()
+        _check_anchored(self.L, fixed)
         t0 = time.perf_counter()
-        self._factor = factor_positive_definite(L[self.free][:, self.free].tocsc())
+        self._system = ConstrainedQuadratic(self.L, free_mask)
         self.factor_time = time.perf_counter() - t0
+        self._factor = self._system.factor
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -215,26 +223,18 @@ class Deformer:
         return T[:, 0] + 1j * T[:, 1]
 
     def global_phase(self, r: np.ndarray, zb: np.ndarray) -> np.ndarray:
-        """(n,) complex z minimising E for rotations r (m,) with z_fixed = zb."""
-        rhs = self.B_free @ r - self.L_fb @ zb
-        zf = self._factor.solve(np.column_stack([rhs.real, rhs.imag]))
-        z = np.empty(self.n, dtype=np.complex128)
-        z[self.free] = zf[:, 0] + 1j * zf[:, 1]
-        z[self.fixed] = zb
-        return z
+        """(n,) complex z minimising E for rotations r (m,) with z_fixed = zb: the free part
+        solves L_ff z_f = (B r)_f - L_fb zb by one back-substitution on the kept factor."""
+        return self._system.solve(self.core.divergence(r, self.face_weight), zb)
 
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations minimising E for the layout z."""
-        S = self.BH @ z
-        mag = np.abs(S)
-        return np.where(mag > 0, S / np.where(mag > 0, mag, 1.0), 1.0)
+        return self.core.local_phase(z)
 
     def energy(self, z: np.ndarray, r: np.ndarray) -> float:
         """E(z, r) (module docstring), summed per face (no cancellation: exactly 0 at the
         rest layout)."""
-        zf = z[self.F]
-        dz = np.stack([zf[:, 2] - zf[:, 1], zf[:, 0] - zf[:, 2], zf[:, 1] - zf[:, 0]], axis=1)
-        return float((self._c * np.abs(dz - r[:, None] * self.E) ** 2).sum())
+        return self.core.energy(z, r, self.face_weight)
 
     # ------------------------------------------------------------------ drivers
     def update(self, targets, iterations: int = 3) -> np.ndarray:
@@ -285,28 +285,19 @@ def flipped_faces(UV: np.ndarray, F: np.ndarray, reference: np.ndarray) -> np.nd
     return _signed_double_areas(z, F) * _signed_double_areas(z0, F) < 0
 
 
-def _prevent_flips(d: Deformer, out, bc, UV0, F, b, V, max_reweight, stiffen, iterations,
-                   tolerance, energies):
-    """Overlap prevention (ch. 6.3) after a solve: while faces are flipped against the input
-    layout, multiply their weight by `stiffen` (new factor) and solve again, warm started.
-    Returns (UV, new flips, rounds)."""
-    rounds = 0
-    bad = flipped_faces(out, d.F, UV0)
-    while bad.any() and rounds < max_reweight:
-        weight = d.face_weight
-        weight[bad] *= stiffen
-        r = d.r
-        d = Deformer(UV0, F, b, V, face_weight=weight)
-        d.r = r
-        out, e = d.solve(bc, iterations, tolerance)
-        energies += e
-        rounds += 1
-        bad = flipped_faces(out, d.F, UV0)
-    return out, int(bad.sum()), rounds
+def _prevent_flips(d: Deformer, settings: OverlapSettings, energies: list):
+    """Overlap prevention (ch. 6.3, `arap_core.prevent_overlaps`) of the deformer's solved
+    state against its rest layout, the fixed vertices held at their targets. `energies` is
+    extended by those of the rounds. Returns (UV (n,2), new flips, rounds)."""
+    frozen = np.zeros(d.n, dtype=bool)
+    frozen[d.fixed] = True
+    res = prevent_overlaps(d.core, d.z, d.r, d.face_weight, frozen, settings)
+    energies += res.energies
+    return np.column_stack([res.z.real, res.z.imag]), int(res.flipped.sum()), res.rounds
 
 
 def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
-           max_reweight: int = 40, stiffen: float = 4.0, reweight_iterations: int = 10):
+           overlap: OverlapSettings = DEFORM_OVERLAP):
     """One-shot ARAP deformation of a layout with vertices b moved to bc.
 
     Parameters
@@ -315,12 +306,11 @@ def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
     b : (k,) int prescribed vertices, bc : (k,2) float64 their new positions
     V : (n,3) optional 3D positions (weights of zero-area UV triangles)
     iterations, tolerance : see `Deformer.solve`
-    max_reweight, stiffen, reweight_iterations : overlap prevention (ch. 6.3): while faces
-        are flipped against the input layout, multiply their weight by `stiffen` and solve
-        again (new factor, `reweight_iterations` rounds, warm started), at most
-        `max_reweight` times; 0 disables it. Measured on lion (an interior chain
-        straightened, boundary made round): x4 with 10 rounds removes every flip in 1.1 s,
-        x2 with 50 rounds needs 7 s
+    overlap : overlap prevention (ch. 6.3): while faces are flipped against the input
+        layout, multiply their weight by `overlap.stiffen` and solve again (a new factor,
+        `overlap.rotation_iterations` local/global rounds warm started), at most
+        `overlap.rounds` times (0 disables it). The default stiffens hard and re-iterates:
+        fewer, stronger rounds reach a flip-free layout sooner than many gentle ones.
 
     Returns
     -------
@@ -339,8 +329,7 @@ def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
     d = Deformer(UV0, F, b, V)
     out, energies = d.solve(bc, iterations, tolerance)
     timings = {"factor": d.factor_time}
-    out, new_flips, rounds = _prevent_flips(d, out, bc, UV0, F, b, V, max_reweight, stiffen,
-                                            reweight_iterations, tolerance, energies)
+    out, new_flips, rounds = _prevent_flips(d, overlap, energies)
     if not np.isfinite(out).all():
         raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
     info = DeformInfo("ARAP deform", time.perf_counter() - t0, b, [], timings,
@@ -609,8 +598,9 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     for bc in bcs:
         out, e = d.solve(bc, iterations, tolerance)
         energies += e
-    out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
-                                            stiffen, reweight_iterations, tolerance, energies)
+    overlap = OverlapSettings(max_reweight, stiffen, reweight_iterations, tolerance,
+                              refactor=True)
+    out, new_flips, rounds = _prevent_flips(d, overlap, energies)
     timings["deformation"] = time.perf_counter() - t1
     if not np.isfinite(out).all():
         raise MeshError("deformation produced non-finite coordinates (degenerate layout)")

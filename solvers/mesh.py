@@ -217,13 +217,16 @@ class MeshGeometry:
         """
         return self.edge_matrix(self.cotangent_edge_weights())
 
-    def cotangent_edge_weights(self, face_weight=None) -> np.ndarray:
+    def cotangent_edge_weights(self, face_weight=None, cotangents=None) -> np.ndarray:
         """(E,) float64: per undirected edge, sum over its faces of w_T cot(opposite angle)/2.
 
         face_weight : (m,) per-face factor w_T, default 1 (the cotangent Laplacian's weights).
+        cotangents : (m,3) the angles' cotangents of another reference on the same faces
+            (the deformation's UV triangles), default this mesh's own.
         """
         _, inverse, _ = self._undirected
-        cot = self.cotangents if face_weight is None else self.cotangents * face_weight[:, None]
+        cot = self.cotangents if cotangents is None else cotangents
+        cot = cot if face_weight is None else cot * face_weight[:, None]
         # halfedge block k is the edge opposite corner k
         return np.bincount(inverse, weights=0.5 * cot.T.ravel(), minlength=len(self.edges))
 

@@ -1,10 +1,12 @@
 """ARAP deformation of an existing layout and constraint enforcement on it (paper ch. 7)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from constrained_unwrap.constraints.model import Constraint
-from constrained_unwrap.solvers.deform import (Deformer, deform, enforce_constraints,
-                                               flipped_faces)
+from constrained_unwrap.solvers.deform import (DEFORM_OVERLAP, Deformer, deform,
+                                               enforce_constraints, flipped_faces)
 from constrained_unwrap.solvers.errors import ConstraintError
 from constrained_unwrap.solvers.lscm import lscm
 from constrained_unwrap.solvers.mesh import MeshGeometry
@@ -104,7 +106,7 @@ def test_deform_prevents_new_flips():
     b = np.r_[np.arange(17), [288 - 8]]
     bc = UV[b].copy()
     bc[-1] += [0.0, -0.9]                              # push the top middle deep down
-    plain, info0 = deform(UV, F, b, bc, max_reweight=0)
+    plain, info0 = deform(UV, F, b, bc, overlap=replace(DEFORM_OVERLAP, rounds=0))
     assert info0.new_flips > 0
     out, info = deform(UV, F, b, bc)
     assert info.new_flips == 0 and flipped_faces(out, F, UV).sum() == 0

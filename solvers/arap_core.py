@@ -1,0 +1,305 @@
+"""The ARAP energy on a given flat reference, its two phases and overlap prevention
+(paper ch. 6.1, 6.3, 7.2).
+
+One energy serves both the parameterization and the deformation; only the reference
+differs. Complex notation: z = u + iv per vertex; per face T the reference edges E_k
+(opposite corner k, E_k = w_{k+2} - w_{k+1} of the reference corners w), the cotangent
+weights c_k = cot(angle k) / 2 of the reference triangle, a face weight w_T and a frame
+rotation r_T = exp(i theta_T):
+
+    E(z, r) = sum_T w_T sum_k c_k |z_{k+2} - z_{k+1} - r_T E_k|^2
+            = z^H L_w z - 2 Re(z^H B_w r) + const.
+
+- `solvers/arap.py` (ch. 6): the reference is the 3D mesh, each face laid flat
+  isometrically (`MeshGeometry.flat_edges`, 3D cotangents);
+- `solvers/deform.py` (ch. 7.2): the reference is the current UV layout (its own edges and
+  cotangents), so the layout itself is the minimiser until handles move.
+
+Global phase (ch. 6.1.2): for fixed rotations, L_w z = B_w r (the divergence of the rotated
+reference edges) under the caller's pins and rows, solved by `constrained.ConstrainedQuadratic`
+on `laplacian(weight)` and `divergence(r, weight)`. Local phase (ch. 6.1.1): for fixed z, the
+best unit r_T maximises Re(conj(r_T) S_T) with S_T = sum_k c_k conj(E_k) (z_{k+2} - z_{k+1}),
+so r_T = S_T / |S_T| (the weighted 2x2 Procrustes; for a non-degenerate reference S_T is a
+positive multiple of dz/dw, the closest similarity of the Jacobian). The formula also holds
+for a reference triangle of zero area, which the deformation meets in degenerate layouts.
+Neither phase increases E.
+
+Overlap prevention (ch. 6.3), `prevent_overlaps`: while triangles are flipped against the
+reference orientation, multiply their weight and solve again. Vertices the caller holds stay
+where they are, so the reweighted problem is a Dirichlet problem on the others, solved either
+by conjugate gradients preconditioned with the factor of the unweighted matrix (L^-1 L_w - I
+has rank at most two per stiffened triangle, so few back-substitutions replace a
+factorization per round) or, when every round re-iterates the rotations and so solves many
+times with one matrix, with a factor of the reweighted matrix itself.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+
+def signed_double_areas(z: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) twice the signed area of each triangle of the complex layout z (n,), positive
+    for counter-clockwise corners."""
+    a, b, c = z[F[:, 0]], z[F[:, 1]], z[F[:, 2]]
+    return np.imag(np.conj(b - a) * (c - a))
+
+
+def _real_times_complex(A, x: np.ndarray) -> np.ndarray:
+    """A @ x for a real sparse A and a complex x without scipy's per-call complex copy of A
+    (5x faster at 200k vertices)."""
+    return A @ x.real + 1j * (A @ x.imag)
+
+
+class ARAPEnergy:
+    """The ARAP energy of one triangle mesh on a fixed reference (module docstring).
+
+    Parameters
+    ----------
+    geom : MeshGeometry of the mesh; only its topology is used (F, n, undirected edges,
+        `edge_matrix`), so any vertex positions with the right count do
+    E : (m,3) complex128 reference edges, E[f, k] = w_{k+2} - w_{k+1} of face f
+    cotangents : (m,3) float64 cot of the reference angle at each corner
+    orientation : (m,) float64 +1 / -1 the reference orientation of each face, 0 for faces
+        that never count as flipped (degenerate references, virtual hole-filling faces)
+
+    Face weights are arguments of the methods, not state: overlap prevention changes them
+    and the callers keep them.
+    """
+
+    def __init__(self, geom, E: np.ndarray, cotangents: np.ndarray, orientation: np.ndarray):
+        self.geom = geom
+        self.F = geom.F
+        self.n, self.m = geom.n, geom.m
+        self.E = np.asarray(E, dtype=np.complex128)
+        self.cotangents = np.asarray(cotangents, dtype=np.float64)
+        self.orientation = np.asarray(orientation, dtype=np.float64)
+
+    # ------------------------------------------------------------------ matrices
+    def edge_weights(self, weight: np.ndarray) -> np.ndarray:
+        """(E,) per undirected edge of geom, sum over its faces of w_T c_k."""
+        return self.geom.cotangent_edge_weights(weight, cotangents=self.cotangents)
+
+    def laplacian(self, weight: np.ndarray):
+        """(n,n) csc L_w, the weighted cotangent Laplacian of the reference."""
+        return self.geom.edge_matrix(self.edge_weights(weight))
+
+    @cached_property
+    def _scatter(self):
+        """(S, cE): the target edge terms t_k = c_k E_k of a face go to its corner k+2 with +
+        and to corner k+1 with -; S (n, 3m) does that scatter as one sparse product (called
+        every iteration and every overlap round)."""
+        import scipy.sparse as sp
+        F, m = self.F, self.m
+        cols = np.arange(3 * m)
+        plus = F[:, [2, 0, 1]].ravel()          # corner k+2 of entry (f, k)
+        minus = F[:, [1, 2, 0]].ravel()         # corner k+1
+        S = sp.csr_matrix((np.r_[np.ones(3 * m), -np.ones(3 * m)],
+                           (np.r_[plus, minus], np.r_[cols, cols])), shape=(self.n, 3 * m))
+        return S, 0.5 * self.cotangents * self.E
+
+    @cached_property
+    def edge_operator(self):
+        """(3m, n) real: entry (f, k) of the product with z is z_{k+2} - z_{k+1}."""
+        return self._scatter[0].T.tocsr()
+
+    @cached_property
+    def _rotation_operator(self):
+        """(m, n) complex: row f of the product with z is S_f of the local phase."""
+        import scipy.sparse as sp
+        cE = np.conj(self._scatter[1])
+        coeff = sp.diags(cE.ravel()) @ self.edge_operator        # (3m, n)
+        rows = np.repeat(np.arange(self.m), 3)
+        fold = sp.csr_matrix((np.ones(3 * self.m), (rows, np.arange(3 * self.m))),
+                             shape=(self.m, 3 * self.m))
+        return (fold @ coeff).tocsr()
+
+    # ------------------------------------------------------------------ phases
+    def divergence(self, r: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        """(n,) complex B_w r, the right-hand side of the global phase for rotations r (m,)."""
+        S, cE = self._scatter
+        return _real_times_complex(S, ((weight * r)[:, None] * cE).ravel())
+
+    def local_phase(self, z: np.ndarray) -> np.ndarray:
+        """(m,) unit complex rotations minimising E for the layout z (n,) (faces whose S_T
+        vanishes keep the identity). The face weight scales S_T and leaves r_T as it is."""
+        S = self._rotation_operator @ np.asarray(z, dtype=np.complex128)
+        mag = np.abs(S)
+        return np.where(mag > 0, S / np.where(mag > 0, mag, 1.0), 1.0)
+
+    def face_energies(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(m,) unweighted sum_k c_k |z_{k+2} - z_{k+1} - r_T E_k|^2 per face, each term
+        formed from differences (no cancellation: exactly 0 at the reference)."""
+        dz = _real_times_complex(self.edge_operator, np.asarray(z)).reshape(-1, 3)
+        d = dz - r[:, None] * self.E
+        return ((d.real ** 2 + d.imag ** 2) * (0.5 * self.cotangents)).sum(axis=1)
+
+    def energy(self, z: np.ndarray, r: np.ndarray, weight: np.ndarray) -> float:
+        """E(z, r) with the face weights `weight` (m,)."""
+        return float((self.face_energies(z, r) * weight).sum())
+
+    def flipped(self, z: np.ndarray) -> np.ndarray:
+        """(m,) bool faces whose orientation in z is opposite to the reference's (faces of
+        zero area in z or of orientation 0 do not count)."""
+        return signed_double_areas(z, self.F) * self.orientation < 0
+
+
+# ------------------------------------------------------------------------ overlap prevention
+@dataclass(frozen=True)
+class OverlapSettings:
+    """Overlap prevention (ch. 6.3).
+
+    rounds : at most this many reweighting rounds (0 disables the prevention)
+    stiffen : factor on the weight of a flipped triangle per round
+    rotation_iterations : local/global rounds after each reweighted solve, the rotations
+        re-fitted to the current layout first (0: the rotations stay as given)
+    tolerance : relative energy decrease that ends those local/global rounds early
+    cg_tolerance : relative residual of the conjugate-gradient solves; the rounds only decide
+        which triangles to stiffen and the result is checked for flips as it is
+    refactor : factor each round's reweighted matrix and solve directly (for many solves
+        per round) instead of conjugate gradients on the unweighted factor
+    """
+    rounds: int = 30
+    stiffen: float = 2.0
+    rotation_iterations: int = 0
+    tolerance: float = 1e-8
+    cg_tolerance: float = 1e-5
+    refactor: bool = False
+
+
+@dataclass
+class OverlapResult:
+    """What `prevent_overlaps` returns: the layout z (n,), rotations r (m,), the face
+    weights reached (m,), rounds run, conjugate-gradient iterations, the energies after
+    every global phase (with that round's weights) and the faces still flipped (m,) bool."""
+    z: np.ndarray
+    r: np.ndarray
+    weight: np.ndarray
+    rounds: int = 0
+    cg_iterations: int = 0
+    energies: list = field(default_factory=list)
+    flipped: np.ndarray = None
+
+
+class _HeldPhase:
+    """The global phase with the vertices `hold` at their current positions, for changing
+    face weights: L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence, so
+    products with it cost two sparse products and no matrix is assembled per round."""
+
+    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, factor, settings):
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+        geom = energy.geom
+        self.energy, self.settings = energy, settings
+        self.mi, self.hold = np.flatnonzero(~frozen), np.flatnonzero(frozen)
+        E = geom.edges
+        ne = len(E)
+        D = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)],
+                           (np.r_[np.arange(ne), np.arange(ne)], np.r_[E[:, 0], E[:, 1]])),
+                          shape=(ne, geom.n))
+        self.Dm, self.Dh = D[:, self.mi].tocsr(), D[:, self.hold].tocsr()
+        self.DmT = self.Dm.T.tocsr()
+        nm = len(self.mi)
+        self.precond = None if factor is None else spla.LinearOperator(
+            (nm, nm), matvec=factor.solve, dtype=np.complex128)
+        self.cg_iterations = 0
+
+    def reweight(self, weight: np.ndarray) -> None:
+        """Take the face weights of a new round (and, with `refactor`, factor its matrix)."""
+        import scipy.sparse.linalg as spla
+        from .linalg import factor_positive_definite
+        self.weight = weight
+        self.ew = ew = self.energy.edge_weights(weight)
+        mi = self.mi
+        if self.settings.refactor:
+            L = self.energy.laplacian(weight).tocsr()
+            self.factor = factor_positive_definite(L[mi][:, mi].tocsc())
+            return
+        nm = len(mi)
+        self.A = spla.LinearOperator(
+            (nm, nm), dtype=np.complex128,
+            matvec=lambda x: _real_times_complex(
+                self.DmT, ew * _real_times_complex(self.Dm, np.ravel(x))))
+
+    def solve(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(n,) z with its free vertices minimising E for rotations r, warm started at z."""
+        import scipy.sparse.linalg as spla
+        mi, hold = self.mi, self.hold
+        rhs = self.energy.divergence(r, self.weight)[mi] - _real_times_complex(
+            self.DmT, self.ew * _real_times_complex(self.Dh, z[hold]))
+        z = z.copy()
+        if self.settings.refactor:
+            z[mi] = self.factor.solve(rhs)
+            return z
+        count = [0]
+
+        def tick(_):
+            count[0] += 1
+        x, _ = spla.cg(self.A, rhs, x0=z[mi], rtol=self.settings.cg_tolerance, maxiter=200,
+                       M=self.precond, callback=tick)
+        self.cg_iterations += count[0]
+        z[mi] = x
+        return z
+
+
+def _converged(energies: list, tolerance: float) -> bool:
+    """The last local/global round lowered the energy by at most `tolerance` of it."""
+    return energies[-2] - energies[-1] <= tolerance * max(energies[-2], 1e-300)
+
+
+def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: np.ndarray,
+                     frozen: np.ndarray, settings: OverlapSettings, factor=None):
+    """Overlap prevention (ch. 6.3): while faces are flipped against the reference
+    orientation, multiply their weight by `settings.stiffen` and solve the global phase
+    again (then, with `rotation_iterations`, re-iterate the rotations), at most
+    `settings.rounds` times.
+
+    Parameters
+    ----------
+    energy : the island's ARAPEnergy
+    z : (n,) complex layout after the unweighted iterations, r : (m,) its rotations
+    weight : (m,) face weights of those iterations (not modified)
+    frozen : (n,) bool vertices held where z has them (pins, constrained vertices, handles;
+        at least one): the rows and targets on them keep holding exactly
+    settings : OverlapSettings
+    factor : `linalg.Factor` of L_w[~frozen][:, ~frozen] for the given weights (the
+        conjugate-gradient preconditioner), or None to factor it here; unused with refactor
+
+    Returns
+    -------
+    OverlapResult
+
+    Known limit: flips whose corners are all held stay (the rows force them); the callers
+    report them.
+    """
+    weight = np.array(weight, dtype=np.float64)
+    bad = energy.flipped(z)
+    result = OverlapResult(z, r, weight, flipped=bad)
+    if not bad.any() or settings.rounds <= 0:
+        return result
+    if factor is None and not settings.refactor:
+        from .linalg import factor_positive_definite
+        mi = np.flatnonzero(~frozen)
+        factor = factor_positive_definite(energy.laplacian(weight).tocsr()[mi][:, mi].tocsc())
+    phase = _HeldPhase(energy, frozen, None if settings.refactor else factor, settings)
+    energies = []
+    while bad.any() and result.rounds < settings.rounds:
+        weight[bad] *= settings.stiffen
+        result.rounds += 1
+        phase.reweight(weight)
+        if settings.rotation_iterations:
+            r = energy.local_phase(z)
+        z = phase.solve(z, r)
+        energies.append(energy.energy(z, r, weight))
+        for _ in range(settings.rotation_iterations):
+            r = energy.local_phase(z)
+            z = phase.solve(z, r)
+            energies.append(energy.energy(z, r, weight))
+            if _converged(energies, settings.tolerance):
+                break
+        bad = energy.flipped(z)
+    result.z, result.r, result.flipped = z, r, bad
+    result.cg_iterations, result.energies = phase.cg_iterations, energies
+    return result
