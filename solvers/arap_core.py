@@ -98,7 +98,12 @@ class ARAPEnergy:
         minus = F[:, [1, 2, 0]].ravel()         # corner k+1
         S = sp.csr_matrix((np.r_[np.ones(3 * m), -np.ones(3 * m)],
                            (np.r_[plus, minus], np.r_[cols, cols])), shape=(self.n, 3 * m))
-        return S, 0.5 * self.cotangents * self.E
+        return S, self._half_cotangents * self.E
+
+    @cached_property
+    def _half_cotangents(self) -> np.ndarray:
+        """(m,3) c_k = cot_k / 2."""
+        return 0.5 * self.cotangents
 
     @cached_property
     def edge_operator(self):
@@ -116,9 +121,21 @@ class ARAPEnergy:
                              shape=(self.m, 3 * self.m))
         return (fold @ coeff).tocsr()
 
+    def divergence_matrix(self, weight: np.ndarray):
+        """(n,m) complex csr B_w: column T holds w_T sum_k c_k E_k (e_{k+2} - e_{k+1}). For
+        many global phases with one set of weights: a product with it costs a third of
+        `divergence`'s scatter."""
+        import scipy.sparse as sp
+        S, cE = self._scatter
+        rows = np.repeat(np.arange(self.m), 3)
+        spread = sp.csr_matrix(((cE * weight[:, None]).ravel(), (np.arange(3 * self.m), rows)),
+                               shape=(3 * self.m, self.m))
+        return (S @ spread).tocsr()
+
     # ------------------------------------------------------------------ phases
     def divergence(self, r: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """(n,) complex B_w r, the right-hand side of the global phase for rotations r (m,)."""
+        """(n,) complex B_w r, the right-hand side of the global phase for rotations r (m,),
+        without assembling B_w (its weights change every overlap round)."""
         S, cE = self._scatter
         return _real_times_complex(S, ((weight * r)[:, None] * cE).ravel())
 
@@ -134,7 +151,7 @@ class ARAPEnergy:
         formed from differences (no cancellation: exactly 0 at the reference)."""
         dz = _real_times_complex(self.edge_operator, np.asarray(z)).reshape(-1, 3)
         d = dz - r[:, None] * self.E
-        return ((d.real ** 2 + d.imag ** 2) * (0.5 * self.cotangents)).sum(axis=1)
+        return ((d.real ** 2 + d.imag ** 2) * self._half_cotangents).sum(axis=1)
 
     def energy(self, z: np.ndarray, r: np.ndarray, weight: np.ndarray) -> float:
         """E(z, r) with the face weights `weight` (m,)."""
@@ -206,16 +223,20 @@ class _HeldPhase:
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
 
-    def reweight(self, weight: np.ndarray) -> None:
-        """Take the face weights of a new round (and, with `refactor`, factor its matrix)."""
+    def reweight(self, weight: np.ndarray, z_hold: np.ndarray) -> None:
+        """Take the face weights of a new round with the held vertices at z_hold: the held
+        vertices' share of the right-hand side, and with `refactor` the round's factor and
+        divergence matrix (its solves all use them)."""
         import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
         self.weight = weight
         self.ew = ew = self.energy.edge_weights(weight)
+        self.held = _real_times_complex(self.DmT, ew * _real_times_complex(self.Dh, z_hold))
         mi = self.mi
         if self.settings.refactor:
             L = self.energy.laplacian(weight).tocsr()
             self.factor = factor_positive_definite(L[mi][:, mi].tocsc())
+            self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
         self.A = spla.LinearOperator(
@@ -226,13 +247,12 @@ class _HeldPhase:
     def solve(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(n,) z with its free vertices minimising E for rotations r, warm started at z."""
         import scipy.sparse.linalg as spla
-        mi, hold = self.mi, self.hold
-        rhs = self.energy.divergence(r, self.weight)[mi] - _real_times_complex(
-            self.DmT, self.ew * _real_times_complex(self.Dh, z[hold]))
+        mi = self.mi
         z = z.copy()
         if self.settings.refactor:
-            z[mi] = self.factor.solve(rhs)
+            z[mi] = self.factor.solve(self.B @ r - self.held)
             return z
+        rhs = self.energy.divergence(r, self.weight)[mi] - self.held
         count = [0]
 
         def tick(_):
@@ -288,7 +308,7 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
     while bad.any() and result.rounds < settings.rounds:
         weight[bad] *= settings.stiffen
         result.rounds += 1
-        phase.reweight(weight)
+        phase.reweight(weight, z[phase.hold])
         if settings.rotation_iterations:
             r = energy.local_phase(z)
         z = phase.solve(z, r)

@@ -199,6 +199,7 @@ class Deformer:
         self._system = ConstrainedQuadratic(self.L, free_mask)
         self.factor_time = time.perf_counter() - t0
         self._factor = self._system.factor
+        self._B = self.core.divergence_matrix(self.face_weight)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -225,7 +226,7 @@ class Deformer:
     def global_phase(self, r: np.ndarray, zb: np.ndarray) -> np.ndarray:
         """(n,) complex z minimising E for rotations r (m,) with z_fixed = zb: the free part
         solves L_ff z_f = (B r)_f - L_fb zb by one back-substitution on the kept factor."""
-        return self._system.solve(self.core.divergence(r, self.face_weight), zb)
+        return self._system.solve(self._B @ r, zb)
 
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations minimising E for the layout z."""
