@@ -12,8 +12,11 @@ E_k = w_{k+2} - w_{k+1} (opposite corner k), a frame rotation r_T = exp(i theta_
   complement or KKT, `constrained.ConstrainedQuadratic`); one factorization reused for u and v
   and every iteration (overlap prevention solves its reweighted problems by CG on top of it);
 - the local phase (6.1.1): the rotations, for fixed z: the rotation closest to J_T in the
-  Frobenius norm is a / |a| with a = dz/dw the holomorphic part of J_T (the closed-form 2x2
-  polar decomposition), vectorised over all faces.
+  Frobenius norm is S_T / |S_T| with S_T = sum_k (cot_k / 2) conj(E_k) (z_{k+2} - z_{k+1}), a
+  positive multiple of dz/dw, the holomorphic part of J_T (the closed-form 2x2 polar
+  decomposition), vectorised over all faces.
+The energy, both phases and overlap prevention are `arap_core.ARAPEnergy` with the flat faces
+as reference, the same core the deformation of ch. 7.2 (`deform.py`) runs on the layout.
 Neither phase increases E (the constraint rows are fixed after the initialisation, so the
 previous iterate is always feasible). Initialisation by the rotation field with the
 constraint rows (6.1.3, 6.2.1, `rotation_field.py`).
@@ -26,7 +29,8 @@ similarity), and for the others it can only lower the energy.
 
 Overlap prevention (6.3): after the iterations, triangles that flipped get their weight
 multiplied and the phase is solved again, until none is flipped or a bound is hit
-(`prevent_overlaps`: the constrained vertices held, CG preconditioned with the factor).
+(`prevent_overlaps`: the constrained vertices held, CG preconditioned with the factor,
+`arap_core.prevent_overlaps`).
 Boundary self-overlap (a region spilling over a concave boundary) is detected and reported.
 Then a flip-free descent of the symmetric Dirichlet energy (`refine.py`) brings the
 distortion to SLIM's level; where flips held by constrained vertices remain, it starts from

@@ -17,7 +17,11 @@ constrained vertices) are constants removed from the global system (ch. 7.2):
 one real Cholesky-type factor of L_ff for both coordinates (complex right-hand side) and every
 update with the same fixed set. The local phase is the exact minimiser over unit r_T:
 r_T = S_T / |S_T| with S = B^H z (a weighted 2x2 Procrustes per face, ch. 6.1.1). Neither
-phase increases E.
+phase increases E. All of it is `arap_core.ARAPEnergy` with the layout as reference, the core
+ARAP of ch. 6 runs on the flat 3D faces; the global phase is `constrained.ConstrainedQuadratic`
+with the fixed vertices as its pins, and overlap prevention (ch. 6.3) after a deformation is
+`arap_core.prevent_overlaps` with the fixed vertices held and the rotations re-iterated in
+every round (`DEFORM_OVERLAP`).
 
 UV triangles of zero area have no cotangents; they take the 3D triangle's (when V is given),
 the best available statement of their intended shape, with their (degenerate) UV edges as
@@ -46,7 +50,7 @@ feature is therefore usually far from the island's scale: choose `scale` accordi
 `similar`. The residuals then also count the relative length error (`constraints.residuals`).
 
 Every vertex of the island prescribed (by constraints or handles) leaves nothing to deform:
-ConstraintError, not a silent copy of the targets (issue 6, bad input).
+ConstraintError, not a silent copy of the targets.
 
 Interactive handles (ch. 7.2), `HandleDeformer`: the selected vertices are handles moved by
 a similarity-or-affine transform about their centre; the other enforced constraints are held
