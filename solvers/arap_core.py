@@ -48,8 +48,8 @@ def signed_double_areas(z: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def _real_times_complex(A, x: np.ndarray) -> np.ndarray:
-    """A @ x for a real sparse A and a complex x without scipy's per-call complex copy of A
-    (5x faster at 200k vertices)."""
+    """A @ x for a real sparse A and a complex x, as two real products: scipy would copy A
+    to complex on every call."""
     return A @ x.real + 1j * (A @ x.imag)
 
 
