@@ -314,8 +314,9 @@ def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
     overlap : overlap prevention (ch. 6.3): while faces are flipped against the input
         layout, multiply their weight by `overlap.stiffen` and solve again (a new factor,
         `overlap.rotation_iterations` local/global rounds warm started), at most
-        `overlap.rounds` times (0 disables it). The default stiffens hard and re-iterates:
-        fewer, stronger rounds reach a flip-free layout sooner than many gentle ones.
+        `overlap.rounds` times (0 disables it); `overlap.tolerance` ends each round's
+        iterations. The default stiffens hard and re-iterates: fewer, stronger rounds reach
+        a flip-free layout sooner than many gentle ones.
 
     Returns
     -------
