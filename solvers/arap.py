@@ -12,9 +12,9 @@ E_k = w_{k+2} - w_{k+1} (opposite corner k), a frame rotation r_T = exp(i theta_
   complement or KKT, `constrained.ConstrainedQuadratic`); one factorization reused for u and v
   and every iteration (overlap prevention solves its reweighted problems by CG on top of it);
 - the local phase (6.1.1): the rotations, for fixed z: the rotation closest to J_T in the
-  Frobenius norm is S_T / |S_T| with S_T = sum_k (cot_k / 2) conj(E_k) (z_{k+2} - z_{k+1}), a
-  positive multiple of dz/dw, the holomorphic part of J_T (the closed-form 2x2 polar
-  decomposition), vectorised over all faces.
+  Frobenius norm is a / |a| with a = dz/dw the holomorphic part of J_T (the closed-form 2x2
+  polar decomposition; a positive multiple of the Procrustes sum S_T of `arap_core`),
+  vectorised over all faces.
 The energy, both phases and overlap prevention are `arap_core.ARAPEnergy` with the flat faces
 as reference, the same core the deformation of ch. 7.2 (`deform.py`) runs on the layout.
 Neither phase increases E (the constraint rows are fixed after the initialisation, so the
@@ -114,7 +114,8 @@ class ARAPSolver:
         # the flat triangles are counter-clockwise; virtual faces never count as flipped
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
-        self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation)
+        self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation,
+                               holomorphic=lambda z: geom.complex_derivatives(z)[0])
         self.warnings: list[str] = []
         self.constraints = list(constraints or [])
         from .lscm import island_pins

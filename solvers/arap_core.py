@@ -64,13 +64,19 @@ class ARAPEnergy:
     cotangents : (m,3) float64 cot of the reference angle at each corner
     orientation : (m,) float64 +1 / -1 the reference orientation of each face, 0 for faces
         that never count as flipped (degenerate references, virtual hole-filling faces)
+    holomorphic : optional callable z (n,) -> (m,) dz/dw per face, for a reference without
+        degenerate faces: S_T is a positive multiple of it, so the local phase takes its
+        argument; the 3D mesh has that operator anyway (flip tests, refinement) and it saves
+        building a second one
 
     Face weights are arguments of the methods, not state: overlap prevention changes them
     and the callers keep them.
     """
 
-    def __init__(self, geom, E: np.ndarray, cotangents: np.ndarray, orientation: np.ndarray):
+    def __init__(self, geom, E: np.ndarray, cotangents: np.ndarray, orientation: np.ndarray,
+                 holomorphic=None):
         self.geom = geom
+        self._holomorphic = holomorphic
         self.F = geom.F
         self.n, self.m = geom.n, geom.m
         self.E = np.asarray(E, dtype=np.complex128)
@@ -142,7 +148,8 @@ class ARAPEnergy:
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations minimising E for the layout z (n,) (faces whose S_T
         vanishes keep the identity). The face weight scales S_T and leaves r_T as it is."""
-        S = self._rotation_operator @ np.asarray(z, dtype=np.complex128)
+        z = np.asarray(z, dtype=np.complex128)
+        S = self._rotation_operator @ z if self._holomorphic is None else self._holomorphic(z)
         mag = np.abs(S)
         return np.where(mag > 0, S / np.where(mag > 0, mag, 1.0), 1.0)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from constrained_unwrap.solvers.arap import ARAPSolver
-from constrained_unwrap.solvers.arap_core import OverlapSettings, prevent_overlaps
+from constrained_unwrap.solvers.arap_core import ARAPEnergy, OverlapSettings, prevent_overlaps
 from constrained_unwrap.solvers.deform import DEFORM_OVERLAP, Deformer, flipped_faces
 
 from meshgen import grid, real_mesh
@@ -25,12 +25,15 @@ def random_layout(n, seed=0):
 
 
 def test_local_phase_is_the_rotation_of_the_holomorphic_derivative(lion_solver):
-    # S_T = sum_k c_k conj(E_k) dz_k is a positive multiple of dz/dw for a non-degenerate
-    # reference, so both give the same unit rotation up to rounding (a few ulps)
+    # S_T = sum_k c_k conj(E_k) dz_k (the deformation's form, from edges and cotangents) is
+    # a positive multiple of dz/dw (the parameterization's) for a non-degenerate reference:
+    # both give the same unit rotation up to rounding (a few ulps)
     s = lion_solver
+    generic = ARAPEnergy(s.geom, s.E, s.geom.cotangents, s.core.orientation)
     z = random_layout(s.geom.n)
     a = s.holomorphic_derivative(z)
-    np.testing.assert_allclose(s.local_phase(z), a / np.abs(a), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(generic.local_phase(z), a / np.abs(a), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(s.local_phase(z), a / np.abs(a))
 
 
 def test_local_phase_minimises_every_face(lion_solver):
