@@ -208,8 +208,8 @@ class OverlapResult:
 
 
 class _HeldPhase:
-    """The global phase with the vertices `hold` at their current positions, for changing
-    face weights: L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence, so
+    """The global phase with the `frozen` vertices held at their current positions, for
+    changing face weights: L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence, so
     products with it cost two sparse products and no matrix is assembled per round."""
 
     def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, factor, settings):
