@@ -124,8 +124,7 @@ def scaled_input(s: float, V: np.ndarray, b, bc, constraints):
 
 
 def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int = 50,
-                        tolerance: float = 1e-8, max_reweight: int = 40, stiffen: float = 4.0,
-                        reweight_iterations: int = 10):
+                        tolerance: float = 1e-8, overlap=None):
     """Enforce constraints on an existing layout by deforming it (paper ch. 7).
 
     Parameters
@@ -134,12 +133,12 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     UV : (n,2) float64 its current layout
     constraints : island-level `constraints.model.Constraint` list (`constraints.chains`);
         lines, circles, keep_shape, keep_region and pins are enforced, angle and rectangle
-        constraints only reported; mode exact: 3D size times `scale` (module docstring)
+        constraints only reported; mode exact: 3D size times `scale` (`constraints.targets`)
     steps : gradual steps; each moves the constrained vertices a step further (curve flow
         steps, linear interpolation for fitted shapes) and deforms the island
     iterations, tolerance : local/global rounds per step (`solvers.deform.Deformer.solve`)
-    max_reweight, stiffen, reweight_iterations : overlap prevention after the last step
-        (`solvers.deform.deform`); max_reweight=0 disables it
+    overlap : `arap_core.OverlapSettings` of the overlap prevention after the last step
+        (default `solvers.deform.DEFORM_OVERLAP`; rounds=0 disables it)
 
     Returns
     -------
@@ -154,31 +153,19 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     lengths have no inscribed polygon), constraints that share vertices and disagree,
     nothing to enforce, or every vertex constrained; MeshError for a bad mesh or layout.
     """
-    from .solvers.deform import Deformer, DeformInfo, _everything_fixed, _prevent_flips
+    from .solvers.deform import DEFORM_OVERLAP, deform_steps, everything_fixed
     t0 = time.perf_counter()
     V, F, UV = as_layout(V, F, UV)
     tg = constraint_targets(V, F, UV, constraints, steps)
     timings = {"targets": time.perf_counter() - t0}
-    b, bcs = tg.b, tg.steps
-    if len(b) == len(V):
-        raise _everything_fixed("constrained")
-    t1 = time.perf_counter()
-    d = Deformer(UV, F, b, V)
-    energies = []
-    for bc in bcs:
-        out, e = d.solve(bc, iterations, tolerance)
-        energies += e
-    out, new_flips, rounds = _prevent_flips(d, out, bcs[-1], UV, F, b, V, max_reweight,
-                                            stiffen, reweight_iterations, tolerance, energies)
-    timings["deformation"] = time.perf_counter() - t1
-    if not np.isfinite(out).all():
-        raise MeshError("deformation produced non-finite coordinates (degenerate layout)")
-    info = DeformInfo("Enforce", time.perf_counter() - t0, b, tg.warnings, timings,
-                      constraint_residuals(out, F, tg.active, tg.reduction, V),
-                      energies=energies, iterations=max(len(energies) - 1, 0),
-                      new_flips=new_flips, reweight_rounds=rounds)
-    if new_flips:
-        info.warnings.append(f"{new_flips} triangles flipped by the deformation")
+    if len(tg.b) == len(V):
+        raise everything_fixed("constrained")
+    out, info = deform_steps(UV, F, tg.b, tg.steps, V, iterations, tolerance,
+                             DEFORM_OVERLAP if overlap is None else overlap)
+    info.method, info.time_s = "Enforce", time.perf_counter() - t0
+    info.timings = {**timings, **info.timings}
+    info.warnings = list(tg.warnings) + info.warnings
+    info.residuals = constraint_residuals(out, F, tg.active, tg.reduction, V)
     return out, info
 
 

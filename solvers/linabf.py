@@ -912,14 +912,12 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     ang = np.maximum(sol.angles, MIN_FLAT_ANGLE)
     ang = ang * (np.pi / ang.sum(axis=1, keepdims=True))
     H = conformal_energy_matrix(work, weight, cotangents=1 / np.tan(ang))
-    free = np.ones(work.n, dtype=bool)
-    free[b] = False
-    plain = ConstrainedQuadratic(H, free, ordering=order, pinned=b)
+    plain = ConstrainedQuadratic(H, b, ordering=order)
     z = plain.unconstrained(zc=zc)
     timings["rebuild"] = time.perf_counter() - t1
     if rows is not None:
         local: list[str] = []
-        problem = ConstrainedLSCM(work, free, b, zc, rows, n_real, m_real, n_user_pins)
+        problem = ConstrainedLSCM(work, b, zc, rows, n_real, m_real, n_user_pins)
         z = solve_constrained(problem, H, z, local, timings, plain.factor)
         warnings += [s.replace("by LSCM", "by ABF") for s in local]
     UV = np.column_stack([z.real, z.imag])[:n_real]

@@ -139,17 +139,15 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     b, zc = two_pins(geom, b, bc[:, 0] + 1j * bc[:, 1], geodesic_distance, warnings)
     timings["pins"] = time.perf_counter() - t0 - timings["checks"]
     H = conformal_energy_matrix(geom, weight)
-    free = np.ones(geom.n, dtype=bool)
-    free[b] = False
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    plain = ConstrainedQuadratic(H, free, pinned=b)
+    plain = ConstrainedQuadratic(H, b)
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
     z = plain.unconstrained(zc=zc)
     timings["solve"] = time.perf_counter() - t2
     if rows is not None:
-        problem = ConstrainedLSCM(geom, free, b, zc, rows, n_real, m_real, n_user_pins,
+        problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
                                   opt.schur_max_rows)
         z_unc = z
         local = []
@@ -283,7 +281,7 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        plain = ConstrainedQuadratic(H, problem.free, pinned=problem.b)
+        plain = ConstrainedQuadratic(H, problem.b)
         z_w = plain.unconstrained(zc=problem.zc)
         local: list[str] = []
         try:
@@ -301,13 +299,12 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
 class ConstrainedLSCM:
     """What stays fixed across the constrained solves of one island (plain and reweighted).
 
-    geom : MeshGeometry (holes filled); free : (N,) bool; b : (k,) pinned vertices, zc : (k,)
+    geom : MeshGeometry (holes filled); b : (k,) pinned vertices, zc : (k,)
     their UVs; rows : `rows.IslandRows`; n_real, m_real : the real island's vertices and
     faces; n_user_pins : UV pins given (fewer than two leave the rotation free);
     schur_max_rows : `constrained.SCHUR_MAX_ROWS` unless given.
     """
     geom: MeshGeometry
-    free: np.ndarray
     b: np.ndarray
     zc: np.ndarray
     rows: object
@@ -340,8 +337,8 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     if (~hard).any():
         mu = float(np.abs(H.diagonal()).mean())
         Hs, factor = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr(), None
-    quad = ConstrainedQuadratic(Hs, p.free, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows, pinned=p.b)
+    quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
+                                factor=factor, schur_max_rows=p.schur_max_rows)
     zc = p.zc
     z = z_unc.copy()
     psi = {}
