@@ -31,6 +31,7 @@ sys.path.insert(0, str(HERE))
 
 from run import KEYS, print_table  # noqa: E402  (the `make bench` table)
 from meshes import bench_cases  # noqa: E402
+from timing import backend  # noqa: E402
 
 REAL = ["camelhead.off", "face.obj"]
 SIZES = [50_000, 200_000]
@@ -49,13 +50,15 @@ def run_case(label, V, F, full, rows, profiles):
     from constrained_unwrap.solvers.metrics import distortion
     n = len(V)
     UV, t_ours, cpu, info = ours(V, F)
-    rows.append(dict(mesh=label, n=n, method="ours LinABF", time_s=t_ours, ratio=1.0,
+    rows.append(dict(mesh=label, n=n, method=f"ours LinABF ({backend()})", time_s=t_ours,
+                     cpu_s=cpu, ratio=1.0, cpu_ratio=1.0,
                      **{k: distortion(V, F, UV)[k] for k in KEYS}))
     profiles[label] = dict(info.timings, cpu=cpu)
     if full or n <= BLENDER_QUICK_LIMIT:
-        UVb, t = blender_unwrap(V, F, "ANGLE_BASED")
-        rows.append(dict(mesh=label, n=n, method="Blender ANGLE_BASED", time_s=t,
-                         ratio=t / t_ours, **{k: distortion(V, F, UVb)[k] for k in KEYS}))
+        UVb, t, c = blender_unwrap(V, F, "ANGLE_BASED")
+        rows.append(dict(mesh=label, n=n, method="Blender ANGLE_BASED", time_s=t, cpu_s=c,
+                         ratio=t / t_ours, cpu_ratio=c / cpu,
+                         **{k: distortion(V, F, UVb)[k] for k in KEYS}))
 
 
 def main(argv=None):

@@ -59,6 +59,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from meshes import bench_cases  # noqa: E402
+from timing import Clock, backend  # noqa: E402
 
 REAL = ["camelhead.off", "face.obj"]
 SIZES = [10_000, 25_000, 50_000, 100_000, 200_000]
@@ -101,9 +102,9 @@ def constraint_set(V, F) -> list:
 
 def ours(V, F, constraints=None):
     from constrained_unwrap.solve import solve_island
-    t0 = time.perf_counter()
-    UV, info = solve_island("ARAP", V, F, constraints=constraints, iterations=ITERATIONS)
-    elapsed = time.perf_counter() - t0
+    with Clock() as clock:
+        UV, info = solve_island("ARAP", V, F, constraints=constraints, iterations=ITERATIONS)
+    elapsed = clock.wall
     profile = dict(info.timings)
     profile["setup"] = elapsed - sum(info.timings.values())
     extra = {"profile": profile, "iterations": info.iterations,
@@ -114,7 +115,7 @@ def ours(V, F, constraints=None):
     if constraints:
         extra["max_residual"] = max(abs(r.residual) for r in info.residuals)
         extra["satisfied"] = all(r.satisfied for r in info.residuals)
-    return UV, elapsed, extra
+    return UV, elapsed, clock.cpu, extra
 
 
 def libigl_arap(V, F, iterations: int = ITERATIONS):
@@ -123,7 +124,7 @@ def libigl_arap(V, F, iterations: int = ITERATIONS):
     import igl
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     # the tutorial's scale: mesh area = the unit circle's (module docstring)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     area3 = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum()
@@ -136,13 +137,13 @@ def libigl_arap(V, F, iterations: int = ITERATIONS):
     data.max_iter = iterations
     igl.arap_precomputation(V, F, 2, np.zeros(0, dtype=np.int32), data)
     UV = igl.arap_solve(np.zeros((0, 2)), data, uv0)
-    return np.asarray(UV), time.perf_counter() - t0, {}
+    return np.asarray(UV), time.perf_counter() - t0, time.process_time() - c0, {}
 
 
 def slim(V, F):
     from blender_peers import blender_unwrap
-    UV, t = blender_unwrap(V, F, "MINIMUM_STRETCH")
-    return UV, t, {}
+    UV, t, c = blender_unwrap(V, F, "MINIMUM_STRETCH")
+    return UV, t, c, {}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -156,31 +157,34 @@ def run_case(label, V, F, run_slim: bool, run_constrained: bool = True) -> list[
     n = len(V)
     rows = []
 
-    def row(method, UV, t, extra):
+    def row(method, UV, t, cpu, extra):
         m = distortion(V, F, UV)
-        rows.append(dict(mesh=label, n=n, method=method, time_s=t,
+        rows.append(dict(mesh=label, n=n, method=method, time_s=t, cpu_s=cpu,
                          **{k: m[k] for k in KEYS}, **extra))
 
     row(OURS, *ours(V, F))
     if run_constrained:
         from constrained_unwrap.solvers.errors import ConstraintError
         cons = constraint_set(V, F)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sizes = {"chain_edges": len(cons[0].vertices) - 1,
                  "kept_vertices": len(cons[1].vertices)}
         try:
-            UV, t, extra = ours(V, F, cons)
-            row(OURS_C, UV, t, {**extra, **sizes})
+            UV, t, cpu, extra = ours(V, F, cons)
+            row(OURS_C, UV, t, cpu, {**extra, **sizes})
         except ConstraintError as exc:   # e.g. the dense blocks refused at 800k: say so
             rows.append(dict(mesh=label, n=n, method=OURS_C, time_s=time.perf_counter() - t0,
-                             **{k: None for k in KEYS}, **sizes, error=str(exc)))
+                             cpu_s=time.process_time() - c0, **{k: None for k in KEYS},
+                             **sizes, error=str(exc)))
     if run_slim:
         row(SLIM, *slim(V, F))
     row(IGL, *libigl_arap(V, F))
-    t_ours = rows[0]["time_s"]
+    t_ours, c_ours = rows[0]["time_s"], rows[0]["cpu_s"]
     sd_slim = next((r["symmetric_dirichlet_mean"] for r in rows if r["method"] == SLIM), None)
     for r in rows:
         r["ratio"] = r["time_s"] / t_ours
+        r["cpu_ratio"] = r["cpu_s"] / c_ours
+        r["backend"] = backend() if r["method"] in (OURS, OURS_C) else ""
         sd = r["symmetric_dirichlet_mean"]
         r["sd_vs_slim"] = sd / sd_slim if sd_slim and sd is not None else None
     return rows
@@ -222,15 +226,17 @@ def _g(x, fmt=".4g"):
 
 
 def markdown(rows) -> str:
-    lines = ["| mesh | verts | method | time s | x ours | symmetric Dirichlet | SD / SLIM | "
-             "conformal | flips | max residual |", "|" + "---|" * 10]
+    lines = ["| mesh | verts | method | backend | wall s | cpu s | x ours | x ours cpu | "
+             "symmetric Dirichlet | SD / SLIM | conformal | flips | max residual |",
+             "|" + "---|" * 13]
     for r in rows:
+        head = (f"| {r['mesh']} | {r['n']} | {r['method']} | {r.get('backend', '')} | "
+                f"{r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['ratio']:.2f} | "
+                f"{r['cpu_ratio']:.2f} | ")
         if r.get("error"):
-            lines.append(f"| {r['mesh']} | {r['n']} | {r['method']} | {r['time_s']:.2f} | "
-                         f"{r['ratio']:.2f} | error: {r['error']} | | | | |")
+            lines.append(head + f"error: {r['error']} | | | | |")
             continue
-        lines.append(f"| {r['mesh']} | {r['n']} | {r['method']} | {r['time_s']:.2f} | "
-                     f"{r['ratio']:.2f} | {r['symmetric_dirichlet_mean']:.4g} | "
+        lines.append(head + f"{r['symmetric_dirichlet_mean']:.4g} | "
                      f"{_g(r['sd_vs_slim'], '.3f')} | {r['conformal_mean']:.4g} | "
                      f"{r['flipped']} | {_g(r.get('max_residual'), '.1e')} |")
     return "\n".join(lines)

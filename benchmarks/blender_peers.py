@@ -1,9 +1,9 @@
 """Peers measured in the same run: Blender's own unwrap methods (through bpy) and xatlas."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
+
+from timing import Clock
 
 
 def mesh_object(V, F, name: str):
@@ -33,7 +33,8 @@ def remove_object(obj):
 
 
 def blender_unwrap(V, F, method: str):
-    """Run ``bpy.ops.uv.unwrap(method=...)`` on the whole mesh; returns (UV per vertex, s).
+    """Run ``bpy.ops.uv.unwrap(method=...)`` on the whole mesh; returns (UV per vertex,
+    wall s, CPU s) of the operator call.
 
     The meshes here are single discs without seams, so every vertex has one UV and the
     per-loop result maps back to vertices.
@@ -42,9 +43,8 @@ def blender_unwrap(V, F, method: str):
     obj = mesh_object(V, F, "peer")
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
-    t0 = time.perf_counter()
-    bpy.ops.uv.unwrap(method=method, margin=0.0)
-    elapsed = time.perf_counter() - t0
+    with Clock() as clock:
+        bpy.ops.uv.unwrap(method=method, margin=0.0)
     bpy.ops.object.mode_set(mode="OBJECT")
     me = obj.data
     luv = np.empty(len(me.loops) * 2)
@@ -54,22 +54,23 @@ def blender_unwrap(V, F, method: str):
     UV = np.zeros((len(V), 2))
     UV[lv] = luv.reshape(-1, 2)
     remove_object(obj)
-    return UV, elapsed
+    return UV, clock.wall, clock.cpu
 
 
 def xatlas_unwrap(V, F):
-    """xatlas.parametrize on the triangles: returns (V', F', UV', chart label per face, s).
+    """xatlas.parametrize on the triangles: returns (V', F', UV', chart label per face,
+    wall s, CPU s).
 
     xatlas cuts its own charts, so its output has duplicated vertices along chart seams.
     """
     import xatlas
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    t0 = time.perf_counter()
-    vmap, idx, uv = xatlas.parametrize(np.asarray(V, np.float32), np.asarray(F, np.uint32))
-    elapsed = time.perf_counter() - t0
+    with Clock() as clock:
+        vmap, idx, uv = xatlas.parametrize(np.asarray(V, np.float32), np.asarray(F, np.uint32))
     idx = idx.astype(np.int64)
     E = np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]]])
     A = coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(len(uv),) * 2)
     _, comp = connected_components(A, directed=False)
-    return np.asarray(V)[vmap], idx, uv.astype(np.float64), comp[idx[:, 0]], elapsed
+    return (np.asarray(V)[vmap], idx, uv.astype(np.float64), comp[idx[:, 0]], clock.wall,
+            clock.cpu)

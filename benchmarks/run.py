@@ -26,6 +26,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from meshes import REAL, bench_cases  # noqa: E402
+from timing import Clock, backend  # noqa: E402
 
 BLENDER_METHODS = ["CONFORMAL", "ANGLE_BASED", "MINIMUM_STRETCH"]
 QUICK_LIMIT = {"CONFORMAL": 10**9, "ANGLE_BASED": 60_000, "MINIMUM_STRETCH": 30_000,
@@ -36,39 +37,43 @@ KEYS = ["conformal_mean", "area_distortion_mean", "symmetric_dirichlet_mean", "f
 
 def ours(V, F):
     from constrained_unwrap.solvers.lscm import lscm
-    t0 = time.perf_counter()
-    UV, info = lscm(V, F)
-    return UV, time.perf_counter() - t0, info
+    with Clock() as clock:
+        UV, info = lscm(V, F)
+    return UV, clock.wall, clock.cpu, info
 
 
 def run_case(label, V, F, full, rows, profiles):
     from blender_peers import blender_unwrap, xatlas_unwrap
     from constrained_unwrap.solvers.metrics import distortion
     n = len(V)
-    UV, t_ours, info = ours(V, F)
-    rows.append(dict(mesh=label, n=n, method="ours LSCM", time_s=t_ours, ratio=1.0,
+    UV, t_ours, c_ours, info = ours(V, F)
+    rows.append(dict(mesh=label, n=n, method=f"ours LSCM ({backend()})", time_s=t_ours,
+                     cpu_s=c_ours, ratio=1.0, cpu_ratio=1.0,
                      **{k: distortion(V, F, UV)[k] for k in KEYS}))
     profiles[label] = info.timings
     for method in BLENDER_METHODS:
         if not full and n > QUICK_LIMIT[method]:
             continue
-        UVb, t = blender_unwrap(V, F, method)
-        rows.append(dict(mesh=label, n=n, method=f"Blender {method}", time_s=t,
-                         ratio=t / t_ours, **{k: distortion(V, F, UVb)[k] for k in KEYS}))
+        UVb, t, c = blender_unwrap(V, F, method)
+        rows.append(dict(mesh=label, n=n, method=f"Blender {method}", time_s=t, cpu_s=c,
+                         ratio=t / t_ours, cpu_ratio=c / c_ours,
+                         **{k: distortion(V, F, UVb)[k] for k in KEYS}))
     if full or n <= QUICK_LIMIT["xatlas"]:
-        Vx, Fx, UVx, charts, t = xatlas_unwrap(V, F)
-        rows.append(dict(mesh=label, n=n, method="xatlas", time_s=t, ratio=t / t_ours,
+        Vx, Fx, UVx, charts, t, c = xatlas_unwrap(V, F)
+        rows.append(dict(mesh=label, n=n, method="xatlas", time_s=t, cpu_s=c,
+                         ratio=t / t_ours, cpu_ratio=c / c_ours,
                          **{k: distortion(Vx, Fx, UVx, island=charts)[k] for k in KEYS}))
 
 
 def print_table(rows):
-    head = f"{'mesh':<14}{'verts':>8}  {'method':<26}{'time s':>9}{'x ours':>8}" \
-           f"{'conf':>8}{'area':>8}{'symDir':>10}{'flips':>7}{'overlap':>8}"
+    head = f"{'mesh':<14}{'verts':>8}  {'method':<28}{'wall s':>9}{'cpu s':>9}{'x ours':>8}" \
+           f"{'x cpu':>7}{'conf':>8}{'area':>8}{'symDir':>10}{'flips':>7}{'overlap':>8}"
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['mesh']:<14}{r['n']:>8}  {r['method']:<26}{r['time_s']:>9.2f}"
-              f"{r['ratio']:>8.1f}{r['conformal_mean']:>8.4g}{r['area_distortion_mean']:>8.4g}"
+        print(f"{r['mesh']:<14}{r['n']:>8}  {r['method']:<28}{r['time_s']:>9.2f}"
+              f"{r['cpu_s']:>9.2f}{r['ratio']:>8.1f}{r['cpu_ratio']:>7.1f}"
+              f"{r['conformal_mean']:>8.4g}{r['area_distortion_mean']:>8.4g}"
               f"{r['symmetric_dirichlet_mean']:>10.4g}{r['flipped']:>7d}"
               f"{'yes' if r['boundary_overlap'] else 'no':>8}")
 
@@ -89,7 +94,7 @@ def memory_probe(size: int) -> dict:
 
 
 def fit_exponent(rows):
-    pts = [(r["n"], r["time_s"]) for r in rows if r["method"] == "ours LSCM"
+    pts = [(r["n"], r["time_s"]) for r in rows if r["method"].startswith("ours LSCM")
            and r["mesh"].startswith("face-")]
     if len(pts) < 2:
         return None
