@@ -101,12 +101,14 @@ bench: $(VENV)/.bench-installed
 	$(PY) benchmarks/arap_bench.py
 	$(PY) benchmarks/abf_bench.py
 	$(PY) benchmarks/deform_bench.py
+	$(PY) benchmarks/handles_frame.py
 
 bench-full: $(VENV)/.bench-installed
 	$(PY) benchmarks/run.py --full
 	$(PY) benchmarks/arap_bench.py --full
 	$(PY) benchmarks/abf_bench.py --full
 	$(PY) benchmarks/deform_bench.py
+	$(PY) benchmarks/handles_frame.py
 
 clean:
 	rm -rf dist build

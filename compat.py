@@ -100,6 +100,19 @@ def read_uv_vertex_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
     return _uv_selection(mesh, uv_layer, ".uv_select_vert", ".vs.")
 
 
+def write_uv_vertex_selection(mesh: "bpy.types.Mesh", uv_layer, flags: np.ndarray) -> None:
+    """Set the UV vertex selection (L,) bool of the active map's corners (Object-Mode data):
+    4.x per map through ``uv_layer.vertex_selection``, 5.0 mesh-wide ``.uv_select_vert``
+    (created when absent; ``attributes.new`` on an existing name would add a ``.001`` twin)."""
+    flags = np.ascontiguousarray(flags, dtype=bool)
+    if blender_version() < (5, 0, 0):
+        uv_layer.vertex_selection.foreach_set("value", flags)
+        return
+    attr = mesh.attributes.get(".uv_select_vert") or \
+        mesh.attributes.new(".uv_select_vert", 'BOOLEAN', 'CORNER')
+    attr.data.foreach_set("value", flags)
+
+
 def read_uv_edge_selection(mesh: "bpy.types.Mesh", uv_layer) -> np.ndarray:
     """(L,) bool UV edge selection of the active map's corners (the edge from each corner to
     the next; Object-Mode data): 4.x keeps it per map in ``.es.<map>``, 5.0 mesh-wide in
