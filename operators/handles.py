@@ -19,6 +19,8 @@ Three layers, so everything but the window can be driven by tests:
 from __future__ import annotations
 
 import math
+from collections import deque
+from itertools import repeat
 
 import numpy as np
 
@@ -193,9 +195,11 @@ class HandleDrag:
             raise UnwrapError("the edit mesh's corners do not match the mesh data")
         self.corners = np.flatnonzero(self.session.loop_mask)
         # the BMesh wrapper must stay alive while its loop UV accessors are used (they point
-        # into its data); a mode switch frees it, so a drag ends before any mode switch
+        # into its data); a mode switch frees it, so a drag ends before any mode switch.
+        # The (2,) Vector of a loop's UV wraps the BMesh's own floats: setting its .x / .y
+        # writes the edit mesh directly, no accessor looked up per frame.
         self._bm = bm
-        self._uv = [loops[int(c)][layer] for c in self.corners]
+        self._uv = [loops[int(c)][layer].uv for c in self.corners]
         self.last = None
 
     @property
@@ -203,10 +207,17 @@ class HandleDrag:
         return self.session.pivot
 
     def write(self, loop_uv) -> None:
-        """Write the masked corners of (L,2) UVs into the edit mesh (float32 there)."""
+        """Write the masked corners of (L,2) UVs into the edit mesh (float32 there, rounded
+        to nearest as any float32 assignment).
+
+        BMesh has no bulk setter, so each corner is still one assignment, but one axis at a
+        time by a C-level ``map`` over the corners' UV vectors: only float objects are made
+        (not a pair per corner, which the cyclic garbage collector then walks), and no Python
+        bytecode runs per corner."""
         import bmesh
-        for luv, (u, v) in zip(self._uv, np.asarray(loop_uv)[self.corners].tolist()):
-            luv.uv = (u, v)
+        uv = np.asarray(loop_uv)[self.corners]
+        for axis, values in zip("xy", uv.T):
+            deque(map(setattr, self._uv, repeat(axis), values.tolist()), maxlen=0)
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
 
     def update(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:

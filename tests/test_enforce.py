@@ -391,6 +391,16 @@ def _select_uv_handles(ob, verts):
     bpy.ops.object.mode_set(mode='EDIT')
 
 
+def edit_mesh_uv(ob) -> np.ndarray:
+    """(L,2) float32 corner UVs of the Edit-Mode BMesh in mesh corner order, read through a
+    fresh BMesh wrapper (not the drag's own accessors) and without leaving Edit Mode."""
+    import bmesh
+    bm = bmesh.from_edit_mesh(ob.data)
+    layer = bm.loops.layers.uv.active
+    return np.array([tuple(loop[layer].uv) for face in bm.faces for loop in face.loops],
+                    dtype=np.float32)
+
+
 @pytest.mark.blender
 def test_drag_cancel_restores_bytes_and_confirm_equals_execute_and_solver(scene):
     bpy = _bpy()
@@ -410,7 +420,7 @@ def test_drag_cancel_restores_bytes_and_confirm_equals_execute_and_solver(scene)
         if st.event("MOUSEMOVE", "NOTHING", drag.pivot + [0.02 * k, -0.01 * k]) == "UPDATE":
             drag.update(*st.transform())
     # the frames went into the edit mesh (read back from its BMesh, no mode switch)
-    shown = np.array([tuple(luv.uv) for luv in drag._uv], dtype=np.float32)
+    shown = edit_mesh_uv(ob)[drag.corners]
     assert np.abs(shown - before[drag.corners]).max() > 1e-3
     assert st.event("ESC", "PRESS") == "CANCEL"
     drag.cancel()
@@ -447,6 +457,45 @@ def test_drag_cancel_restores_bytes_and_confirm_equals_execute_and_solver(scene)
     np.testing.assert_allclose(sol.islands[0].UV, ref, rtol=0, atol=SAME_F64)
     P = vertex_uv(ob, modal_uv)
     assert straightness(z(P, row)) <= F32_STRAIGHT and roundness(z(P, ring)) <= F32_STRAIGHT
+
+
+@pytest.mark.blender
+def test_drag_frames_write_exactly_the_float32_solve_and_nothing_else(scene):
+    """Each frame puts the float32 rounding of the solve into every corner of the dragged
+    island and leaves every other corner alone; cancel and confirm write every corner."""
+    import bmesh
+    from constrained_unwrap.operators.handles import HandleDrag, TransformState
+    ob, _, _ = wavy_object()
+    scene.tool_settings.use_uv_select_sync = False
+    edit(ob)
+    _select_uv_handles(ob, [vid(i, 7) for i in range(4, 9)])
+    bm = bmesh.from_edit_mesh(ob.data)
+    for face in bm.faces:
+        face.select = face.index >= NX         # the bottom row of faces is not dragged
+    bmesh.update_edit_mesh(ob.data)
+    before = stored_uv(ob)
+    for finish in ("cancel", "confirm"):
+        drag = HandleDrag(ob)
+        outside = ~drag.session.loop_mask
+        assert outside.sum() == 4 * NX and len(drag.corners) == 4 * NX * (NY - 1)
+        st = TransformState(drag.pivot, drag.pivot)
+        for k in range(1, 5):
+            st.event("MOUSEMOVE", "NOTHING", drag.pivot + [0.03 * k, -0.02 * k])
+            uv = drag.update(*st.transform())
+            shown = edit_mesh_uv(ob)
+            assert shown[drag.corners].tobytes() == \
+                uv[drag.corners].astype(np.float32).tobytes()
+            assert shown[outside].tobytes() == before[outside].tobytes()
+            assert np.abs(shown - before).max() > 1e-3 * k      # the frame did move them
+        if finish == "cancel":
+            drag.cancel()
+            expected = before
+        else:
+            sol = drag.confirm(*st.transform())
+            expected = before.copy()
+            expected[sol.loop_mask] = sol.loop_uv[sol.loop_mask].astype(np.float32)
+        assert edit_mesh_uv(ob).tobytes() == expected.tobytes()
+        assert stored_uv(ob).tobytes() == expected.tobytes()
 
 
 @pytest.mark.blender
