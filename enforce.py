@@ -264,6 +264,13 @@ def enforce_mesh(mesh, steps: int = 1, use_pins: bool = True, face_mask=None,
 
 
 # -------------------------------------------------------------------------------- handles
+def _uv_rows(UV: np.ndarray) -> np.ndarray:
+    """(n,) complex128 view of (n,2) float64 UVs (a contiguous copy first if needed): each
+    row one 16-byte item, so gathering and scattering rows copies them bit for bit."""
+    UV = np.ascontiguousarray(UV, dtype=np.float64)
+    return UV.view(np.complex128).reshape(len(UV))
+
+
 class HandleSession:
     """Interactive handles on the selected faces of one mesh (module docstring).
 
@@ -330,10 +337,13 @@ class HandleSession:
 
     def _scatter(self, layouts) -> np.ndarray:
         # pinned vertices that are not handles are prescribed at their stored UV exactly
-        # (Deformer sets z_fixed = target), so they come back bit for bit when written
+        # (Deformer sets z_fixed = target), so they come back bit for bit when written.
+        # Rows move as one complex128 item each: the same bytes, a third of the time of
+        # (n,2) fancy indexing, which is most of this per-frame copy.
         out = self.loop_uv.copy()
+        rows = _uv_rows(out)
         for (_, isl, _, _), UV in zip(self.parts, layouts):
-            out[isl.corners] = UV[isl.corner_vertex]
+            rows[isl.corners] = _uv_rows(UV)[isl.corner_vertex]
         return out
 
     def update(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:

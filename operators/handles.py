@@ -215,9 +215,10 @@ class HandleDrag:
         (not a pair per corner, which the cyclic garbage collector then walks), and no Python
         bytecode runs per corner."""
         import bmesh
-        uv = np.asarray(loop_uv)[self.corners]
-        for axis, values in zip("xy", uv.T):
-            deque(map(setattr, self._uv, repeat(axis), values.tolist()), maxlen=0)
+        uv = np.asarray(loop_uv)
+        for axis, column in (("x", 0), ("y", 1)):
+            values = uv[self.corners, column].tolist()
+            deque(map(setattr, self._uv, repeat(axis), values), maxlen=0)
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
 
     def update(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:

@@ -482,6 +482,11 @@ def test_drag_frames_write_exactly_the_float32_solve_and_nothing_else(scene):
         for k in range(1, 5):
             st.event("MOUSEMOVE", "NOTHING", drag.pivot + [0.03 * k, -0.02 * k])
             uv = drag.update(*st.transform())
+            # the frame is each island's layout at its corners, the stored UVs elsewhere
+            ref = drag.session.loop_uv.copy()
+            for _, isl, d, _ in drag.session.parts:
+                ref[isl.corners] = d.deformer.UV[isl.corner_vertex]
+            assert uv.tobytes() == ref.tobytes()
             shown = edit_mesh_uv(ob)
             assert shown[drag.corners].tobytes() == \
                 uv[drag.corners].astype(np.float32).tobytes()
