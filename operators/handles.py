@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from itertools import repeat
+from operator import setitem
 
 import numpy as np
 
@@ -210,15 +211,15 @@ class HandleDrag:
         """Write the masked corners of (L,2) UVs into the edit mesh (float32 there, rounded
         to nearest as any float32 assignment).
 
-        BMesh has no bulk setter, so each corner is still one assignment, but one axis at a
-        time by a C-level ``map`` over the corners' UV vectors: only float objects are made
-        (not a pair per corner, which the cyclic garbage collector then walks), and no Python
-        bytecode runs per corner."""
+        BMesh has no bulk setter, so each corner is still assigned, but one axis at a time
+        by a C-level ``map`` of item assignment over the corners' UV vectors: only float
+        objects are made (not a pair per corner, which the cyclic garbage collector then
+        walks), and no Python bytecode or attribute lookup runs per corner."""
         import bmesh
         uv = np.asarray(loop_uv)
-        for axis, column in (("x", 0), ("y", 1)):
-            values = uv[self.corners, column].tolist()
-            deque(map(setattr, self._uv, repeat(axis), values), maxlen=0)
+        for axis in (0, 1):
+            values = uv[self.corners, axis].tolist()
+            deque(map(setitem, self._uv, repeat(axis), values), maxlen=0)
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
 
     def update(self, offset=(0.0, 0.0), angle: float = 0.0, scale=(1.0, 1.0)) -> np.ndarray:
