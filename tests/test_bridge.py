@@ -155,6 +155,20 @@ def test_write_creates_uv_map_and_touches_only_masked(scene):
     assert uv.min() >= 0 and uv.max() <= 1 and sol.metrics["flipped"] == 0
 
 
+def test_uv_vertex_selection_written_and_read_back_through_one_attribute(scene):
+    """compat's writer and reader agree on every version, writing twice keeps one attribute
+    (5.0: no ``.uv_select_vert.001`` twin)."""
+    P, polys, _ = ngon_grid(3, 2)
+    me = make_object(P, polys).data
+    names = {a.name for a in me.attributes}
+    for seed in (1, 2):                    # the second write finds the attribute there
+        flags = np.random.default_rng(seed).random(len(me.loops)) < 0.4
+        compat.write_uv_vertex_selection(me, me.uv_layers.active, flags)
+        got = compat.read_uv_vertex_selection(me, me.uv_layers.active)
+        assert got.tobytes() == flags.tobytes()
+    assert not any(n.endswith(".001") for n in {a.name for a in me.attributes} - names)
+
+
 def test_read_mesh_arrays_match_blender(scene):
     P, polys, vid = ngon_grid(3, 2)
     me = make_object(P, polys).data

@@ -379,15 +379,7 @@ def _select_uv_handles(ob, verts):
     me = ob.data
     cv = np.zeros(len(me.loops), np.int32)
     me.loops.foreach_get("vertex_index", cv)
-    flags = np.isin(cv, verts)
-    if compat.blender_version() >= (5, 0, 0):
-        attr = me.attributes.get(".uv_select_vert") or \
-            me.attributes.new(".uv_select_vert", 'BOOLEAN', 'CORNER')
-    else:
-        me.uv_layers.active.vertex_selection.foreach_set("value", flags)
-        attr = None
-    if attr is not None:
-        attr.data.foreach_set("value", flags)
+    compat.write_uv_vertex_selection(me, me.uv_layers.active, np.isin(cv, verts))
     bpy.ops.object.mode_set(mode='EDIT')
 
 
