@@ -338,8 +338,8 @@ class HandleSession:
     def _scatter(self, layouts) -> np.ndarray:
         # pinned vertices that are not handles are prescribed at their stored UV exactly
         # (Deformer sets z_fixed = target), so they come back bit for bit when written.
-        # Rows move as one complex128 item each: the same bytes, a third of the time of
-        # (n,2) fancy indexing, which is most of this per-frame copy.
+        # Rows move as one complex128 item each: the same bytes, and numpy gathers and
+        # scatters single items much faster than the rows of an (n,2) array.
         out = self.loop_uv.copy()
         rows = _uv_rows(out)
         for (_, isl, _, _), UV in zip(self.parts, layouts):

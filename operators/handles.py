@@ -197,7 +197,7 @@ class HandleDrag:
         self.corners = np.flatnonzero(self.session.loop_mask)
         # the BMesh wrapper must stay alive while its loop UV accessors are used (they point
         # into its data); a mode switch frees it, so a drag ends before any mode switch.
-        # The (2,) Vector of a loop's UV wraps the BMesh's own floats: setting its .x / .y
+        # The (2,) Vector of a loop's UV wraps the BMesh's own floats: assigning its items
         # writes the edit mesh directly, no accessor looked up per frame.
         self._bm = bm
         self._uv = [loops[int(c)][layer].uv for c in self.corners]
