@@ -177,15 +177,26 @@ class ConstrainedQuadratic:
         (the KKT rows included on that path) and the Schur rows' right-hand sides with the
         pins moved over."""
         nf = len(self.fi)
+        hz, cz, wz = self._pinned_terms(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
-        rhs = rhs - self.Hfb @ zc
+        rhs = rhs - hz
         dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
-        dd = dd - self.Cb @ zc
+        dd = dd - cz
         ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
-        ee = ee - np.real(self.Wb.conj().T @ zc)
+        ee = ee - wz
         if self.use_kkt:
             return self._kkt_solve(rhs, dd), ee
         return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee])
+
+    def _pinned_terms(self, zc):
+        """(H_fb zc, C_b zc, Re(W_b^H zc)): what the pins add to the right-hand sides, kept
+        for the last zc (iterations and handle frames solve many times with the same pins)."""
+        cached = getattr(self, "_pinned", None)
+        if cached is not None and np.array_equal(cached[0], zc):
+            return cached[1:]
+        terms = (self.Hfb @ zc, self.Cb @ zc, np.real(self.Wb.conj().T @ zc))
+        self._pinned = (np.array(zc, copy=True), *terms)
+        return terms
 
     def full(self, zf, zc) -> np.ndarray:
         """(N,) complex layout from the free vertices' zf and the pins' zc, checked finite."""
