@@ -50,6 +50,7 @@ from .arap_core import ARAPEnergy, OverlapSettings, prevent_overlaps
 from .errors import ConstraintError, MeshError
 from .mesh import MeshGeometry
 from .info import SolveInfo
+from .linalg import records_backend
 from .rotation_field import rotation_field
 
 from .constrained import CONSISTENCY_TOL
@@ -205,6 +206,7 @@ class ARAPSolver:
                        exact=True)
 
     # --------------------------------------------------------------- driver
+    @records_backend
     def solve(self, iterations: int = 10, tolerance: float = 1e-6, max_reweight: int = 30,
               stiffen: float = 2.0, refine: bool = True):
         """Initialisation, `iterations` local-global rounds with fixed weights (stopping early

@@ -229,6 +229,7 @@ class _HeldPhase:
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
+        self.factor = None   # the round's factor with refactor
 
     def reweight(self, weight: np.ndarray, z_hold: np.ndarray) -> None:
         """Take the face weights of a new round with the held vertices at z_hold: the held
@@ -242,7 +243,10 @@ class _HeldPhase:
         mi = self.mi
         if self.settings.refactor:
             L = self.energy.laplacian(weight).tocsr()
-            self.factor = factor_positive_definite(L[mi][:, mi].tocsc())
+            M = L[mi][:, mi].tocsc()
+            # same pattern every round: refactor (CHOLMOD keeps its symbolic analysis)
+            self.factor = factor_positive_definite(M) if self.factor is None else \
+                self.factor.refactor(M)
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)

@@ -71,10 +71,13 @@ class ConstrainedQuadratic:
     factor : a `linalg.Factor` of H on the free vertices to reuse, or None
     schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
     ordering : elimination order for the factorization (`linalg.factor_positive_definite`)
+    like : a `linalg.Factor` of an earlier H with the same pattern (a reweighting round):
+        refactored for this H (`Factor.refactor`, its symbolic analysis reused; it must not
+        be used after), or None
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, ordering=None):
+                 schur_max_rows=None, ordering=None, like=None):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -95,6 +98,8 @@ class ConstrainedQuadratic:
         self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
+        if factor is None and like is not None:
+            factor = like.refactor(self.Hff)
         if factor is None:
             fo = None if ordering is None else np.argsort(np.asarray(ordering)[self.fi])
             factor = factor_positive_definite(self.Hff, ordering=fo)

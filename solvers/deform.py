@@ -51,6 +51,7 @@ from .arap_core import (ARAPEnergy, OverlapSettings, prevent_overlaps,
                         signed_double_areas as _signed_double_areas)
 from .errors import ConstraintError, MeshError
 from .info import SolveInfo
+from .linalg import records_backend
 from .mesh import as_layout
 
 # A UV triangle whose doubled area is below this fraction of the squared mean UV edge length
@@ -316,6 +317,7 @@ def deform(UV, F, b, bc, V=None, iterations: int = 50, tolerance: float = 1e-8,
     return out, info
 
 
+@records_backend
 def deform_steps(UV, F, b, steps, V=None, iterations: int = 50, tolerance: float = 1e-8,
                  overlap: OverlapSettings = DEFORM_OVERLAP):
     """ARAP deformation of a layout through gradual steps (ch. 7.1): the vertices b move to

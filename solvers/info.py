@@ -21,6 +21,9 @@ class SolveInfo:
     flipped : number of triangles of the island whose UV signed area is <= 0 relative to
         the island's orientation (`metrics.flipped_triangles`); a warning names them when
         there are any (ARAP: reversed triangles, see `arap.ARAPInfo`).
+    backend : the sparse factorization backends that ran ('cholmod', 'superlu' or
+        'cholmod+superlu': the KKT path and fallbacks are SuperLU; 'none'), filled by
+        `linalg.records_backend`.
     """
     method: str
     time_s: float
@@ -29,3 +32,4 @@ class SolveInfo:
     timings: dict[str, float] = field(default_factory=dict)
     residuals: list = field(default_factory=list)
     flipped: int = 0
+    backend: str = ""

@@ -63,6 +63,7 @@ import numpy as np
 
 from .constrained import MAX_SOFT_WEIGHT
 from .errors import ConstraintError, MeshError, listing, quoted
+from .linalg import records_backend
 from .mesh import MeshGeometry
 
 # A 3D angle below this (radians) makes the island unusable: the linearised sine law at an
@@ -834,6 +835,7 @@ class ABFSettings:
     iterations: int = 1
 
 
+@records_backend
 def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = False,
            **options):
     """Angle-based unwrap of one disc-like island: LinABF angles, then LSCM positions.

@@ -3,34 +3,177 @@
 Factor once, solve many times: a `Factor` keeps the numeric factorization so later solvers
 (ARAP iterations, both UV coordinates, geodesic sweeps) reuse it with back-substitution only.
 
-Choice of solver (the measurements are in the README, "Sparse solver: chosen by
-measurement"): LSCM is solved as an n x n complex Hermitian system, about half the cost of
-the equivalent 2n x 2n real one. SuperLU ships with scipy (no extra wheel for four platforms
-and two Python versions) and is within 1.5x of CHOLMOD up to 400k vertices, so it is the one
-backend. For symmetric (Hermitian) positive definite matrices we use the minimum degree
-ordering on A^T + A with diagonal pivots (`SymmetricMode`, no threshold pivoting), which is a
-Cholesky factorization in LU clothing: stable for SPD/HPD, and it keeps the symmetric
-ordering's fill (COLAMD's is 55 % higher).
+One interface, two backends for symmetric (Hermitian) positive definite matrices:
+
+- CHOLMOD's supernodal Cholesky factorization (`cvxopt.cholmod`, lower triangle, AMD
+  ordering unless one is given) when cvxopt imports: three to four times less CPU than
+  SuperLU on mesh Laplacians (README, "Sparse solver: chosen by measurement"), real and
+  complex Hermitian alike. Its symbolic analysis is kept, so a matrix with the same pattern
+  is factored again by the numeric step only (`Factor.refactor`).
+- SuperLU (ships with scipy: always there) otherwise, with the minimum degree ordering on
+  A^T + A and diagonal pivots (`SymmetricMode`, no threshold pivoting): a Cholesky
+  factorization in LU clothing, stable for SPD/HPD, keeping the symmetric ordering's fill
+  (COLAMD's is 55 % higher).
+
+LSCM is solved as an n x n complex Hermitian system, about half the cost of the equivalent
+2n x 2n real one. Indefinite (KKT) matrices always go to SuperLU (`factor_general`).
+
+The backend is chosen automatically (CHOLMOD if `cvxopt.cholmod` imports), or by the
+environment variable ``CU_LINALG=cholmod|superlu``, or in code by `use_backend`; `backend()`
+names the one in use. CHOLMOD failing on a matrix (not positive definite, out of memory)
+falls back to SuperLU for that matrix with a note; every factorization is recorded, and the
+solvers decorated with `records_backend` report the backends that ran in their
+`SolveInfo.backend` and the notes in their warnings.
 """
 from __future__ import annotations
 
+import contextlib
+import functools
+import os
+import threading
+
 import numpy as np
 
-from .errors import MeshError
+from .errors import MeshError, UnwrapError
+
+BACKENDS = ("cholmod", "superlu")
+ENVIRONMENT_VARIABLE = "CU_LINALG"
+# A factorization whose estimated factor takes more than this fraction of the memory the
+# system reports available is refused: swapping makes a solve hours long instead of failing.
+MEMORY_FRACTION = 0.75
+
+_state = threading.local()
+
+
+# ------------------------------------------------------------------------------ backend choice
+
+
+def cholmod_import() -> tuple[object | None, str]:
+    """(the `cvxopt.cholmod` module or None, what happened: 'cvxopt 1.3.3' or the import
+    error). Tried on every call: a module already imported costs one dictionary look-up."""
+    try:
+        import cvxopt
+        import cvxopt.cholmod as cholmod
+    except Exception as exc:  # noqa: BLE001 - any import failure (missing, wrong glibc/macOS)
+        return None, f"{type(exc).__name__}: {exc}"
+    return cholmod, f"cvxopt {getattr(cvxopt, '__version__', '?')}"
+
+
+def backend() -> str:
+    """Name of the backend for positive definite matrices: 'cholmod' or 'superlu'.
+
+    `use_backend` wins, then ``CU_LINALG``, then CHOLMOD if it imports.
+
+    Raises
+    ------
+    UnwrapError for an unknown name, or 'cholmod' asked for when cvxopt does not import.
+    """
+    name = getattr(_state, "forced", None) or os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
+    if not name:
+        return "cholmod" if cholmod_import()[0] is not None else "superlu"
+    name = name.lower()
+    if name not in BACKENDS:
+        raise UnwrapError(f"{ENVIRONMENT_VARIABLE}={name!r} is not a linear algebra backend: "
+                          f"use one of {', '.join(BACKENDS)}, or unset it for the automatic "
+                          "choice")
+    if name == "cholmod" and cholmod_import()[0] is None:
+        raise UnwrapError(f"the CHOLMOD backend was asked for but cvxopt does not import "
+                          f"({cholmod_import()[1]}): install cvxopt==1.3.3, or use superlu")
+    return name
+
+
+def describe_backend() -> str:
+    """One line for a console or a panel: which backend runs and why."""
+    _, status = cholmod_import()
+    try:
+        name = backend()
+    except UnwrapError as exc:
+        return f"invalid linear algebra backend: {exc}"
+    if name == "cholmod":
+        return f"sparse solver: CHOLMOD supernodal ({status})"
+    chosen = getattr(_state, "forced", None) or os.environ.get(ENVIRONMENT_VARIABLE, "")
+    why = f"{ENVIRONMENT_VARIABLE}={chosen}" if chosen else f"CHOLMOD unavailable: {status}"
+    return f"sparse solver: SuperLU ({why})"
+
+
+@contextlib.contextmanager
+def use_backend(name: str):
+    """Context manager: factor positive definite matrices with backend `name` ('cholmod' or
+    'superlu') inside the block (this thread), whatever ``CU_LINALG`` says."""
+    previous = getattr(_state, "forced", None)
+    _state.forced = name
+    try:
+        backend()   # a bad name or a missing cvxopt fails here, not at the first factor
+        yield name
+    finally:
+        _state.forced = previous
+
+
+# ------------------------------------------------------------------------------ recording
+
+
+class _Record:
+    """Backends (in order of first use) and fallback notes of the factorizations made while
+    it is open."""
+
+    def __init__(self):
+        self.backends: list[str] = []
+        self.notes: list[str] = []
+
+
+def _record(name: str, note: str | None = None) -> None:
+    for rec in getattr(_state, "records", ()):
+        if name not in rec.backends:
+            rec.backends.append(name)
+        if note and note not in rec.notes:
+            rec.notes.append(note)
+
+
+def records_backend(method):
+    """Decorator for a solver returning (result, SolveInfo): sets `info.backend` to the
+    factorization backends that ran inside it ('cholmod', 'superlu', 'cholmod+superlu' when
+    a KKT system or a fallback used SuperLU; 'none' without a factorization) and adds the
+    fallback notes to `info.warnings`. Nested solvers (ARAP's LSCM start) count for both."""
+
+    @functools.wraps(method)
+    def wrapper(*args, **kwargs):
+        rec = _Record()
+        records = getattr(_state, "records", [])
+        _state.records = records + [rec]
+        try:
+            out, info = method(*args, **kwargs)
+        finally:
+            _state.records = records
+        info.backend = "+".join(rec.backends) or "none"
+        info.warnings.extend(n for n in rec.notes if n not in info.warnings)
+        return out, info
+
+    return wrapper
+
+
+# ------------------------------------------------------------------------------ factors
 
 
 class Factor:
-    """A sparse LU factorization of a square matrix with ``solve(b)`` for one or many columns."""
+    """A sparse factorization of a square matrix with ``solve(b)`` for one or many columns
+    (SuperLU's LU here; `CholmodFactor` for CHOLMOD's Cholesky)."""
 
-    def __init__(self, lu, n: int, dtype):
+    backend = "superlu"
+
+    def __init__(self, lu, n: int, dtype, definite: bool = True):
         self._lu = lu
         self.n = n
         self.dtype = dtype
+        self.definite = definite
 
     @property
     def nnz(self) -> int:
         """Non-zeros in the factors (a measure of fill and memory)."""
         return int(self._lu.L.nnz + self._lu.U.nnz)
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        """x of A x = b for b (n,) or (n,k) of the factor's dtype."""
+        return self._lu.solve(b)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve A x = b. b : (n,) or (n,k); real b is promoted for a complex factor."""
@@ -39,11 +182,11 @@ class Factor:
             if b.ndim == 1:
                 # both parts as one two-column solve: one pass over the factors (measured
                 # 0.07 s against 0.096 s for two solves at 200k vertices)
-                x = self._lu.solve(np.column_stack([b.real, b.imag]))
+                x = self._solve(np.column_stack([b.real, b.imag]))
                 return x[:, 0] + 1j * x[:, 1]
-            return self._lu.solve(np.ascontiguousarray(b.real)) + \
-                1j * self._lu.solve(np.ascontiguousarray(b.imag))
-        x = self._lu.solve(np.ascontiguousarray(b, dtype=self.dtype))
+            return self._solve(np.ascontiguousarray(b.real)) + \
+                1j * self._solve(np.ascontiguousarray(b.imag))
+        x = self._solve(np.ascontiguousarray(b, dtype=self.dtype))
         if not np.isfinite(x).all():
             bad = np.flatnonzero(~np.isfinite(x).reshape(len(x), -1).all(axis=1))
             raise MeshError(
@@ -54,6 +197,15 @@ class Factor:
                 "constraints that meet there soft (give it a weight)")
         return x
 
+    def refactor(self, A) -> "Factor":
+        """A factor of A, a matrix with the pattern of the one this factor was made from
+        (the next round of a reweighting). CHOLMOD reuses its symbolic analysis and
+        overwrites this factor in place, so only the returned factor may be used after;
+        SuperLU factors A anew."""
+        if not self.definite:
+            return factor_general(A)
+        return factor_positive_definite(A)
+
 
 def factor_positive_definite(A, ordering=None) -> Factor:
     """Factorize a sparse symmetric (or Hermitian) positive definite matrix.
@@ -61,23 +213,33 @@ def factor_positive_definite(A, ordering=None) -> Factor:
     Parameters
     ----------
     A : (n,n) scipy.sparse matrix, real symmetric or complex Hermitian, positive definite
-    ordering : (n,) int elimination order to use instead of SuperLU's minimum degree on
-        A^T + A (`ordering[k]` is eliminated k-th), or None (the default ordering). For
-        several matrices on one mesh graph an order computed once saves SuperLU's ordering
-        phase, which is a third of the time on a 400k x 400k LinABF system (measured).
+        (CHOLMOD reads its lower triangle only)
+    ordering : (n,) int elimination order to use instead of the backend's own (SuperLU's
+        minimum degree on A^T + A, CHOLMOD's AMD): `ordering[k]` is eliminated k-th; or
+        None. For several matrices on one mesh graph an order computed once saves the
+        ordering phase, which is a third of SuperLU's time on a 400k x 400k LinABF system.
 
     Raises
     ------
-    MeshError if the matrix is singular (e.g. an island with too few pins) or not finite.
+    MeshError if the matrix is singular (e.g. an island with too few pins) or not finite,
+    or if its factor would not fit in the memory available.
     """
-    if ordering is None:
-        return _superlu(A, pivot_threshold=0.0)
-    import scipy.sparse as sp
-    p = np.asarray(ordering, dtype=np.int64)
-    A = sp.csr_matrix(A)
-    if p.shape != (A.shape[0],):
-        raise ValueError(f"ordering has shape {p.shape}, matrix is {A.shape}")
-    return _PermutedFactor(_superlu(A[p][:, p], pivot_threshold=0.0, permc_spec="NATURAL"), p)
+    A = _checked(A)
+    p = None
+    if ordering is not None:
+        p = np.asarray(ordering, dtype=np.int64)
+        if p.shape != (A.shape[0],):
+            raise ValueError(f"ordering has shape {p.shape}, matrix is {A.shape}")
+    if backend() == "cholmod" and A.shape[0] > 0:
+        factor, note = _cholmod(A, p)
+        if factor is not None:
+            _record("cholmod")
+            return factor
+    else:
+        note = None
+    factor = _superlu_for(A, p)
+    _record("superlu", note)
+    return factor
 
 
 class _PermutedFactor(Factor):
@@ -94,6 +256,9 @@ class _PermutedFactor(Factor):
         x[self._p] = y
         return x
 
+    def refactor(self, A) -> Factor:
+        return factor_positive_definite(A, ordering=self._p)
+
 
 def factor_general(A) -> Factor:
     """Factorize a sparse square matrix that may be indefinite (a KKT system).
@@ -109,15 +274,16 @@ def factor_general(A) -> Factor:
     ------
     MeshError if the matrix is exactly singular or not finite.
     """
-    return _superlu(A, pivot_threshold=0.1)
+    factor = _superlu(_checked(A), pivot_threshold=0.1)
+    factor.definite = False
+    _record("superlu")
+    return factor
 
 
-def _superlu(A, pivot_threshold: float, permc_spec: str = "MMD_AT_PLUS_A") -> Factor:
-    """SuperLU with the minimum degree ordering on A^T + A (or `permc_spec`) in symmetric
-    mode; diagonal pivots unless one is `pivot_threshold` times smaller than its column's
-    largest entry."""
+def _checked(A):
+    """A as a square csc matrix with sorted indices; MeshError naming the first non-finite
+    entry."""
     import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
     A = sp.csc_matrix(A)
     if A.shape[0] != A.shape[1]:
         raise ValueError(f"matrix must be square, got {A.shape}")
@@ -132,6 +298,14 @@ def _superlu(A, pivot_threshold: float, permc_spec: str = "MMD_AT_PLUS_A") -> Fa
             "dissolve degenerate triangles (Mesh > Clean Up > Degenerate Dissolve) and check "
             "the constraint values")
     A.sort_indices()
+    return A
+
+
+def _superlu(A, pivot_threshold: float, permc_spec: str = "MMD_AT_PLUS_A") -> Factor:
+    """SuperLU with the minimum degree ordering on A^T + A (or `permc_spec`) in symmetric
+    mode; diagonal pivots unless one is `pivot_threshold` times smaller than its column's
+    largest entry. A : checked csc (`_checked`)."""
+    import scipy.sparse.linalg as spla
     try:
         lu = spla.splu(A, permc_spec=permc_spec, diag_pivot_thresh=pivot_threshold,
                        options={"SymmetricMode": True})
@@ -142,3 +316,178 @@ def _superlu(A, pivot_threshold: float, permc_spec: str = "MMD_AT_PLUS_A") -> Fa
             "vertices at different UVs (or none, and let the solver choose), and dissolve "
             "degenerate triangles (Mesh > Clean Up > Degenerate Dissolve)") from None
     return Factor(lu, A.shape[0], A.dtype)
+
+
+# ------------------------------------------------------------------------------ CHOLMOD
+
+
+class CholmodFactor(Factor):
+    """CHOLMOD's supernodal Cholesky factor P A P^T = L L^H of a checked csc matrix, with
+    its symbolic analysis kept for `refactor`. Use `factor_positive_definite`."""
+
+    backend = "cholmod"
+
+    def __init__(self, cholmod, F, A, p):
+        super().__init__(None, A.shape[0], A.dtype)
+        self._cholmod, self._F, self._p = cholmod, F, p
+        self._pattern = (A.indptr.copy(), A.indices.copy())
+        self._sizes = factor_sizes(F, A.shape[0])
+
+    @property
+    def nnz(self) -> int:
+        """Entries CHOLMOD stores for L (its supernodes' dense blocks: a little more than the
+        non-zeros of L); -1 when this CHOLMOD build does not expose it."""
+        return -1 if self._sizes is None else self._sizes[0]
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        import cvxopt
+        B = cvxopt.matrix(np.asfortranarray(b.reshape(self.n, -1)))
+        self._cholmod.solve(self._F, B)   # B is overwritten with the solution
+        x = np.asarray(B)
+        return x.reshape(-1) if b.ndim == 1 else x
+
+    def refactor(self, A) -> Factor:
+        A = _checked(A)
+        same = (A.dtype == self.dtype and A.shape[0] == self.n
+                and np.array_equal(A.indptr, self._pattern[0])
+                and np.array_equal(A.indices, self._pattern[1]))
+        if not same or backend() != "cholmod":
+            return factor_positive_definite(A, ordering=self._p)
+        failure = _numeric(self._cholmod, _lower(A), self._F)
+        if failure is None:
+            _record("cholmod")
+            return self
+        factor = _superlu_for(A, self._p)
+        _record("superlu", _fallback_note(self.n, failure))
+        return factor
+
+
+def _superlu_for(A, p) -> Factor:
+    """The SuperLU factor `factor_positive_definite` makes of checked A with ordering p."""
+    import scipy.sparse as sp
+    if p is None:
+        return _superlu(A, pivot_threshold=0.0)
+    A = sp.csc_matrix(sp.csr_matrix(A)[p][:, p])
+    return _PermutedFactor(_superlu(A, pivot_threshold=0.0, permc_spec="NATURAL"), p)
+
+
+def _lower(A):
+    """The lower triangle of checked csc A as a cvxopt spmatrix ('d' or 'z')."""
+    import cvxopt
+    import scipy.sparse as sp
+    L = sp.tril(A, format="csc")
+    L.sort_indices()
+    n = A.shape[0]
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(L.indptr))
+    return cvxopt.spmatrix(L.data, L.indices.astype(np.int64), cols, (n, n))
+
+
+def _numeric(cholmod, S, F) -> str | None:
+    """Numeric factorization of S into F; None, or why CHOLMOD failed."""
+    cholmod.options["supernodal"] = 2
+    try:
+        cholmod.numeric(S, F)
+    except ArithmeticError as exc:
+        return f"not positive definite at column {exc.args[0] if exc.args else '?'}"
+    except MemoryError:
+        return "out of memory"
+    return None
+
+
+def _fallback_note(n: int, failure: str) -> str:
+    return (f"CHOLMOD could not factor a {n} x {n} system ({failure}); SuperLU factored it "
+            "instead")
+
+
+def _cholmod(A, p) -> tuple[Factor | None, str | None]:
+    """(CHOLMOD factor of checked A with ordering p or AMD, None), or (None, the fallback
+    note) when CHOLMOD fails at run time. MeshError before a factor that would not fit."""
+    import cvxopt
+    cholmod, _ = cholmod_import()
+    S = _lower(A)
+    cholmod.options["supernodal"] = 2
+    try:
+        F = cholmod.symbolic(S, uplo="L") if p is None else \
+            cholmod.symbolic(S, p=cvxopt.matrix(p), uplo="L")
+    except MemoryError:
+        return None, _fallback_note(A.shape[0], "out of memory in its symbolic analysis")
+    _check_memory(factor_sizes(F, A.shape[0]), A.shape[0], A.dtype.itemsize)
+    failure = _numeric(cholmod, S, F)
+    if failure is not None:
+        return None, _fallback_note(A.shape[0], failure)
+    return CholmodFactor(cholmod, F, A, p), None
+
+
+def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
+    """(entries of L, largest update block, integers of the supernodes' row indices) of a
+    supernodal CHOLMOD factor from its symbolic analysis (fields `xsize`, `maxcsize`,
+    `ssize` of `cholmod_factor`, read through the
+    capsule cvxopt wraps it in), or None when the layout is not the expected one."""
+    import ctypes
+    try:
+        name_of = ctypes.pythonapi.PyCapsule_GetName
+        name_of.restype, name_of.argtypes = ctypes.c_char_p, [ctypes.py_object]
+        pointer_of = ctypes.pythonapi.PyCapsule_GetPointer
+        pointer_of.restype = ctypes.c_void_p
+        pointer_of.argtypes = [ctypes.py_object, ctypes.c_char_p]
+        name = name_of(F)
+        if not name or not name.startswith(b"CHOLMOD FACTOR"):
+            return None
+        address = pointer_of(F, name)
+        # cholmod_factor: size_t n, minor; 11 pointers and size_t nzmax between; then
+        # size_t nsuper, ssize, xsize, maxcsize, maxesize; 4 pointers; int ordering, is_ll,
+        # is_super, ...
+        words = (ctypes.c_size_t * 22).from_address(address)
+        flags = (ctypes.c_int * 3).from_address(address + 22 * ctypes.sizeof(ctypes.c_size_t))
+    except (AttributeError, TypeError, ValueError, OSError):
+        return None
+    ssize, xsize, maxcsize = int(words[14]), int(words[15]), int(words[16])
+    if int(words[0]) != n or flags[2] != 1 or xsize < n:
+        return None
+    return xsize, maxcsize, ssize
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system reports available (Linux MemAvailable, Windows
+    ullAvailPhys, else free pages from sysconf), or None when unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    if os.name == "nt":
+        import ctypes
+
+        class _Status(ctypes.Structure):
+            _fields_ = [("dwLength", ctypes.c_ulong), ("dwMemoryLoad", ctypes.c_ulong)] + [
+                (f, ctypes.c_ulonglong) for f in (
+                    "ullTotalPhys", "ullAvailPhys", "ullTotalPageFile", "ullAvailPageFile",
+                    "ullTotalVirtual", "ullAvailVirtual", "ullAvailExtendedVirtual")]
+        status = _Status()
+        status.dwLength = ctypes.sizeof(_Status)
+        if ctypes.windll.kernel32.GlobalMemoryStatusEx(ctypes.byref(status)):
+            return int(status.ullAvailPhys)
+        return None
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_memory(sizes, n: int, itemsize: int) -> None:
+    """MeshError when the factor CHOLMOD's symbolic analysis announces (sizes from
+    `factor_sizes`) would take more than MEMORY_FRACTION of the memory available."""
+    if sizes is None:
+        return
+    available = available_memory()
+    if available is None:
+        return
+    need = (sizes[0] + sizes[1]) * itemsize + 8 * (4 * n + sizes[2])
+    if need > MEMORY_FRACTION * available:
+        raise MeshError(
+            f"factoring this island's {n} x {n} system needs about {need / 2 ** 30:.1f} GiB, "
+            f"more than {MEMORY_FRACTION:.0%} of the {available / 2 ** 30:.1f} GiB of memory "
+            "available: split the island with seams (or decimate it), unwrap fewer islands "
+            "at once, or close other programs")

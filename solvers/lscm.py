@@ -41,6 +41,7 @@ from .assemble import collinear_rows, constraint_rows, line_directions, lock_row
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
+from .linalg import records_backend
 from .rows import EdgeRelation
 
 
@@ -98,6 +99,7 @@ class LSCMSettings:
     reweight_iterations: int = 6
 
 
+@records_backend
 def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     """Free-boundary least-squares conformal map of one disc-like island.
 
@@ -273,6 +275,7 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
     t0 = time.perf_counter()
     geom, m_real = problem.geom, problem.m_real
     best = (conformal_objective(geom, z, m_real), z, warnings)
+    plain = None
     for _ in range(rounds):
         s2 = np.abs(geom.complex_derivatives(z)[0][:m_real]) ** 2
         med = np.median(s2)
@@ -281,7 +284,8 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        plain = ConstrainedQuadratic(H, problem.b)
+        # same pattern every round: the factor is refactored (one symbolic analysis)
+        plain = ConstrainedQuadratic(H, problem.b, like=None if plain is None else plain.factor)
         z_w = plain.unconstrained(zc=problem.zc)
         local: list[str] = []
         try:
