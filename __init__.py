@@ -17,6 +17,9 @@ def register():
     _ui_modules = [constraint_storage, operators, panels, overlay]
     for module in _ui_modules:
         module.register()
+    # once per session: which factorization backend runs, and why CHOLMOD does not if so
+    from .solvers.linalg import describe_backend
+    print(f"Constrained Unwrap: {describe_backend()}")
 
 
 def unregister():

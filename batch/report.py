@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..solvers.errors import ConstraintInputError, UnwrapError
+from ..solvers.info import joined_backends
 
 METRIC_KEYS = ("conformal_mean", "conformal_max", "area_distortion_mean",
                "symmetric_dirichlet_mean", "flipped", "boundary_overlap")
@@ -33,12 +34,15 @@ class ObjectReport:
     layout: tuple | None = field(default=None, repr=False)
     # --enforce: {"metrics", "constraints"} of the input layout
     before: dict | None = None
+    # sparse factorization backends that ran ('cholmod', 'superlu', 'cholmod+superlu')
+    backend: str | None = None
 
     def to_json(self, with_baseline: bool) -> dict:
         out = {"name": self.name, "status": self.status, "problems": list(self.problems),
                "warnings": list(self.warnings), "islands": self.islands,
                "method": self.method, "time_s": self.time_s, "metrics": self.metrics,
-               "constraints": self.constraints, "error": self.error}
+               "constraints": self.constraints, "error": self.error,
+               "backend": self.backend}
         if with_baseline:
             out["baseline"] = self.baseline
         if self.before is not None:
@@ -65,6 +69,7 @@ def fill(report: ObjectReport, solution, enforcing: bool) -> None:
     report.constraints = residuals_json(solution.residuals)
     report.metrics = metrics_subset(solution.metrics)
     report.layout = solution_layout(solution)
+    report.backend = joined_backends(isl.info for isl in solution.islands)
 
 
 def residuals_json(residuals) -> list[dict]:

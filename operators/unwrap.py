@@ -70,16 +70,22 @@ def finish_report(op, context, solutions, text: str) -> set:
     warnings = [w for _, s in solutions for w in s.warnings]
     if warnings:
         op.report({'WARNING'}, _joined(warnings))
+    from ..solvers.info import joined_backends
+    backend = joined_backends(isl.info for _, s in solutions for isl in s.islands)
+    if backend:
+        op.report({'INFO'}, f"sparse solver: {backend}")
     op.report({'INFO'}, text)
-    _store_report(context, text, residuals, status, problems)
+    _store_report(context, text, residuals, status, problems, backend)
     return {'FINISHED'}
 
 
 def _store_report(context, text: str, residuals: list[dict] | None = None,
-                  status: str = "failed", problems: list[str] | None = None) -> None:
+                  status: str = "failed", problems: list[str] | None = None,
+                  backend: str = "") -> None:
     props = getattr(context.scene, "constrained_unwrap", None)
     if props is not None:
         props.last_report = text
+        props.last_backend = backend
         props.last_status = status
         props.last_problems = "\n".join(problems or ())
         props.last_residuals.clear()

@@ -26,6 +26,9 @@ class ConstrainedUnwrapSettings(bpy.types.PropertyGroup):
                                             "on the UVs as written")
     last_problems: StringProperty(name="Last Problems", default="",
                                   description="What made the last result degraded, one per line")
+    last_backend: StringProperty(name="Last Solver", default="",
+                                 description="Sparse factorization backends of the last "
+                                             "result (cholmod, superlu)")
     show_overlay: BoolProperty(name="Show Constraints", default=True,
                                description="Draw each constraint in its colour in the UV "
                                            "editor and the 3D viewport (Edit Mode)")
@@ -65,6 +68,8 @@ class _UnwrapPanel:
                 box.label(text=line)
             for line in settings.last_problems.splitlines()[:8]:
                 box.label(text=line, icon='DOT')
+            if settings.last_backend:
+                box.label(text=f"Sparse solver: {settings.last_backend}")
 
 
 class IMAGE_PT_constrained_unwrap(_UnwrapPanel, bpy.types.Panel):

@@ -33,3 +33,14 @@ class SolveInfo:
     residuals: list = field(default_factory=list)
     flipped: int = 0
     backend: str = ""
+
+
+def joined_backends(infos) -> str:
+    """The factorization backends of several solves (`SolveInfo.backend` of each) as one
+    name, in order of first use: 'cholmod', 'superlu', 'cholmod+superlu'; '' for none."""
+    names: list[str] = []
+    for info in infos:
+        for name in str(getattr(info, "backend", "") or "").split("+"):
+            if name and name != "none" and name not in names:
+                names.append(name)
+    return "+".join(names)

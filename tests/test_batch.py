@@ -14,6 +14,7 @@ pytest.importorskip("bpy")
 from constrained_unwrap import batch  # noqa: E402
 from constrained_unwrap.bridge import meshio  # noqa: E402
 from constrained_unwrap.solvers.methods import METHODS  # noqa: E402
+from constrained_unwrap.solvers import linalg  # noqa: E402
 
 from meshgen import cylinder_patch, disc, mesh_path  # noqa: E402
 
@@ -48,9 +49,11 @@ def read_obj_output(path: Path):
 
 def check_object_json(entry: dict, baseline: bool) -> None:
     keys = {"name", "status", "problems", "warnings", "islands", "method", "time_s", "metrics",
-            "error", "constraints"} | ({"baseline"} if baseline else set())
+            "error", "constraints", "backend"} | ({"baseline"} if baseline else set())
     assert set(entry) == keys
     assert entry["error"] is None
+    # a free unwrap factors positive definite systems only: the backend in use, nothing else
+    assert entry["backend"] == linalg.backend()
     assert entry["status"] == "ok" and entry["problems"] == []
     assert isinstance(entry["name"], str) and isinstance(entry["islands"], int)
     assert entry["islands"] >= 1 and entry["method"] == next(iter(METHODS))
