@@ -30,3 +30,226 @@ def test_non_finite_solution_is_located():
     with pytest.raises(MeshError, match=r"non-finite values \(1 of 2 unknowns, first unknown "
                                         r"1; .*numerically singular"):
         f.solve(np.array([3.0, 1.0]))
+
+
+# ------------------------------------------------------------------ two backends
+
+import re  # noqa: E402
+import sys  # noqa: E402
+
+from constrained_unwrap.solvers import linalg  # noqa: E402
+from constrained_unwrap.solvers.errors import UnwrapError  # noqa: E402
+from constrained_unwrap.solvers.info import SolveInfo  # noqa: E402
+
+cvxopt = pytest.importorskip("cvxopt")   # the comparisons need both backends
+
+from meshgen import real_mesh  # noqa: E402
+
+EPS = np.finfo(np.float64).eps
+
+
+def _system(name, complex_hermitian, face_weight=None):
+    """(Hff, rhs) of a real mesh with two vertices pinned: the LSCM system (complex
+    Hermitian, with face weights) or the cotangent Laplacian (real)."""
+    from constrained_unwrap.solvers.lscm import conformal_energy_matrix
+    from constrained_unwrap.solvers.mesh import MeshGeometry
+    V, F = real_mesh(name + (".obj" if name == "face" else ".off"))
+    geom = MeshGeometry(V, F)
+    H = conformal_energy_matrix(geom, face_weight) if complex_hermitian else geom.laplacian
+    H = sp.csr_matrix(H)
+    loop = geom.boundary_loops[0]
+    pins = np.array([loop[0], loop[len(loop) // 2]])
+    free = np.setdiff1d(np.arange(geom.n), pins)
+    zc = np.array([0.0, 1.0 + 0.5j]) if complex_hermitian else np.array([0.0, 1.0])
+    rhs = -(H[free][:, pins] @ zc)
+    return sp.csc_matrix(H[free][:, free]), rhs
+
+
+@pytest.mark.parametrize("name, complex_hermitian", [
+    ("lion", True), ("camelhead", True), ("camelhead", False), ("face", False)])
+def test_backends_agree(name, complex_hermitian):
+    """CHOLMOD's supernodal Cholesky and SuperLU solve the same SPD/HPD system to rounding.
+
+    Both are backward stable (residual ~ n_nz-per-row * eps * |A||x|), so they differ by at
+    most about kappa(A) * eps in relative terms; with two pins these Laplacians have kappa
+    around 1e4..1e5 (h^-2 at ~10k vertices), which gives ~1e-11: 1e-10 leaves a factor ten
+    and still fails for any real error (a wrong triangle, a missing conjugate: O(1))."""
+    A, rhs = _system(name, complex_hermitian)
+    x = {}
+    for name_ in ("cholmod", "superlu"):
+        with linalg.use_backend(name_):
+            f = linalg.factor_positive_definite(A)
+            assert f.backend == name_
+            x[name_] = f.solve(rhs)
+    scale = np.abs(x["superlu"]).max()
+    assert np.abs(x["cholmod"] - x["superlu"]).max() <= 1e-10 * scale
+    # and each is a solution: relative residual at rounding level
+    for v in x.values():
+        assert np.abs(A @ v - rhs).max() <= 1e-12 * abs(A).max() * scale * 100
+
+
+def test_backends_agree_on_two_dimensional_and_promoted_right_hand_sides():
+    A, rhs = _system("camelhead", False)
+    B = np.column_stack([rhs, 2 * rhs, -rhs])
+    out = {}
+    for name_ in ("cholmod", "superlu"):
+        with linalg.use_backend(name_):
+            f = linalg.factor_positive_definite(A)
+            out[name_] = (f.solve(B), f.solve(rhs + 1j * rhs))
+    scale = np.abs(out["superlu"][0]).max()
+    assert out["cholmod"][0].shape == B.shape
+    assert np.abs(out["cholmod"][0] - out["superlu"][0]).max() <= 1e-10 * scale
+    assert np.iscomplexobj(out["cholmod"][1])
+    assert np.abs(out["cholmod"][1] - out["superlu"][1]).max() <= 1e-10 * scale
+
+
+def test_lscm_backends_agree_and_are_named():
+    from constrained_unwrap.solvers.lscm import lscm
+    V, F = real_mesh("lion.off")
+    UV, info = {}, {}
+    for name_ in ("cholmod", "superlu"):
+        with linalg.use_backend(name_):
+            UV[name_], info[name_] = lscm(V, F)
+    assert info["cholmod"].backend == "cholmod" and info["superlu"].backend == "superlu"
+    diam = np.ptp(UV["superlu"], axis=0).max()
+    assert np.abs(UV["cholmod"] - UV["superlu"]).max() <= 1e-10 * diam
+
+
+def test_arap_backends_agree_end_to_end():
+    """ARAP on camelhead (LSCM start, local/global iterations, overlap prevention, the
+    distortion refinement): the layouts agree to 1e-8 of the diameter.
+
+    Each solve differs by ~1e-12 relative (test_backends_agree); the local phase is a
+    Lipschitz map of the layout (a polar decomposition per face, well conditioned away from
+    degenerate faces) and about ten iterations plus the refinement's steps pass a difference
+    on with a gain of order one each, so 1e-8 leaves room of 1e3..1e4 while any discrete
+    divergence (a different line-search step, another flip round) shows up as 1e-4 or more.
+    """
+    from constrained_unwrap.solvers.arap import arap
+    V, F = real_mesh("camelhead.off")
+    UV, info = {}, {}
+    for name_ in ("cholmod", "superlu"):
+        with linalg.use_backend(name_):
+            UV[name_], info[name_] = arap(V, F)
+    assert info["cholmod"].backend == "cholmod" and info["superlu"].backend == "superlu"
+    assert info["cholmod"].flipped == info["superlu"].flipped == 0
+    diam = np.ptp(UV["superlu"], axis=0).max()
+    assert np.abs(UV["cholmod"] - UV["superlu"]).max() <= 1e-8 * diam
+
+
+# ------------------------------------------------------------------ symbolic analysis reuse
+
+
+def test_refactor_reuses_the_analysis_and_matches_a_fresh_factor():
+    """A reweighting round: other face weights, the same pattern (lscm._reweighted)."""
+    A, rhs = _system("camelhead", True)
+    m = len(real_mesh("camelhead.off")[1])
+    A2, _ = _system("camelhead", True, 1.0 + np.cos(np.arange(m)) ** 2)
+    assert abs(A2 - A).max() > 0.1 * abs(A).max()
+    assert np.array_equal(A2.indices, A.indices) and np.array_equal(A2.indptr, A.indptr)
+    with linalg.use_backend("cholmod"):
+        first = linalg.factor_positive_definite(A)
+        again = first.refactor(A2)
+        assert again is first                  # same object: numeric step on the analysis
+        fresh = linalg.factor_positive_definite(A2)
+        other = fresh.refactor(A2[:-1, :-1])   # another pattern: a new analysis
+        assert other is not fresh and other.n == A.shape[0] - 1
+    x, y = again.solve(rhs), fresh.solve(rhs)
+    assert np.abs(x - y).max() <= 1e-12 * np.abs(y).max()
+    with linalg.use_backend("superlu"):
+        s = linalg.factor_positive_definite(A).refactor(A2)
+    assert s.backend == "superlu"
+    assert np.abs(s.solve(rhs) - y).max() <= 1e-10 * np.abs(y).max()
+
+
+# ------------------------------------------------------------------ choice and fallback
+
+
+def test_backend_choice_environment_and_errors(monkeypatch):
+    monkeypatch.delenv("CU_LINALG", raising=False)
+    assert linalg.backend() == "cholmod"              # automatic: cvxopt imports here
+    monkeypatch.setenv("CU_LINALG", "superlu")
+    assert linalg.backend() == "superlu"
+    assert "SuperLU (CU_LINALG=superlu)" in linalg.describe_backend()
+    with linalg.use_backend("cholmod"):                # the context manager wins
+        assert linalg.backend() == "cholmod"
+    monkeypatch.setenv("CU_LINALG", "mkl")
+    with pytest.raises(UnwrapError, match=r"CU_LINALG='mkl' is not a linear algebra backend: "
+                                          r"use one of cholmod, superlu"):
+        linalg.backend()
+    with pytest.raises(UnwrapError, match="not a linear algebra backend"):
+        with linalg.use_backend("pardiso"):
+            pass
+
+
+def test_without_cvxopt_superlu_runs_and_says_why(monkeypatch):
+    monkeypatch.delenv("CU_LINALG", raising=False)
+    monkeypatch.setitem(sys.modules, "cvxopt", None)          # import cvxopt: ImportError
+    monkeypatch.setitem(sys.modules, "cvxopt.cholmod", None)
+    assert linalg.backend() == "superlu"
+    assert re.match(r"sparse solver: SuperLU \(CHOLMOD unavailable: (ModuleNotFound|Import)"
+                    r"Error: ", linalg.describe_backend())
+    A, rhs = _system("camelhead", False)
+    f = linalg.factor_positive_definite(A)
+    assert f.backend == "superlu"
+    assert np.abs(A @ f.solve(rhs) - rhs).max() <= 1e-9 * np.abs(rhs).max()
+    monkeypatch.setenv("CU_LINALG", "cholmod")
+    with pytest.raises(UnwrapError, match=r"CHOLMOD backend was asked for but cvxopt does "
+                                          r"not import \(.*Error.*install cvxopt==1.3.3"):
+        linalg.factor_positive_definite(A)
+
+
+@linalg.records_backend
+def _solve_recorded(A, b):
+    f = linalg.factor_positive_definite(A)
+    return f.solve(b), SolveInfo("test", 0.0, np.zeros(0, dtype=np.int64))
+
+
+def test_not_positive_definite_falls_back_to_superlu_with_a_note():
+    # symmetric, non-singular, eigenvalues -1 and 3: CHOLMOD stops at column 1, SuperLU's
+    # LU with diagonal pivots factors it and the answer is exact
+    A = sp.csc_matrix(np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 4.0]]))
+    b = np.array([3.0, 3.0, 8.0])
+    with linalg.use_backend("cholmod"):
+        x, info = _solve_recorded(A, b)
+    np.testing.assert_allclose(x, [1.0, 1.0, 2.0], rtol=1e-15)
+    assert info.backend == "superlu"
+    assert info.warnings == ["CHOLMOD could not factor a 3 x 3 system (not positive "
+                             "definite at column 1); SuperLU factored it instead"]
+    with linalg.use_backend("cholmod"):
+        f = linalg.factor_positive_definite(sp.csc_matrix(np.diag([4.0, 1.0, 4.0])))
+        assert f.backend == "cholmod"
+        g = f.refactor(A)                     # same pattern? no: a new analysis, same fallback
+    assert g.backend == "superlu"
+    np.testing.assert_allclose(g.solve(b), [1.0, 1.0, 2.0], rtol=1e-15)
+
+
+def test_refactor_that_is_not_positive_definite_falls_back():
+    D = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, 4.0]]))
+    A = sp.csc_matrix(np.array([[1.0, 2.0], [2.0, 1.0]]))    # same pattern, indefinite
+    with linalg.use_backend("cholmod"):
+        f = linalg.factor_positive_definite(D)
+        g = f.refactor(A)
+    assert (f.backend, g.backend) == ("cholmod", "superlu")
+    np.testing.assert_allclose(g.solve(np.array([3.0, 3.0])), [1.0, 1.0], rtol=1e-15)
+
+
+def test_a_factor_that_would_not_fit_is_refused(monkeypatch):
+    A, _ = _system("camelhead", True)
+    with linalg.use_backend("cholmod"):
+        f = linalg.factor_positive_definite(A)
+        entries = f.nnz
+        assert entries > A.shape[0]            # L has at least the diagonal, and fill
+        need = entries * 16
+        monkeypatch.setattr(linalg, "available_memory", lambda: int(need / 2))
+        with pytest.raises(MeshError, match=r"factoring this island's \d+ x \d+ system needs "
+                                            r"about [\d.]+ GiB, more than 75% of the [\d.]+ GiB "
+                                            r"of memory available: split the island"):
+            linalg.factor_positive_definite(A)
+        monkeypatch.setattr(linalg, "available_memory", lambda: None)   # unknown: no check
+        assert linalg.factor_positive_definite(A).backend == "cholmod"
+
+
+def test_available_memory_is_read():
+    mem = linalg.available_memory()
+    assert mem is None or 2 ** 20 < mem < 2 ** 50
