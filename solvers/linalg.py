@@ -35,6 +35,7 @@ import threading
 import numpy as np
 
 from .errors import MeshError, UnwrapError
+from .info import SolveInfo
 
 BACKENDS = ("cholmod", "superlu")
 ENVIRONMENT_VARIABLE = "CU_LINALG"
@@ -130,7 +131,8 @@ def _record(name: str, note: str | None = None) -> None:
 
 
 def records_backend(method):
-    """Decorator for a solver returning (result, SolveInfo): sets `info.backend` to the
+    """Decorator for a solver returning a tuple with a SolveInfo in it (result, info, ...):
+    sets `info.backend` to the
     factorization backends that ran inside it ('cholmod', 'superlu', 'cholmod+superlu' when
     a KKT system or a fallback used SuperLU; 'none' without a factorization) and adds the
     fallback notes to `info.warnings`. Nested solvers (ARAP's LSCM start) count for both."""
@@ -141,12 +143,13 @@ def records_backend(method):
         records = getattr(_state, "records", [])
         _state.records = records + [rec]
         try:
-            out, info = method(*args, **kwargs)
+            out = method(*args, **kwargs)
         finally:
             _state.records = records
+        info = next(x for x in out if isinstance(x, SolveInfo))
         info.backend = "+".join(rec.backends) or "none"
         info.warnings.extend(n for n in rec.notes if n not in info.warnings)
-        return out, info
+        return out
 
     return wrapper
 

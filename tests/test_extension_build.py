@@ -62,7 +62,7 @@ def test_committed_manifest_wheels_cover_every_platform_and_python():
     with (ROOT / "blender_manifest.toml").open("rb") as fh:
         manifest = tomllib.load(fh)
     assert manifest["platforms"] == PLATFORMS
-    assert len(manifest["wheels"]) == 2 * 4 * 2
+    assert len(manifest["wheels"]) == 3 * 4 * 2      # scipy, xatlas and (optional) cvxopt
     assert build_tool.check_wheel_coverage(manifest["wheels"], manifest["platforms"]) == []
 
 
@@ -79,6 +79,21 @@ def test_platform_without_any_wheel_fails_for_each_dependency_and_python():
     errors = build_tool.check_wheel_coverage(wheels, PLATFORMS)
     assert sorted(errors) == sorted(f"no {d} wheel for windows-x64 on Python {p}"
                                     for d in ("scipy", "xatlas") for p in ("3.11", "3.13"))
+
+
+def test_optional_dependency_may_lack_a_platform_but_not_have_two():
+    cvx = [f"./wheels/cvxopt-1.0-cp{py}-cp{py}-{tag}.whl" for py in ("311", "313")
+           for tag in _PLATFORM_TAGS.values() if tag != "win_amd64"]
+    assert build_tool.check_wheel_coverage(COMPLETE + cvx, PLATFORMS) == []
+    doubled = cvx + [cvx[0].replace("-1.0-", "-1.1-")]
+    assert build_tool.check_wheel_coverage(COMPLETE + doubled, PLATFORMS) == [
+        f"2 cvxopt wheels for linux-x64 on Python 3.11 (need exactly one): "
+        f"{Path(cvx[0]).name}, {Path(doubled[-1]).name}"]
+    # a required dependency stays required next to an optional one
+    no_xatlas = [w for w in COMPLETE if not ("xatlas" in w and "win_amd64" in w)]
+    assert sorted(build_tool.check_wheel_coverage(no_xatlas + cvx, PLATFORMS)) == [
+        "no xatlas wheel for windows-x64 on Python 3.11",
+        "no xatlas wheel for windows-x64 on Python 3.13"]
 
 
 def test_numpy_wheel_fails_the_check():

@@ -39,6 +39,11 @@ PYTHON_VERSIONS = ("3.11", "3.13")
 # Distributions the extension imports at run time; each must be covered on every platform.
 REQUIRED_DISTRIBUTIONS = ("scipy", "xatlas")
 
+# Accelerators the extension uses when they import and does without otherwise (cvxopt: the
+# CHOLMOD factorization, SuperLU being the fallback): a platform or Python may lack a wheel,
+# but none may have two.
+OPTIONAL_DISTRIBUTIONS = ("cvxopt",)
+
 # Distributions that must never be bundled: they would shadow the copy Blender ships.
 FORBIDDEN_DISTRIBUTIONS = ("numpy",)
 
@@ -145,8 +150,10 @@ def _blender_platforms_from_wheel_tag(tag: str) -> set[str]:
 
 def check_wheel_coverage(wheel_filenames: list[str], platforms: list[str],
                          python_versions: tuple[str, ...] = PYTHON_VERSIONS,
-                         required: tuple[str, ...] = REQUIRED_DISTRIBUTIONS) -> list[str]:
-    """Check that a manifest's wheels give every platform exactly one wheel per Python/dependency.
+                         required: tuple[str, ...] = REQUIRED_DISTRIBUTIONS,
+                         optional: tuple[str, ...] = OPTIONAL_DISTRIBUTIONS) -> list[str]:
+    """Check that a manifest's wheels give every platform exactly one wheel per Python/dependency
+    (at most one for an optional dependency).
 
     Parameters
     ----------
@@ -158,7 +165,10 @@ def check_wheel_coverage(wheel_filenames: list[str], platforms: list[str],
         Python versions every platform must be served for.
     required : tuple of str
         Distributions that must be present; any other distribution that appears in the list is
-        checked for coverage too.
+        checked for coverage too, unless it is optional.
+    optional : tuple of str
+        Distributions that may lack a wheel for some platform or Python (the extension runs
+        without them there); two wheels for one slot are still an error.
 
     Returns
     -------
@@ -186,6 +196,7 @@ def check_wheel_coverage(wheel_filenames: list[str], platforms: list[str],
         if not wheel.python_versions:
             errors.append(f"{wheel.filename}: runs on none of Python {', '.join(python_versions)}")
 
+    optional_names = set(map(_normalise, optional)) - set(map(_normalise, required))
     distributions = list(dict.fromkeys([*map(_normalise, required),
                                         *(w.distribution for w in wheels)]))
     for distribution in distributions:
@@ -197,7 +208,7 @@ def check_wheel_coverage(wheel_filenames: list[str], platforms: list[str],
                             if w.distribution == distribution
                             and python in w.python_versions
                             and (platform in w.blender_platforms or "*" in w.blender_platforms)]
-                if not matching:
+                if not matching and distribution not in optional_names:
                     errors.append(f"no {distribution} wheel for {platform} on Python {python}")
                 elif len(matching) > 1:
                     # Blender would extract all of them over each other into one site-packages.
