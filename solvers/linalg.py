@@ -409,6 +409,8 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     cholmod, _ = cholmod_import()
     S = _lower(A)
     cholmod.options["supernodal"] = 2
+    # one method: the given order (CHOLMOD's default also tries AMD and keeps the better)
+    cholmod.options["nmethods"] = 1 if p is not None else 0
     try:
         F = cholmod.symbolic(S, uplo="L") if p is None else \
             cholmod.symbolic(S, p=cvxopt.matrix(p), uplo="L")
