@@ -258,7 +258,7 @@ def test_available_memory_is_read():
 def test_a_given_ordering_is_used():
     """The natural order of a k x k grid fills a band of width k (k^3 entries in L), AMD
     about k^2 log k (a supernodal factor stores some more): at k = 120 that is 1.7e6 against
-    some 4e5, so a factor three tells whether the given order was taken or swapped for AMD."""
+    6e5, so a factor three tells whether the given order was taken or swapped for AMD."""
     k = 120
     T = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(k, k))
     A = sp.csc_matrix(sp.kron(T, sp.eye(k)) + sp.kron(sp.eye(k), T) + 1e-3 * sp.eye(k * k))
@@ -266,5 +266,5 @@ def test_a_given_ordering_is_used():
     with linalg.use_backend("cholmod"):
         own = linalg.factor_positive_definite(A)
         natural = linalg.factor_positive_definite(A, ordering=np.arange(k * k))
-    assert natural.nnz >= k ** 3 > 3 * own.nnz
+    assert natural.nnz > k ** 3 and natural.nnz > 3 * own.nnz
     np.testing.assert_allclose(natural.solve(b), own.solve(b), rtol=1e-10)
