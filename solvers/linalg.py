@@ -225,7 +225,9 @@ def factor_positive_definite(A, ordering=None) -> Factor:
     Raises
     ------
     MeshError if the matrix is singular (e.g. an island with too few pins) or not finite,
-    or if its factor would not fit in the memory available.
+    or if its factor would not fit in the memory available (`MEMORY_FRACTION`; the size is
+    known from CHOLMOD's symbolic analysis, SuperLU gives none before it factors).
+    Not positive definite: CHOLMOD stops and SuperLU factors the matrix (a note).
     """
     A = _checked(A)
     p = None
