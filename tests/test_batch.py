@@ -253,3 +253,19 @@ def test_lion(tmp_path):
     rc = batch.main([str(mesh_path("lion.off")), "--out", str(out), "--baseline", "xatlas"])
     assert rc == 0
     check_mesh_output(mesh_path("lion.off"), out, baseline=True)
+
+
+def test_json_names_the_backend_forced_by_the_environment(inputs, tmp_path, monkeypatch):
+    """CU_LINALG=superlu: the same unwrap through SuperLU, and the JSON says so."""
+    out = {}
+    for name in ("superlu", "cholmod"):
+        monkeypatch.setenv("CU_LINALG", name)
+        if name == "cholmod" and linalg.cholmod_import()[0] is None:
+            continue
+        rc = batch.main([str(inputs / "disc.ply"), "--out", str(tmp_path / name)])
+        assert rc == 0
+        entry = json.loads((tmp_path / name / "disc.json").read_text())["objects"][0]
+        assert entry["backend"] == name
+        out[name] = entry["metrics"]["conformal_max"]
+    if len(out) == 2:
+        assert out["superlu"] == pytest.approx(out["cholmod"], abs=1e-9)

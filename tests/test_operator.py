@@ -97,6 +97,9 @@ def test_unwrap_reports_and_stays_in_edit_mode(scene):
     assert float(m.group(2)) == pytest.approx(1.0, abs=1e-3)  # a developable sheet
     after = stored_uv(ob)
     assert after.min() >= 0 and after.max() <= 1 and np.any(after != before)
+    # the sidebar names the factorization backend that ran
+    from constrained_unwrap.solvers import linalg
+    assert bpy.context.scene.constrained_unwrap.last_backend == linalg.backend()
 
 
 def _selection_state(ob):
