@@ -43,7 +43,17 @@ ENVIRONMENT_VARIABLE = "CU_LINALG"
 # system reports available is refused: swapping makes a solve hours long instead of failing.
 MEMORY_FRACTION = 0.75
 
-_state = threading.local()
+class _State:
+    """Process-wide, not per thread: the geodesic factorizations run in worker threads and
+    must follow the caller's `use_backend` and count for its `records_backend`."""
+    forced: str | None = None
+    records: list = []
+
+
+_state = _State()
+# cvxopt keeps one CHOLMOD workspace and one options dict for the process: one call at a time
+# (it holds the GIL in its calls anyway, so this costs no parallelism).
+_CHOLMOD_LOCK = threading.RLock()
 
 
 # ------------------------------------------------------------------------------ backend choice
@@ -69,7 +79,7 @@ def backend() -> str:
     ------
     UnwrapError for an unknown name, or 'cholmod' asked for when cvxopt does not import.
     """
-    name = getattr(_state, "forced", None) or os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
+    name = _state.forced or os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
     if not name:
         return "cholmod" if cholmod_import()[0] is not None else "superlu"
     name = name.lower()
@@ -92,7 +102,7 @@ def describe_backend() -> str:
         return f"invalid linear algebra backend: {exc}"
     if name == "cholmod":
         return f"sparse solver: CHOLMOD supernodal ({status})"
-    chosen = getattr(_state, "forced", None) or os.environ.get(ENVIRONMENT_VARIABLE, "")
+    chosen = _state.forced or os.environ.get(ENVIRONMENT_VARIABLE, "")
     why = f"{ENVIRONMENT_VARIABLE}={chosen}" if chosen else f"CHOLMOD unavailable: {status}"
     return f"sparse solver: SuperLU ({why})"
 
@@ -100,8 +110,9 @@ def describe_backend() -> str:
 @contextlib.contextmanager
 def use_backend(name: str):
     """Context manager: factor positive definite matrices with backend `name` ('cholmod' or
-    'superlu') inside the block (this thread), whatever ``CU_LINALG`` says."""
-    previous = getattr(_state, "forced", None)
+    'superlu') inside the block (the whole process, worker threads included), whatever
+    ``CU_LINALG`` says."""
+    previous = _state.forced
     _state.forced = name
     try:
         backend()   # a bad name or a missing cvxopt fails here, not at the first factor
@@ -123,7 +134,7 @@ class _Record:
 
 
 def _record(name: str, note: str | None = None) -> None:
-    for rec in getattr(_state, "records", ()):
+    for rec in list(_state.records):
         if name not in rec.backends:
             rec.backends.append(name)
         if note and note not in rec.notes:
@@ -135,12 +146,14 @@ def records_backend(method):
     sets `info.backend` to the
     factorization backends that ran inside it ('cholmod', 'superlu', 'cholmod+superlu' when
     a KKT system or a fallback used SuperLU; 'none' without a factorization) and adds the
-    fallback notes to `info.warnings`. Nested solvers (ARAP's LSCM start) count for both."""
+    fallback notes to `info.warnings`. Nested solvers (ARAP's LSCM start) count for both;
+    the record is process-wide (worker threads count), so solvers running concurrently in
+    threads would share it."""
 
     @functools.wraps(method)
     def wrapper(*args, **kwargs):
         rec = _Record()
-        records = getattr(_state, "records", [])
+        records = _state.records
         _state.records = records + [rec]
         try:
             out = method(*args, **kwargs)
@@ -347,7 +360,8 @@ class CholmodFactor(Factor):
     def _solve(self, b: np.ndarray) -> np.ndarray:
         import cvxopt
         B = cvxopt.matrix(np.asfortranarray(b.reshape(self.n, -1)))
-        self._cholmod.solve(self._F, B)   # B is overwritten with the solution
+        with _CHOLMOD_LOCK:
+            self._cholmod.solve(self._F, B)   # B is overwritten with the solution
         x = np.asarray(B)
         return x.reshape(-1) if b.ndim == 1 else x
 
@@ -389,9 +403,10 @@ def _lower(A):
 
 def _numeric(cholmod, S, F) -> str | None:
     """Numeric factorization of S into F; None, or why CHOLMOD failed."""
-    cholmod.options["supernodal"] = 2
     try:
-        cholmod.numeric(S, F)
+        with _CHOLMOD_LOCK:
+            cholmod.options["supernodal"] = 2
+            cholmod.numeric(S, F)
     except ArithmeticError as exc:
         return f"not positive definite at column {exc.args[0] if exc.args else '?'}"
     except MemoryError:
@@ -410,12 +425,13 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     import cvxopt
     cholmod, _ = cholmod_import()
     S = _lower(A)
-    cholmod.options["supernodal"] = 2
-    # one method: the given order (CHOLMOD's default also tries AMD and keeps the better)
-    cholmod.options["nmethods"] = 1 if p is not None else 0
     try:
-        F = cholmod.symbolic(S, uplo="L") if p is None else \
-            cholmod.symbolic(S, p=cvxopt.matrix(p), uplo="L")
+        with _CHOLMOD_LOCK:
+            cholmod.options["supernodal"] = 2
+            # one method: the given order (the default also tries AMD and keeps the better)
+            cholmod.options["nmethods"] = 1 if p is not None else 0
+            F = cholmod.symbolic(S, uplo="L") if p is None else \
+                cholmod.symbolic(S, p=cvxopt.matrix(p), uplo="L")
     except MemoryError:
         return None, _fallback_note(A.shape[0], "out of memory in its symbolic analysis")
     _check_memory(factor_sizes(F, A.shape[0]), A.shape[0], A.dtype.itemsize)

@@ -189,13 +189,13 @@ def offline_reason(missing: list[str], probe_timeout: float = 5.0) -> str | None
 def test_offline_reason_names_the_cause(tmp_path, monkeypatch):
     (tmp_path / "blender_manifest.toml").write_bytes((ROOT / "blender_manifest.toml").read_bytes())
     missing = missing_wheels(tmp_path)
-    assert len(missing) == 16
+    assert len(missing) == 24
     for name in ("CI", "CU_OFFLINE", "PIP_INDEX_URL", "PIP_EXTRA_INDEX_URL", "PIP_FIND_LINKS",
                  "PIP_NO_INDEX", "PIP_CONFIG_FILE"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("CU_OFFLINE", "1")
     reason = offline_reason(missing)
-    assert reason.startswith("CU_OFFLINE=1 and 16 of the manifest's wheels are not in wheels/")
+    assert reason.startswith("CU_OFFLINE=1 and 24 of the manifest's wheels are not in wheels/")
     assert "make build" in reason
     # an index nobody serves (loopback, discard port: refused at once) is unreachable
     monkeypatch.delenv("CU_OFFLINE")
@@ -236,8 +236,8 @@ def test_build_makes_one_validated_zip_per_platform(built_zips):
     with zipfile.ZipFile(linux) as zf:
         names = zf.namelist()
     wheels = sorted(n for n in names if n.endswith(".whl"))
-    # Both Pythons for both dependencies, Linux only, no numpy.
-    assert len(wheels) == 4
+    # Both Pythons for the three dependencies (cvxopt optional), Linux only, no numpy.
+    assert len(wheels) == 6
     assert all("x86_64" in w and ("manylinux" in w) for w in wheels)
     assert sum(w.startswith("wheels/scipy-") and "-cp311-cp311-" in w for w in wheels) == 1
     assert not any("numpy" in n for n in names)
@@ -261,14 +261,14 @@ ext_site = os.path.join(
 
 
 class BundledWheelsOnly:
-    """Resolve scipy and xatlas only from the wheels the extension installed.
+    """Resolve scipy, xatlas and cvxopt only from the wheels the extension installed.
 
     A real Blender's Python has neither; the dev venv has both, which would otherwise hide a
     broken or missing bundled wheel.
     """
 
     def find_spec(self, name, path=None, target=None):
-        if name not in ("scipy", "xatlas"):
+        if name not in ("scipy", "xatlas", "cvxopt"):
             return None
         spec = importlib.machinery.PathFinder.find_spec(name, [ext_site])
         if spec is None:
@@ -277,7 +277,7 @@ class BundledWheelsOnly:
         return spec
 
 
-preloaded = sorted({"scipy", "xatlas"} & set(sys.modules))
+preloaded = sorted({"scipy", "xatlas", "cvxopt"} & set(sys.modules))
 sys.meta_path.insert(0, BundledWheelsOnly())
 
 import bpy
@@ -337,6 +337,8 @@ a, b, c = uv_after[first], uv_after[first + offset], uv_after[first + offset + 1
 area = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
 
 scipy = sys.modules.get("scipy")
+cvxopt = sys.modules.get("cvxopt")
+res["backend"] = sys.modules[mod_name + ".solvers.linalg"].backend()
 res.update(
     n_triangles=int(len(area)),
     n_quads=int((loop_total == 4).sum()), n_polygons=int(len(loop_total)),
@@ -347,6 +349,7 @@ res.update(
     min_abs_area=float(np.abs(area).min()),
     scipy_file=getattr(scipy, "__file__", None),
     scipy_version=getattr(scipy, "__version__", None),
+    cvxopt_file=getattr(cvxopt, "__file__", None),
 )
 with open(out_path, "w") as fh:
     json.dump(res, fh)
@@ -375,8 +378,8 @@ def test_installed_extension_unwraps_with_bundled_wheels(built_zips, tmp_path):
     python_tag = "cp{}{}".format(*sys.version_info[:2])
     linux = built_zips["constrained_unwrap-0.1.0-linux_x64.zip"]
     versions = _linux_wheel_versions(linux, python_tag)
-    assert sorted(versions) == ["scipy", "xatlas"], \
-        f"the Linux zip must carry the {python_tag} scipy and xatlas wheels"
+    assert sorted(versions) == ["cvxopt", "scipy", "xatlas"], \
+        f"the Linux zip must carry the {python_tag} cvxopt, scipy and xatlas wheels"
     scipy_version = versions["scipy"]
     # The other Python's scipy is a different release (1.14.1 vs 1.17.1): its dist-info in the
     # installed site-packages would mean Blender unpacked a wheel this Python cannot load.
@@ -393,6 +396,7 @@ def test_installed_extension_unwraps_with_bundled_wheels(built_zips, tmp_path):
                BLENDER_USER_CONFIG=str(resources / "config"),
                BLENDER_USER_SCRIPTS=str(resources / "scripts"),
                BLENDER_USER_EXTENSIONS=str(resources / "extensions"))
+    env.pop("CU_LINALG", None)      # the automatic backend choice, as a user has it
     # Run outside the repository so the editable `constrained_unwrap` cannot be what loads.
     proc = subprocess.run([sys.executable, str(script), str(linux), str(out)], cwd=tmp_path,
                           env=env, capture_output=True, text=True, timeout=300)
@@ -409,7 +413,8 @@ def test_installed_extension_unwraps_with_bundled_wheels(built_zips, tmp_path):
     # one dist-info per dependency, of the version of this Python's wheel.
     listing = set(res["ext_site_listing"])
     dist_infos = sorted(n for n in listing if n.endswith(".dist-info"))
-    assert dist_infos == [f"scipy-{scipy_version}.dist-info",
+    assert dist_infos == [f"cvxopt-{versions['cvxopt']}.dist-info",
+                          f"scipy-{scipy_version}.dist-info",
                           f"xatlas-{versions['xatlas']}.dist-info"], dist_infos
     assert "scipy" in listing
     assert any(n.startswith("xatlas.") and f"cpython-{python_tag[2:]}" in n for n in listing), \
@@ -421,6 +426,9 @@ def test_installed_extension_unwraps_with_bundled_wheels(built_zips, tmp_path):
     assert res["scipy_file"] is not None
     assert Path(res["scipy_file"]).is_relative_to(resources / "extensions" / ".local")
     assert res["scipy_version"] == scipy_version
+    # ... and factored with the bundled cvxopt's CHOLMOD
+    assert res["backend"] == "cholmod"
+    assert Path(res["cvxopt_file"]).is_relative_to(resources / "extensions" / ".local")
 
     assert res["n_polygons"] == res["n_quads"] >= 16 * 10
     assert res["n_triangles"] == 2 * res["n_quads"]

@@ -268,3 +268,34 @@ def test_a_given_ordering_is_used():
         natural = linalg.factor_positive_definite(A, ordering=np.arange(k * k))
     assert natural.nnz > k ** 3 and natural.nnz > 3 * own.nnz
     np.testing.assert_allclose(natural.solve(b), own.solve(b), rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_reweighting_rounds_reuse_the_symbolic_analysis(monkeypatch):
+    """Constrained LSCM's reweighting rounds factor matrices of one pattern: more rounds add
+    CHOLMOD numeric steps only, no symbolic analysis (cvxopt's calls counted)."""
+    import cvxopt.cholmod as cm
+    from meshgen import Walker
+    from constrained_unwrap.constraints.model import Constraint
+    from constrained_unwrap.solve import solve_island
+    V, F = real_mesh("camelhead.off")
+    line = [Constraint("line", "spine", vertices=Walker(V, F).chord(18))]
+    calls = {"symbolic": 0, "numeric": 0}
+
+    def counted(name, function):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return function(*args, **kwargs)
+        return wrapper
+    monkeypatch.setattr(cm, "symbolic", counted("symbolic", cm.symbolic))
+    monkeypatch.setattr(cm, "numeric", counted("numeric", cm.numeric))
+    seen = []
+    with linalg.use_backend("cholmod"):
+        for rounds in (2, 6):
+            before = dict(calls)
+            UV, info = solve_island("LSCM", V, F, constraints=line,
+                                    reweight_iterations=rounds)
+            assert info.backend == "cholmod"
+            seen.append({k: calls[k] - before[k] for k in calls})
+    assert seen[1]["symbolic"] == seen[0]["symbolic"]
+    assert seen[1]["numeric"] == seen[0]["numeric"] + 4
