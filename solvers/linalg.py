@@ -43,6 +43,7 @@ ENVIRONMENT_VARIABLE = "CU_LINALG"
 # system reports available is refused: swapping makes a solve hours long instead of failing.
 MEMORY_FRACTION = 0.75
 
+
 class _State:
     """Process-wide, not per thread: the geodesic factorizations run in worker threads and
     must follow the caller's `use_backend` and count for its `records_backend`."""
@@ -51,8 +52,8 @@ class _State:
 
 
 _state = _State()
-# cvxopt keeps one CHOLMOD workspace and one options dict for the process: one call at a time
-# (it holds the GIL in its calls anyway, so this costs no parallelism).
+# cvxopt keeps one CHOLMOD workspace (cholmod_common) and one options dict for the process:
+# one call at a time, so the options set for a call are the ones it runs with.
 _CHOLMOD_LOCK = threading.RLock()
 
 
