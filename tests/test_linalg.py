@@ -299,3 +299,18 @@ def test_reweighting_rounds_reuse_the_symbolic_analysis(monkeypatch):
             seen.append({k: calls[k] - before[k] for k in calls})
     assert seen[1]["symbolic"] == seen[0]["symbolic"]
     assert seen[1]["numeric"] == seen[0]["numeric"] + 4
+
+
+@pytest.mark.parametrize("name_", ["cholmod", "superlu"])
+def test_every_method_names_its_backend(name_):
+    from meshgen import disc
+    from constrained_unwrap.solvers.arap import arap
+    from constrained_unwrap.solvers.deform import deform
+    from constrained_unwrap.solvers.linabf import linabf
+    from constrained_unwrap.solvers.lscm import lscm
+    V, F = disc(6)
+    with linalg.use_backend(name_):
+        infos = [f(V, F)[1] for f in (lscm, linabf, arap)]
+        UV = lscm(V, F)[0]
+        _, d = deform(UV, F, [0, 1], UV[[0, 1]] + [[0.0, 0.0], [0.05, 0.0]])
+    assert [i.backend for i in infos + [d]] == [name_] * 4
