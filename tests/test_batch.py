@@ -14,6 +14,7 @@ pytest.importorskip("bpy")
 from constrained_unwrap import batch  # noqa: E402
 from constrained_unwrap.bridge import meshio  # noqa: E402
 from constrained_unwrap.solvers.methods import METHODS  # noqa: E402
+from constrained_unwrap.solvers import linalg  # noqa: E402
 
 from meshgen import cylinder_patch, disc, mesh_path  # noqa: E402
 
@@ -48,9 +49,11 @@ def read_obj_output(path: Path):
 
 def check_object_json(entry: dict, baseline: bool) -> None:
     keys = {"name", "status", "problems", "warnings", "islands", "method", "time_s", "metrics",
-            "error", "constraints"} | ({"baseline"} if baseline else set())
+            "error", "constraints", "backend"} | ({"baseline"} if baseline else set())
     assert set(entry) == keys
     assert entry["error"] is None
+    # a free unwrap factors positive definite systems only: the backend in use, nothing else
+    assert entry["backend"] == linalg.backend()
     assert entry["status"] == "ok" and entry["problems"] == []
     assert isinstance(entry["name"], str) and isinstance(entry["islands"], int)
     assert entry["islands"] >= 1 and entry["method"] == next(iter(METHODS))
@@ -250,3 +253,19 @@ def test_lion(tmp_path):
     rc = batch.main([str(mesh_path("lion.off")), "--out", str(out), "--baseline", "xatlas"])
     assert rc == 0
     check_mesh_output(mesh_path("lion.off"), out, baseline=True)
+
+
+def test_json_names_the_backend_forced_by_the_environment(inputs, tmp_path, monkeypatch):
+    """CU_LINALG=superlu: the same unwrap through SuperLU, and the JSON says so."""
+    out = {}
+    for name in ("superlu", "cholmod"):
+        monkeypatch.setenv("CU_LINALG", name)
+        if name == "cholmod" and linalg.cholmod_import()[0] is None:
+            continue
+        rc = batch.main([str(inputs / "disc.ply"), "--out", str(tmp_path / name)])
+        assert rc == 0
+        entry = json.loads((tmp_path / name / "disc.json").read_text())["objects"][0]
+        assert entry["backend"] == name
+        out[name] = entry["metrics"]["conformal_max"]
+    if len(out) == 2:
+        assert out["superlu"] == pytest.approx(out["cholmod"], abs=1e-9)
