@@ -36,6 +36,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
+from timing import save  # noqa: E402
+
 ROUNDS = (1, 3, 5)
 DEFAULT_ROUNDS = 3            # Deformer.update's default
 UPDATES = 15
@@ -45,15 +47,9 @@ BUDGET_MS = 33.0
 def jittered_grid(n_vertices: int, seed: int = 0):
     """(UV (n,2), F (m,3)) a triangulated square grid of about n_vertices, inner vertices
     jittered by up to 0.3 of the spacing (irregular, never flipped)."""
-    k = max(2, int(round(np.sqrt(n_vertices))) - 1)
-    x, y = np.meshgrid(np.linspace(0, 1, k + 1), np.linspace(0, 1, k + 1))
-    P = np.column_stack([x.ravel(), y.ravel()])
-    inner = (P > 0).all(axis=1) & (P < 1).all(axis=1)
-    P[inner] += np.random.default_rng(seed).uniform(-0.3, 0.3, (inner.sum(), 2)) / k
-    idx = np.arange((k + 1) ** 2).reshape(k + 1, k + 1)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    return P, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    from meshes import jittered_quads
+    P, q = jittered_quads(n_vertices, seed)
+    return P, np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
 
 
 def handles(UV: np.ndarray):
@@ -170,9 +166,7 @@ def main(argv=None) -> int:
     if args.enforce:
         rows = enforce_rows()
         print(enforce_table(rows))
-        out = ROOT / "bench_out"
-        out.mkdir(exist_ok=True)
-        (out / "enforce.json").write_text(json.dumps(rows, indent=1))
+        save("enforce.json", rows)
         return 0
     rows = []
     if args.face:
@@ -186,9 +180,7 @@ def main(argv=None) -> int:
             UV, F = jittered_grid(size)
             rows.append(measure(f"grid-{size // 1000}k", UV, F))
     print(table(rows))
-    out = ROOT / "bench_out"
-    out.mkdir(exist_ok=True)
-    (out / "deform.json").write_text(json.dumps(rows, indent=1))
+    save("deform.json", rows)
     return 0
 
 

@@ -34,20 +34,17 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from timing import save  # noqa: E402
 BUDGET_MS = 33.0
 
 
 def quad_grid(n_vertices: int, seed: int = 0):
     """(P (n,3) positions, UV (n,2), quads (m,4)): a k x k quad grid of about n_vertices,
     inner vertices jittered by up to 0.3 of the spacing (never flipped), on z = 0.1 sin 3x."""
-    k = max(2, int(round(np.sqrt(n_vertices))) - 1)
-    x, y = np.meshgrid(np.linspace(0, 1, k + 1), np.linspace(0, 1, k + 1))
-    UV = np.column_stack([x.ravel(), y.ravel()])
-    inner = (UV > 0).all(axis=1) & (UV < 1).all(axis=1)
-    UV[inner] += np.random.default_rng(seed).uniform(-0.3, 0.3, (inner.sum(), 2)) / k
-    idx = np.arange((k + 1) ** 2).reshape(k + 1, k + 1)
-    quads = np.column_stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(),
-                             idx[1:, 1:].ravel(), idx[1:, :-1].ravel()])
+    from meshes import jittered_quads
+    UV, quads = jittered_quads(n_vertices, seed)
     P = np.column_stack([UV, 0.1 * np.sin(3 * UV[:, 0])])
     return P, UV, quads
 
@@ -154,9 +151,7 @@ def main(argv=None) -> int:
     print(f"\nBlender {bpy.app.version_string}; OpenBLAS threads: "
           f"{os.environ.get('OPENBLAS_NUM_THREADS', 'default')}; G moves, median of "
           f"{args.frames} frames")
-    out = ROOT / "bench_out"
-    out.mkdir(exist_ok=True)
-    (out / "handles_frame.json").write_text(json.dumps(rows, indent=1))
+    save("handles_frame.json", rows)
     return 0
 
 

@@ -93,3 +93,17 @@ def bench_cases(real, sizes) -> list:
     for label, (V, F) in face_ladder(sizes).items():
         cases.append((label, V, F))
     return cases
+
+
+def jittered_quads(n_vertices: int, seed: int = 0):
+    """(P (n,2) points, quads (m,4)): a k x k unit-square grid of about n_vertices, inner
+    vertices jittered by up to 0.3 of the spacing (irregular, never flipped)."""
+    k = max(2, int(round(np.sqrt(n_vertices))) - 1)
+    x, y = np.meshgrid(np.linspace(0, 1, k + 1), np.linspace(0, 1, k + 1))
+    P = np.column_stack([x.ravel(), y.ravel()])
+    inner = (P > 0).all(axis=1) & (P < 1).all(axis=1)
+    P[inner] += np.random.default_rng(seed).uniform(-0.3, 0.3, (inner.sum(), 2)) / k
+    idx = np.arange((k + 1) ** 2).reshape(k + 1, k + 1)
+    quads = np.column_stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(),
+                             idx[1:, 1:].ravel(), idx[1:, :-1].ravel()])
+    return P, quads

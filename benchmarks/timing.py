@@ -1,4 +1,4 @@
-"""Wall and CPU seconds of one measured call, and the factorization backend, for every row.
+"""Wall and CPU seconds of one measured call, the factorization backend, and where results go.
 
 The machines are shared and noisy: wall seconds say what a user waits, CPU seconds of this
 process (every thread counted, Blender's own included since bpy runs in-process) are the
@@ -6,7 +6,11 @@ steadier figure for comparing methods. Both go into every benchmark table.
 """
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
+
+OUT = Path(__file__).resolve().parents[1] / "bench_out"
 
 
 class Clock:
@@ -30,3 +34,11 @@ def backend() -> str:
     except ImportError:
         return "SuperLU"
     return str(name())
+
+
+def save(name: str, data) -> Path:
+    """Write a benchmark's rows to bench_out/NAME as JSON; returns the path."""
+    OUT.mkdir(exist_ok=True)
+    path = OUT / name
+    path.write_text(json.dumps(data, indent=1))
+    return path

@@ -68,16 +68,15 @@ class ConstrainedQuadratic:
     C : (k,N) scipy.sparse complex rows (k may be 0)
     W : (N,kr) complex dense columns of the real rows (kr may be 0)
     sources : (k + kr,) names of the constraints the rows come from (for errors)
-    factor : a `linalg.Factor` of H on the free vertices to reuse, or None
+    factor : how H on the free vertices is factored: None (`linalg.factor_positive_definite`),
+        a `linalg.Factor` of it to reuse, or a callable (H_ff, free indices) -> Factor
+        (`ordered`: a given elimination order; `refactored`: an earlier factor of the same
+        pattern)
     schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
-    ordering : elimination order for the factorization (`linalg.factor_positive_definite`)
-    like : a `linalg.Factor` of an earlier H with the same pattern (a reweighting round):
-        refactored for this H (`Factor.refactor`, its symbolic analysis reused; it must not
-        be used after), or None
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, ordering=None, like=None):
+                 schur_max_rows=None):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -98,11 +97,10 @@ class ConstrainedQuadratic:
         self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
-        if factor is None and like is not None:
-            factor = like.refactor(self.Hff)
         if factor is None:
-            fo = None if ordering is None else np.argsort(np.asarray(ordering)[self.fi])
-            factor = factor_positive_definite(self.Hff, ordering=fo)
+            factor = factor_positive_definite(self.Hff)
+        elif callable(factor):
+            factor = factor(self.Hff, self.fi)
         self.factor = factor
         K = 2 * self.k + self.kr
         nf = len(self.fi)
@@ -251,6 +249,20 @@ class ConstrainedQuadratic:
         rc = np.abs(self.C @ z - dd)
         rw = np.abs(np.real(W.conj().T @ z) - ee)
         return np.concatenate([rc, rw])
+
+
+def ordered(ordering):
+    """Factor H_ff with this elimination order of all N vertices (its free vertices' part):
+    `ConstrainedQuadratic`'s ``factor=`` for several matrices on one mesh graph."""
+    order = np.asarray(ordering)
+    return lambda Hff, fi: factor_positive_definite(Hff, ordering=np.argsort(order[fi]))
+
+
+def refactored(previous):
+    """Refactor H_ff reusing the symbolic analysis of `previous`, a factor of a matrix with
+    the same pattern (a reweighting round; `linalg.Factor.refactor`: `previous` must not be
+    used after): `ConstrainedQuadratic`'s ``factor=``."""
+    return lambda Hff, fi: previous.refactor(Hff)
 
 
 def soft_penalty(C, weight, mu):

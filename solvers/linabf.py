@@ -866,7 +866,7 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     MeshError for an island that cannot be unwrapped (including nearly degenerate
     triangles); ConstraintError naming over-determined or contradictory hard constraints.
     """
-    from .constrained import ConstrainedQuadratic
+    from .constrained import ConstrainedQuadratic, ordered
     from .info import SolveInfo
     from .lscm import (ConstrainedLSCM, conformal_energy_matrix, report_flips,
                        solve_constrained)
@@ -914,7 +914,7 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     ang = np.maximum(sol.angles, MIN_FLAT_ANGLE)
     ang = ang * (np.pi / ang.sum(axis=1, keepdims=True))
     H = conformal_energy_matrix(work, weight, cotangents=1 / np.tan(ang))
-    plain = ConstrainedQuadratic(H, b, ordering=order)
+    plain = ConstrainedQuadratic(H, b, factor=ordered(order))
     z = plain.unconstrained(zc=zc)
     timings["rebuild"] = time.perf_counter() - t1
     if rows is not None:

@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MeshError
-from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic
+from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, refactored
 from .mesh import MeshGeometry
 from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
 from .pins import geodesic_distance, island_pins, two_pins
@@ -285,7 +285,8 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
         # same pattern every round: the factor is refactored (one symbolic analysis)
-        plain = ConstrainedQuadratic(H, problem.b, like=None if plain is None else plain.factor)
+        plain = ConstrainedQuadratic(
+            H, problem.b, factor=None if plain is None else refactored(plain.factor))
         z_w = plain.unconstrained(zc=problem.zc)
         local: list[str] = []
         try:
