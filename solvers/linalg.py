@@ -7,7 +7,7 @@ One interface, two backends for symmetric (Hermitian) positive definite matrices
 
 - CHOLMOD's supernodal Cholesky factorization (`cvxopt.cholmod`, lower triangle, AMD
   ordering unless one is given) when cvxopt imports: three to four times less CPU than
-  SuperLU on mesh Laplacians (README, "Sparse solver: chosen by measurement"), real and
+  SuperLU on mesh Laplacians (README, "Sparse solver"), real and
   complex Hermitian alike. Its symbolic analysis is kept, so a matrix with the same pattern
   is factored again by the numeric step only (`Factor.refactor`).
 - SuperLU (ships with scipy: always there) otherwise, with the minimum degree ordering on
