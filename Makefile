@@ -54,13 +54,18 @@ venv-next: $(NEXT_VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) tools/demo.py
 
+# Tests run with one BLAS thread: OpenBLAS's threads only contend on two cores (a generated
+# LSCM case took 8.8 s wall and 14 s of CPU with them, 4.8 s and 4.5 s without), and the
+# fuzz oracle's hang limit is CPU time.
+TEST_ENV := OPENBLAS_NUM_THREADS=1
+
 test: $(VENV)/.installed
-	$(PY) -m pytest -q
+	$(TEST_ENV) $(PY) -m pytest -q
 
 # The fast set for feedback while editing, under 2 minutes on two cores: every test not
 # marked `slow` (about 1.5 s or more each; `make test` runs those too).
 check: $(VENV)/.installed
-	$(PY) -m pytest -q -m "not slow"
+	$(TEST_ENV) $(PY) -m pytest -q -m "not slow"
 
 # Thousands of generated cases (tests/fuzz_strategies.py) judged by an independent oracle
 # (tests/fuzz_oracle.py): a table of outcomes per family, fuzz_out/summary.json with every
@@ -68,7 +73,7 @@ check: $(VENV)/.installed
 FUZZ_SEED ?= 0
 FUZZ_CASES ?= 4200
 fuzz: $(VENV)/.installed
-	OPENBLAS_NUM_THREADS=1 $(PY) tools/fuzz.py --seed $(FUZZ_SEED) --cases $(FUZZ_CASES) --out fuzz_out
+	$(TEST_ENV) $(PY) tools/fuzz.py --seed $(FUZZ_SEED) --cases $(FUZZ_CASES) --out fuzz_out
 
 # Downloads the scipy/xatlas wheels into wheels/, checks them against the manifest and
 # builds + validates dist/constrained_unwrap-<version>.zip with Blender's own builder.
@@ -77,7 +82,7 @@ build: $(VENV)/.installed
 
 # Blender-facing tests (marker `blender`) on bpy 4.2 LTS, the oldest supported Blender.
 test-lts: $(LTS_VENV)/.installed
-	$(LTS_PY) -m pytest -q -m blender
+	$(TEST_ENV) $(LTS_PY) -m pytest -q -m blender
 
 # The whole suite on the newest bpy (Python 3.13, numpy 2.x, scipy 1.17 like Blender 5.1+),
 # not only `-m blender` as test-lts: numpy and scipy differ from the dev venv here, so the
@@ -88,7 +93,7 @@ print-python-next:
 	@echo $(PYTHON_NEXT)
 
 test-next: $(NEXT_VENV)/.installed
-	$(NEXT_PY) -m pytest -q
+	$(TEST_ENV) $(NEXT_PY) -m pytest -q
 
 # Benchmark-only peers (libigl) go into the same venv on first `make bench`; `make test` never
 # installs or needs them.

@@ -130,11 +130,10 @@ def test_mesh_files_are_solved_from_arrays_without_bpy(inputs, tmp_path):
     imported (a fresh interpreter), and the UVs equal those solved on the Blender mesh of
     the same file, bit for bit."""
     out = tmp_path / "out"
-    py = REPO / ".venv" / "bin" / "python"
     code = ("import sys; from constrained_unwrap import batch; "
             f"rc = batch.main([{str(inputs / 'patch.obj')!r}, {str(inputs / 'disc.ply')!r}, "
             f"'--out', {str(out)!r}]); print(rc, 'bpy' in sys.modules)")
-    proc = subprocess.run([str(py if py.exists() else sys.executable), "-c", code],
+    proc = subprocess.run([sys.executable, "-c", code],
                           capture_output=True, text=True, timeout=300)
     assert proc.stdout.splitlines()[-1] == "0 False", proc.stdout + proc.stderr
     from constrained_unwrap.batch.blender import mesh_arrays
@@ -184,8 +183,7 @@ def test_closed_mesh_with_auto_seams(inputs, tmp_path, uv_sync):
 
 def test_garbage_file_subprocess_no_traceback(inputs, tmp_path):
     out = tmp_path / "out"
-    py = REPO / ".venv" / "bin" / "python"
-    proc = subprocess.run([str(py if py.exists() else sys.executable), "-m",
+    proc = subprocess.run([sys.executable, "-m",
                            "constrained_unwrap.batch", str(inputs / "garbage.obj"),
                            str(inputs / "disc.ply"), "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
