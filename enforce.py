@@ -218,18 +218,13 @@ def _enforce_island(index: int, island, UV: np.ndarray, constraints: list, steps
     residuals of the layout it started from; its errors name the island.
 
     Returns (UV after (n,2), DeformInfo, residuals before)."""
-    from .constraints.reduce import reduce_island
-    from .constraints.residuals import constraint_residuals
     from .solve import enforce_constraints
     try:
         _check_layout(index, island, UV)
         out, info = enforce_constraints(island.V, island.F, UV, constraints, steps=steps)
-        enabled = [c for c in constraints if c.enabled]
-        before = constraint_residuals(UV, island.F, enabled,
-                                      reduce_island(island.V, island.F, enabled), island.V)
     except UnwrapError as err:
         raise pipeline.island_error(err, index, island) from err
-    return out, info, before
+    return out, info, info.residuals_before
 
 
 def solve_mesh(mesh, settings: EnforceSettings | None = None, face_mask=None,

@@ -176,13 +176,20 @@ def area3d(island) -> float:
     return float(MeshGeometry(island.V, island.F).areas.sum())
 
 
+def stacked(islands):
+    """(V (N,3), F (M,3), offsets (k,)): the islands' vertices and triangles as one array
+    each, island i's vertices starting at offsets[i]."""
+    offsets = np.cumsum([0] + [len(r.V) for r in islands])[:-1]
+    V = np.vstack([r.V for r in islands])
+    F = np.vstack([r.F + o for r, o in zip(islands, offsets)])
+    return V, F, offsets
+
+
 def metrics(islands, which: str = "UV") -> dict:
     """``solvers.metrics.distortion`` over all islands (each with V, F and the layout named
     ``which``), labelled per island."""
     from .solvers.metrics import distortion
-    offsets = np.cumsum([0] + [len(r.V) for r in islands])
-    V = np.vstack([r.V for r in islands])
-    F = np.vstack([r.F + o for r, o in zip(islands, offsets)])
+    V, F, _ = stacked(islands)
     UV = np.vstack([getattr(r, which) for r in islands])
     labels = np.concatenate([np.full(len(r.F), k) for k, r in enumerate(islands)])
     return distortion(V, F, UV, labels)

@@ -144,7 +144,7 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     -------
     UV : (n,2) float64 the new layout
     info : DeformInfo with one residual per constraint (`constraints.residuals`, exact
-        constraints with their length error)
+        constraints with their length error) after, and before in `residuals_before`
 
     Raises
     ------
@@ -166,6 +166,7 @@ def enforce_constraints(V, F, UV, constraints, steps: int = 1, iterations: int =
     info.timings = {**timings, **info.timings}
     info.warnings = list(tg.warnings) + info.warnings
     info.residuals = constraint_residuals(out, F, tg.active, tg.reduction, V)
+    info.residuals_before = constraint_residuals(UV, F, tg.active, tg.reduction, V)
     return out, info
 
 

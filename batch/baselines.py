@@ -36,6 +36,7 @@ def xatlas_baseline(arrays, solution) -> tuple[np.ndarray, dict]:
     """
     import xatlas
     from ..bridge.islands import build_islands
+    from ..pipeline import stacked
     from ..solvers.metrics import distortion
     # Rebuild the islands from the same mesh arrays: build_islands is deterministic, and its
     # per-corner maps are what lets xatlas's UVs go back to the mesh corners.
@@ -47,10 +48,7 @@ def xatlas_baseline(arrays, solution) -> tuple[np.ndarray, dict]:
     if len(islands) != len(solution.islands) or any(
             not np.array_equal(a.F, b.F) for a, b in zip(islands, solution.islands)):
         raise UnwrapError("xatlas baseline: islands differ from the solved ones")
-    sizes = np.array([isl.V.shape[0] for isl in islands], dtype=np.int64)
-    offsets = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-    V = np.concatenate([isl.V for isl in islands])
-    F = np.concatenate([isl.F + off for isl, off in zip(islands, offsets)])
+    V, F, offsets = stacked(islands)
     tri_face = np.concatenate([isl.face_index for isl in islands])
     tri_island = np.repeat(np.arange(len(islands)), [isl.F.shape[0] for isl in islands])
 

@@ -38,7 +38,6 @@ def compile_island(V, F, constraints: list[Constraint], geom=None) -> IslandRows
     F = np.asarray(F, dtype=np.int64)
     constraints = validate_constraints(constraints, len(V), len(F))
     red = reduce_island(V, F, constraints, geom)
-    hard_lines = {name for name, _, _ in red.collinear}
     return IslandRows(
         relations=tuple(red.relations), triangles=tuple(red.triangles),
         fixed=tuple(red.fixed), flippable=tuple(red.flippable), locks=tuple(red.locks),
@@ -49,7 +48,7 @@ def compile_island(V, F, constraints: list[Constraint], geom=None) -> IslandRows
         weight={c.name: float(c.weight) for c in constraints},
         support={c.name: support(c, F) for c in constraints},
         ties={c.name: (c.a, c.b) for c in constraints if c.type == "angle" and c.hard},
-        lock_paths=_lock_paths(constraints, hard_lines),
+        lock_paths=_lock_paths(constraints),
         exact=frozenset(c.name for c in constraints
                         if c.mode == "exact" and c.type not in ("angle", "pin")),
         scale={c.name: float(c.scale) for c in constraints},
@@ -71,9 +70,9 @@ def support(c: Constraint, F) -> np.ndarray:
     return np.zeros(0, dtype=np.int64)
 
 
-def _lock_paths(constraints, hard_lines) -> dict:
+def _lock_paths(constraints) -> dict:
     """name -> chain whose fitted direction a lock is measured on: a line's vertices, a
-    rectangle's bottom side; `hard_lines` are measured along the whole line too."""
+    rectangle's bottom side."""
     out = {}
     for c in constraints:
         if c.type == "line" and c.direction != "FREE":

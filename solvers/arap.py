@@ -88,13 +88,14 @@ class ARAPSolver:
     rows : `rows.IslandRows` of the island's constraints (`constraints.compile`), or None
     fill_holes : close inner loops by virtual fans (weighted as one average face) so the
         rotation field closes around holes; the virtual faces are dropped from the result
+    geom : MeshGeometry of (V, F) when the caller built it already (the compiler's)
 
     Raises MeshError for an island that cannot be unwrapped, ConstraintError for constraints
     that cannot be reduced (naming them).
     """
 
-    def __init__(self, V, F, b=None, bc=None, rows=None, fill_holes: bool = True):
-        geom = MeshGeometry(V, F)
+    def __init__(self, V, F, b=None, bc=None, rows=None, fill_holes: bool = True, geom=None):
+        geom = MeshGeometry(V, F) if geom is None else geom
         geom.check_disc_like()
         self.V = geom.V
         self.n_real, self.m_real = geom.n, geom.m
@@ -502,8 +503,8 @@ class ARAPSolver:
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
 
 
-def arap(V, F, b=None, bc=None, rows=None, iterations: int = 10,
-         tolerance: float = 1e-6, refine: bool = True):
-    """One-shot ARAP parameterization; see ARAPSolver.solve. rows : `rows.IslandRows` or
-    None. Returns (UV, ARAPInfo)."""
-    return ARAPSolver(V, F, b, bc, rows).solve(iterations, tolerance, refine=refine)
+def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
+    """One-shot ARAP parameterization. rows : `rows.IslandRows` or None; geom : MeshGeometry
+    of (V, F) if already built; options : `ARAPSolver.solve`'s (iterations, tolerance,
+    refine, ...). Returns (UV, ARAPInfo)."""
+    return ARAPSolver(V, F, b, bc, rows, geom=geom).solve(**options)

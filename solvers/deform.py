@@ -136,11 +136,13 @@ def _check_anchored(L, fixed: np.ndarray) -> None:
 @dataclass
 class DeformInfo(SolveInfo):
     """SolveInfo plus the deformation history: energies after each global phase,
-    iterations run, new flips (faces whose orientation reversed against the input layout)."""
+    iterations run, new flips (faces whose orientation reversed against the input layout),
+    and (enforcement) the constraints' residuals on the layout it started from."""
     energies: list[float] = field(default_factory=list)
     iterations: int = 0
     new_flips: int = 0
     reweight_rounds: int = 0
+    residuals_before: list = field(default_factory=list)
 
 
 class Deformer:

@@ -29,7 +29,7 @@ def _lscm(V, F, b, bc, rows=None, **options):
     return lscm(V, F, b=b, bc=bc, rows=rows, **options)
 
 
-def _arap(V, F, b, bc, rows=None, geom=None, **options):
+def _arap(V, F, b, bc, rows=None, **options):
     from .arap import arap
     return arap(V, F, b=b, bc=bc, rows=rows, **options)
 
