@@ -253,7 +253,8 @@ def _check_entry_shape(index: int, entry, entries: list) -> None:
             target = entries[ref]
             if not (isinstance(target, dict) and target.get("type") == "line"):
                 kind = target.get("type") if isinstance(target, dict) else None
-                raise ConstraintError(f"{label}: \"{key}\" = {ref} is a {kind}, not a line; "
+                what = f"an {kind}" if str(kind)[:1] in "aeiou" else f"a {kind}"
+                raise ConstraintError(f"{label}: \"{key}\" = {ref} is {what}, not a line; "
                                       "an angle relates two line constraints")
         if entry["a"] == entry["b"]:
             raise ConstraintError(f"{label}: \"a\" and \"b\" are the same line ({entry['a']}); "
