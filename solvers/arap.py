@@ -42,7 +42,7 @@ constraints next to them and why no flip-free start was taken.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -61,6 +61,8 @@ CONFORMAL_START_ITERATIONS = 100
 # much farther from the 3D metric than the conformal start, and the Laplacian proxy moves the
 # boundary slowly.
 SLIT_START_ITERATIONS = 200
+# conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
+ROUND_CG = 3
 
 
 @dataclass
@@ -127,6 +129,7 @@ class ARAPSolver:
         self.b, self.zc = b, zc
         self.rows = None
         self._system = None
+        self.round_cg = ROUND_CG
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -374,8 +377,12 @@ class ARAPSolver:
           them (`_frozen`), so the rows keep holding exactly and the reweighted problem is a
           plain Dirichlet problem on the other vertices;
         - that problem is solved by conjugate gradients preconditioned with the unweighted
-          factor (the global phase's own when it has the same free vertices), to a relative
-          residual of `cg_tolerance`: the rounds only decide which triangles to stiffen.
+          factor (the global phase's own when it has the same free vertices), and a round
+          only decides which triangles to stiffen: it takes `round_cg` steps (ROUND_CG),
+          warm started at the previous round's layout, and a layout without flips is
+          solved to a relative residual of 1e-9 and tested again before it is accepted
+          (`OverlapSettings.round_cg`). Should those rounds end with flips, the prevention
+          runs again from the same start with every round solved to `cg_tolerance`.
         The rotations stay those of the last iteration. Known limit: flips held by the
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.
@@ -391,10 +398,17 @@ class ARAPSolver:
                 and (self.rows is None or self.rows.penalty is None)):
             factor = system.factor          # the same matrix on the same free vertices
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
-                                   cg_tolerance=cg_tolerance)
+                                   cg_tolerance=cg_tolerance, round_cg=self.round_cg)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
+        rounds, cg_its = res.rounds, res.cg_iterations
+        if res.flipped.any() and settings.round_cg:
+            # the inexact rounds stiffened too little somewhere: every round solved to
+            # cg_tolerance, from the same start
+            res = prevent_overlaps(self.core, z, r, self.weight, frozen,
+                                   replace(settings, round_cg=0), factor)
+            rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
         self.weight[:] = res.weight
-        return res.z, res.rounds, res.cg_iterations
+        return res.z, rounds, cg_its
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:
         """A flip-free start for the refinement when overlap prevention leaves flips held

@@ -30,7 +30,11 @@ where they are, so the reweighted problem is a Dirichlet problem on the others, 
 by conjugate gradients preconditioned with the factor of the unweighted matrix (L^-1 L_w - I
 has rank at most two per stiffened triangle, so few back-substitutions replace a
 factorization per round) or, when every round re-iterates the rotations and so solves many
-times with one matrix, with a factor of the reweighted matrix itself.
+times with one matrix, with a factor of the reweighted matrix itself. A round changes the
+weights of few faces, so the edge weights and the right-hand side are updated on those faces
+only; and since a round only decides which faces to stiffen, it may stop its conjugate
+gradients after a few steps (`OverlapSettings.round_cg`: each step lowers the round's energy,
+so the layout still improves) as long as the layout it accepts is solved tightly.
 """
 from __future__ import annotations
 
@@ -87,6 +91,31 @@ class ARAPEnergy:
     def edge_weights(self, weight: np.ndarray) -> np.ndarray:
         """(E,) per undirected edge of geom, sum over its faces of w_T c_k."""
         return self.geom.cotangent_edge_weights(weight, cotangents=self.cotangents)
+
+    @cached_property
+    def _corner_edges(self) -> np.ndarray:
+        """(m,3) int: the undirected edge of geom opposite each corner."""
+        return self.geom._undirected[1].reshape(3, self.m).T
+
+    def edge_weight_change(self, faces: np.ndarray, dweight: np.ndarray) -> np.ndarray:
+        """(E,) the change of `edge_weights` when the weights of `faces` (k,) change by
+        `dweight` (k,): O(k) work plus the output, for rounds that stiffen a few faces."""
+        return np.bincount(self._corner_edges[faces].ravel(),
+                           weights=(dweight[:, None] * self._half_cotangents[faces]).ravel(),
+                           minlength=len(self.geom.edges))
+
+    def divergence_change(self, r: np.ndarray, faces: np.ndarray,
+                          dweight: np.ndarray) -> np.ndarray:
+        """(n,) complex change of `divergence(r, weight)` when the weights of `faces` (k,)
+        change by `dweight` (k,)."""
+        t = ((dweight * r[faces])[:, None] * self._scatter[1][faces]).ravel()
+        plus = self.F[faces][:, [2, 0, 1]].ravel()
+        minus = self.F[faces][:, [1, 2, 0]].ravel()
+        n = self.n
+        return (np.bincount(plus, weights=t.real, minlength=n)
+                - np.bincount(minus, weights=t.real, minlength=n)
+                + 1j * (np.bincount(plus, weights=t.imag, minlength=n)
+                        - np.bincount(minus, weights=t.imag, minlength=n)))
 
     def laplacian(self, weight: np.ndarray):
         """(n,n) csc L_w, the weighted cotangent Laplacian of the reference."""
@@ -184,6 +213,15 @@ class OverlapSettings:
         which triangles to stiffen and the result is checked for flips as it is
     refactor : factor each round's reweighted matrix and solve directly (for many solves
         per round) instead of conjugate gradients on the unweighted factor
+    round_cg : > 0 (conjugate gradients without rotation iterations only): each round
+        takes at most this many conjugate-gradient steps, warm started at the previous
+        round's layout, and only decides which faces to stiffen; when a round leaves no
+        flip, the layout is solved to `final_cg_tolerance` for the weights reached and
+        tested again (the rounds go on if that solution flips). 0: every round is solved
+        to `cg_tolerance`
+    final_cg_tolerance : relative residual of that confirming solve: tighter than the
+        rounds', so the layout is a function of the weights reached to about 1e-9 of its
+        size, not of how many steps a looser solve happened to stop after
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -191,13 +229,16 @@ class OverlapSettings:
     tolerance: float = 1e-8
     cg_tolerance: float = 1e-5
     refactor: bool = False
+    round_cg: int = 0
+    final_cg_tolerance: float = 1e-9
 
 
 @dataclass
 class OverlapResult:
     """What `prevent_overlaps` returns: the layout z (n,), rotations r (m,), the face
     weights reached (m,), rounds run, conjugate-gradient iterations, the energies after
-    every global phase (with that round's weights) and the faces still flipped (m,) bool."""
+    every global phase with that round's weights (recorded with `rotation_iterations`,
+    whose early stop they decide) and the faces still flipped (m,) bool."""
     z: np.ndarray
     r: np.ndarray
     weight: np.ndarray
@@ -230,15 +271,25 @@ class _HeldPhase:
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
         self.factor = None   # the round's factor with refactor
+        self.ew = None
+        self._weight = None                     # the weights self.ew was made for
+        self._divergence = None                 # (r, weights, B_w r) of the last solve
 
     def reweight(self, weight: np.ndarray, z_hold: np.ndarray) -> None:
         """Take the face weights of a new round with the held vertices at z_hold: the held
         vertices' share of the right-hand side, and with `refactor` the round's factor and
-        divergence matrix (its solves all use them)."""
+        divergence matrix (its solves all use them). The edge weights are updated on the
+        faces whose weight changed (a round stiffens few), not summed again."""
         import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
         self.weight = weight
-        self.ew = ew = self.energy.edge_weights(weight)
+        if self.ew is None:
+            ew = self.energy.edge_weights(weight)
+        else:
+            changed = np.flatnonzero(weight != self._weight)
+            ew = self.ew + self.energy.edge_weight_change(
+                changed, weight[changed] - self._weight[changed])
+        self.ew, self._weight = ew, weight.copy()
         self.held = _real_times_complex(self.DmT, ew * _real_times_complex(self.Dh, z_hold))
         mi = self.mi
         if self.settings.refactor:
@@ -255,24 +306,43 @@ class _HeldPhase:
             matvec=lambda x: _real_times_complex(
                 self.DmT, ew * _real_times_complex(self.Dm, np.ravel(x))))
 
-    def solve(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """(n,) z with its free vertices minimising E for rotations r, warm started at z."""
+    def solve(self, z: np.ndarray, r: np.ndarray, maxiter: int = 200,
+              tolerance: float | None = None) -> np.ndarray:
+        """(n,) z with its free vertices minimising E for rotations r, warm started at z
+        (conjugate gradients: at most `maxiter` steps, to the relative residual
+        `tolerance`, default `settings.cg_tolerance`)."""
         import scipy.sparse.linalg as spla
         mi = self.mi
         z = z.copy()
         if self.settings.refactor:
             z[mi] = self.factor.solve(self.B @ r - self.held)
             return z
-        rhs = self.energy.divergence(r, self.weight)[mi] - self.held
+        rhs = self._divergence_of(r)[mi] - self.held
         count = [0]
 
         def tick(_):
             count[0] += 1
-        x, _ = spla.cg(self.A, rhs, x0=z[mi], rtol=self.settings.cg_tolerance, maxiter=200,
+        x, _ = spla.cg(self.A, rhs, x0=z[mi], rtol=tolerance or self.settings.cg_tolerance,
+                       maxiter=maxiter,
                        M=self.precond, callback=tick)
         self.cg_iterations += count[0]
         z[mi] = x
         return z
+
+
+    def _divergence_of(self, r: np.ndarray) -> np.ndarray:
+        """B_w r for the current weights: with the rotations of the last solve (kept while
+        only the weights change), updated on the faces whose weight changed."""
+        cached = self._divergence
+        w = self.weight
+        if cached is None or cached[0] is not r:
+            d = self.energy.divergence(r, w)
+        else:
+            changed = np.flatnonzero(w != cached[1])
+            d = cached[2] + self.energy.divergence_change(r, changed,
+                                                          w[changed] - cached[1][changed])
+        self._divergence = (r, w.copy(), d)
+        return d
 
 
 def _converged(energies: list, tolerance: float) -> bool:
@@ -315,15 +385,28 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
         mi = np.flatnonzero(~frozen)
         factor = factor_positive_definite(energy.laplacian(weight).tocsr()[mi][:, mi].tocsc())
     phase = _HeldPhase(energy, frozen, None if settings.refactor else factor, settings)
-    energies = []
+    _stiffening_rounds(energy, phase, z, r, settings, result)
+    result.cg_iterations = phase.cg_iterations
+    return result
+
+
+def _stiffening_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np.ndarray,
+                       settings: OverlapSettings, result: OverlapResult) -> None:
+    """The rounds of `prevent_overlaps`, filling `result` (its weights change in place)."""
+    weight = result.weight
+    # inexact rounds: only for one solve per round on conjugate gradients
+    steps = settings.round_cg if (settings.round_cg > 0 and not settings.refactor
+                                  and not settings.rotation_iterations) else 200
+    bad, energies = result.flipped, []
     while bad.any() and result.rounds < settings.rounds:
         weight[bad] *= settings.stiffen
         result.rounds += 1
         phase.reweight(weight, z[phase.hold])
         if settings.rotation_iterations:
             r = energy.local_phase(z)
-        z = phase.solve(z, r)
-        energies.append(energy.energy(z, r, weight))
+        z = phase.solve(z, r, steps)
+        if settings.rotation_iterations:
+            energies.append(energy.energy(z, r, weight))
         for _ in range(settings.rotation_iterations):
             r = energy.local_phase(z)
             z = phase.solve(z, r)
@@ -331,6 +414,7 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
             if _converged(energies, settings.tolerance):
                 break
         bad = energy.flipped(z)
-    result.z, result.r, result.flipped = z, r, bad
-    result.cg_iterations, result.energies = phase.cg_iterations, energies
-    return result
+        if steps < 200 and (result.rounds == settings.rounds or not bad.any()):
+            z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
+            bad = energy.flipped(z)
+    result.z, result.r, result.flipped, result.energies = z, r, bad, energies
