@@ -382,7 +382,9 @@ class ARAPSolver:
           warm started at the previous round's layout, and a layout without flips is
           solved to a relative residual of 1e-9 and tested again before it is accepted
           (`OverlapSettings.round_cg`). Should those rounds end with flips, the prevention
-          runs again from the same start with every round solved to `cg_tolerance`.
+          runs again from the same start with every round solved to `cg_tolerance`; an
+          island with constraint rows has every round solved to `cg_tolerance` from the
+          start (flips held by its constrained vertices can outlast every round).
         The rotations stay those of the last iteration. Known limit: flips held by the
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.
@@ -397,8 +399,12 @@ class ARAPSolver:
         if (system is not None and np.array_equal(system.free, ~frozen)
                 and (self.rows is None or self.rows.penalty is None)):
             factor = system.factor          # the same matrix on the same free vertices
+        # with constraint rows, flips held by the constrained vertices can outlast every
+        # round: there the inexact rounds would only add a second run, so the rounds are
+        # solved to cg_tolerance from the start
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
-                                   cg_tolerance=cg_tolerance, round_cg=self.round_cg)
+                                   cg_tolerance=cg_tolerance,
+                                   round_cg=self.round_cg if self.rows is None else 0)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
