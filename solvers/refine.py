@@ -91,12 +91,18 @@ class _Faces:
         # sparse (m,n) operators: a matrix-vector product gathers and its adjoint scatters
         # several times faster than fancy indexing and bincount on large islands
         import scipy.sparse as sp
-        rows = np.repeat(np.arange(m_real), 3)
-        cols = self.F.ravel()
-        shape = (m_real, geom.n)
-        self.Da = sp.csr_matrix(((-1j * np.conj(E) / four_a[:, None]).ravel(), (rows, cols)),
-                                shape=shape)
-        self.Db = sp.csr_matrix(((1j * E / four_a[:, None]).ravel(), (rows, cols)), shape=shape)
+        if m_real == geom.m:
+            # the mesh's own operators (the same entries): not a second copy of two (m,n)
+            # complex matrices on a large island
+            self.Da, self.Db = geom._derivative_operators
+        else:
+            rows = np.repeat(np.arange(m_real), 3)
+            cols = self.F.ravel()
+            shape = (m_real, geom.n)
+            self.Da = sp.csr_matrix(((-1j * np.conj(E) / four_a[:, None]).ravel(),
+                                     (rows, cols)), shape=shape)
+            self.Db = sp.csr_matrix(((1j * E / four_a[:, None]).ravel(), (rows, cols)),
+                                    shape=shape)
         self.DaH = self.Da.conj().T.tocsr()
         self.DbH = self.Db.conj().T.tocsr()
 
