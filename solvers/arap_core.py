@@ -248,6 +248,10 @@ class OverlapResult:
     flipped: np.ndarray = None
 
 
+# conjugate-gradient steps at most per solve of the held phase
+_CG_STEPS = 200
+
+
 class _HeldPhase:
     """The global phase with the `frozen` vertices held at their current positions, for
     changing face weights: L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence, so
@@ -306,7 +310,7 @@ class _HeldPhase:
             matvec=lambda x: _real_times_complex(
                 self.DmT, ew * _real_times_complex(self.Dm, np.ravel(x))))
 
-    def solve(self, z: np.ndarray, r: np.ndarray, maxiter: int = 200,
+    def solve(self, z: np.ndarray, r: np.ndarray, maxiter: int = _CG_STEPS,
               tolerance: float | None = None) -> np.ndarray:
         """(n,) z with its free vertices minimising E for rotations r, warm started at z
         (conjugate gradients: at most `maxiter` steps, to the relative residual
@@ -323,12 +327,10 @@ class _HeldPhase:
         def tick(_):
             count[0] += 1
         x, _ = spla.cg(self.A, rhs, x0=z[mi], rtol=tolerance or self.settings.cg_tolerance,
-                       maxiter=maxiter,
-                       M=self.precond, callback=tick)
+                       maxiter=maxiter, M=self.precond, callback=tick)
         self.cg_iterations += count[0]
         z[mi] = x
         return z
-
 
     def _divergence_of(self, r: np.ndarray) -> np.ndarray:
         """B_w r for the current weights: with the rotations of the last solve (kept while
@@ -396,7 +398,7 @@ def _stiffening_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: 
     weight = result.weight
     # inexact rounds: only for one solve per round on conjugate gradients
     steps = settings.round_cg if (settings.round_cg > 0 and not settings.refactor
-                                  and not settings.rotation_iterations) else 200
+                                  and not settings.rotation_iterations) else _CG_STEPS
     bad, energies = result.flipped, []
     while bad.any() and result.rounds < settings.rounds:
         weight[bad] *= settings.stiffen
@@ -414,7 +416,7 @@ def _stiffening_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: 
             if _converged(energies, settings.tolerance):
                 break
         bad = energy.flipped(z)
-        if steps < 200 and (result.rounds == settings.rounds or not bad.any()):
+        if steps < _CG_STEPS and (result.rounds == settings.rounds or not bad.any()):
             z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
             bad = energy.flipped(z)
     result.z, result.r, result.flipped, result.energies = z, r, bad, energies
