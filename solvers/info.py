@@ -24,6 +24,8 @@ class SolveInfo:
     backend : the sparse factorization backends that ran ('cholmod', 'superlu' or
         'cholmod+superlu': the KKT path and fallbacks are SuperLU; 'none'), filled by
         `linalg.records_backend`.
+    reweight_rounds : reweighting rounds run after the plain solve (constrained LSCM:
+        `lscm._reweighted`; ARAP: overlap prevention).
     """
     method: str
     time_s: float
@@ -33,6 +35,7 @@ class SolveInfo:
     residuals: list = field(default_factory=list)
     flipped: int = 0
     backend: str = ""
+    reweight_rounds: int = 0
 
 
 def joined_backends(infos) -> str:

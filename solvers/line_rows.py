@@ -43,6 +43,9 @@ SCAN_POINTS = 24
 # The descent stops when the gradient is below this fraction of the energy scale per radian.
 GRADIENT_TOL = 1e-11
 MAX_ITERATIONS = 200
+# Newton steps after the quasi-Newton descent, and the step of their difference Hessian.
+NEWTON_ITERATIONS = 4
+NEWTON_STEP = 1e-5
 
 
 class LineRows:
@@ -63,8 +66,9 @@ class LineRows:
 
     def __init__(self, solve, W, z0f, d, group=None, d_phase=None, Y=None):
         self.Y = np.asarray(solve(W) if Y is None else Y).reshape(len(z0f), -1)
-        self.G = W.conj().T @ self.Y
-        self.a = W.conj().T @ z0f
+        Wh = _sparse_adjoint(W)
+        self.G = np.asarray(Wh @ self.Y)
+        self.a = np.asarray(Wh @ z0f).ravel()
         self.z0f = z0f
         self.K = W.shape[1]
         self.d = np.asarray(d, dtype=np.float64)
@@ -140,7 +144,33 @@ class LineRows:
         res = minimize(fun, x0, jac=True, method="BFGS",
                        options={"gtol": GRADIENT_TOL, "maxiter": MAX_ITERATIONS})
         x = res.x if res.fun <= fun(x0)[0] else x0
+        x = _newton_polish(lambda v: fun(v)[1], x)
         return {**fixed, **{g: float(v) for g, v in zip(groups, x)}}
+
+
+def _newton_polish(grad, x):
+    """Newton steps on the exact gradient until it is below GRADIENT_TOL: near a minimum F
+    changes by rounding only, so BFGS's line search (on F) stops with the gradient at
+    ~1e-7 of the energy scale, which resolves the directions to ~1e-8 only. The gradient
+    stays accurate there; the Hessian is its central difference (step NEWTON_STEP: error
+    NEWTON_STEP^2 ~ 1e-10 relative). A step is kept only if it lowers |gradient|."""
+    g = grad(x)
+    for _ in range(NEWTON_ITERATIONS):
+        if np.abs(g).max() <= GRADIENT_TOL:
+            break
+        eye = np.eye(len(x)) * NEWTON_STEP
+        Hs = np.array([(grad(x + e) - grad(x - e)) / (2 * NEWTON_STEP) for e in eye])
+        Hs = (Hs + Hs.T) / 2
+        try:
+            c = np.linalg.cholesky(Hs)       # positive definite: a minimum's neighbourhood
+        except np.linalg.LinAlgError:
+            break
+        step = -np.linalg.solve(c.T, np.linalg.solve(c, g))
+        g_new = grad(x + step)
+        if not np.abs(g_new).max() < np.abs(g).max():
+            break
+        x, g = x + step, g_new
+    return x
 
 
 def _psd_solve(S, r):
@@ -161,3 +191,15 @@ def _psd_solve(S, r):
     w, Q = np.linalg.eigh(S)
     keep = w > 1e-12 * max(w.max(initial=0.0), 0.0)
     return Q[:, keep] @ ((Q[:, keep].T @ r) / w[keep])
+
+
+def _sparse_adjoint(W):
+    """W^H as a sparse matrix when W (nf,K) is mostly zeros (a line's row touches two
+    vertices: W^H Y then costs 2K^2 products instead of nf K^2), else as W^H dense."""
+    import scipy.sparse as sp
+    if sp.issparse(W):
+        return W.conj().T.tocsr()
+    nonzero = np.count_nonzero(W)
+    if nonzero > W.size // 8:
+        return W.conj().T
+    return sp.csr_matrix(W.conj().T)

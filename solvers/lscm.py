@@ -148,6 +148,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     timings["factor"] = t2 - t1
     z = plain.unconstrained(zc=zc)
     timings["solve"] = time.perf_counter() - t2
+    reweight_rounds = 0
     if rows is not None:
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
                                   opt.schur_max_rows)
@@ -155,12 +156,14 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
         local = []
         z = solve_constrained(problem, H, z_unc, local, timings, plain.factor)
         if opt.reweight_iterations:
-            z, local = _reweighted(problem, weight, z, local, z_unc, timings,
-                                   opt.reweight_iterations)
+            z, local, objectives = _reweighted(problem, weight, z, local, timings,
+                                               opt.reweight_iterations, plain.factor)
+            reweight_rounds = len(objectives) - 1
         warnings += local
     UV = np.column_stack([z.real, z.imag])[:n_real]
     flipped = report_flips(UV, geom.F[:m_real], warnings, "LSCM")
-    return UV, SolveInfo("LSCM", time.perf_counter() - t0, b, warnings, timings, [], flipped)
+    return UV, SolveInfo("LSCM", time.perf_counter() - t0, b, warnings, timings, [], flipped,
+                         reweight_rounds=reweight_rounds)
 
 
 def report_flips(UV, F, warnings, method) -> int:
@@ -245,6 +248,11 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
 # the line's scale within a factor of ~2 of plain LSCM while removing most of its flips
 # (measured on three meshes: README, "Measured choices").
 REWEIGHT_CLAMP = 10.0
+# A reweighting round that lowers the scale-invariant objective by less than this fraction
+# ends the rounds: per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2, so a
+# relative fall of 1e-3 changes the faces' singular-value ratios by about 0.05 % — invisible
+# — while every round costs one refactorization and one constrained solve.
+REWEIGHT_MIN_FALL = 1e-3
 
 
 def conformal_objective(geom, z, m_real) -> float:
@@ -256,26 +264,32 @@ def conformal_objective(geom, z, m_real) -> float:
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
 
 
-def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
+def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     """Iteratively reweighted constrained LSCM.
 
     LSCM's energy sum_T A_T |dz/dw_bar|^2 is not scale invariant: with constraints that fight
     the natural layout it prefers to shrink whole regions, where distortion costs little
     energy but shows in every per-face measure. Weighting each face by 1 / |dz/dw|^2 of the
     previous solution (clamped, `REWEIGHT_CLAMP`) turns the energy into the scale-invariant
-    sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2; each round is one factorization and one constrained
-    solve. The round with the smallest scale-invariant objective is kept, so the result is
-    never worse than plain constrained LSCM by that measure.
+    sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2; each round is one numeric refactorization (the
+    pattern never changes: `constrained.refactored` of `factor`, the plain solve's factor,
+    which is not used after) and one constrained solve. The rounds stop after the first one
+    that does not lower the best objective by at least `REWEIGHT_MIN_FALL` of it (a round
+    costs as much as the constrained solve itself), and the round with the smallest
+    objective is kept, so the result is never worse than plain constrained LSCM by that
+    measure.
 
     problem : `ConstrainedLSCM`; weight : (m,) the face weights of the plain solve;
-    z, warnings : the plain constrained solve and its notes; z_unc : (N,) its start without
-    the rows. Returns (z (N,) complex, warnings of the round kept).
+    z, warnings : the plain constrained solve and its notes; rounds : at most this many;
+    factor : `linalg.Factor` of the plain H_ff, or None.
+    Returns (z (N,) complex, warnings of the round kept, objectives: the plain solve's and
+    one per round run).
     """
     from .constrained import ConstrainedQuadratic
     t0 = time.perf_counter()
     geom, m_real = problem.geom, problem.m_real
-    best = (conformal_objective(geom, z, m_real), z, warnings)
-    plain = None
+    objectives = [conformal_objective(geom, z, m_real)]
+    best = (objectives[0], z, warnings)
     for _ in range(rounds):
         s2 = np.abs(geom.complex_derivatives(z)[0][:m_real]) ** 2
         med = np.median(s2)
@@ -284,20 +298,25 @@ def _reweighted(problem, weight, z, warnings, z_unc, timings, rounds):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        # same pattern every round: the factor is refactored (one symbolic analysis)
+        # same pattern every round: one symbolic analysis for all of them
         plain = ConstrainedQuadratic(
-            H, problem.b, factor=None if plain is None else refactored(plain.factor))
+            H, problem.b, factor=None if factor is None else refactored(factor))
+        factor = plain.factor
         z_w = plain.unconstrained(zc=problem.zc)
         local: list[str] = []
         try:
-            z = solve_constrained(problem, H, z_w, local, timings, plain.factor)
+            z = solve_constrained(problem, H, z_w, local, timings, factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
         q = conformal_objective(geom, z, m_real)
+        objectives.append(q)
+        falls = q < best[0] * (1 - REWEIGHT_MIN_FALL)
         if q < best[0]:
             best = (q, z, local)
+        if not falls:
+            break
     timings["reweighting"] = time.perf_counter() - t0
-    return best[1], best[2]
+    return best[1], best[2], objectives
 
 
 @dataclass
@@ -317,6 +336,9 @@ class ConstrainedLSCM:
     m_real: int
     n_user_pins: int
     schur_max_rows: int | None = None
+    # the factor of H + soft penalties of the last solve: the next round (same pattern)
+    # refactors it instead of analysing it again
+    soft_factor: object = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
@@ -339,11 +361,15 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     C, src, hard, weight = constraint_rows(rows, geom.n, geom.F)
     Wl = np.hstack([collinear_rows(rows, lines.directions, geom.n), lines.W_lock])
     Hs = H
-    if (~hard).any():
+    soft = bool((~hard).any())
+    if soft:
         mu = float(np.abs(H.diagonal()).mean())
-        Hs, factor = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr(), None
+        Hs = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr()
+        factor = None if p.soft_factor is None else refactored(p.soft_factor)
     quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
                                 factor=factor, schur_max_rows=p.schur_max_rows)
+    if soft:
+        p.soft_factor = quad.factor
     zc = p.zc
     z = z_unc.copy()
     psi = {}

@@ -273,12 +273,31 @@ class MeshGeometry:
         N = self.face_normals_scaled / self.double_areas[:, None]
         E = self.edge_vectors
         g = np.cross(N[:, None, :], E) / self.double_areas[:, None, None]  # (m,3 corners,3 xyz)
-        rows = (3 * np.arange(self.m)[:, None, None] + np.arange(3)[None, None, :])
-        rows = np.broadcast_to(rows, (self.m, 3, 3))
-        cols = np.broadcast_to(self.F[:, :, None], (self.m, 3, 3))
-        return sp.csr_matrix((g.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * self.m, self.n))
+        # Built as CSR directly: row 3f+c (component c of face f) holds the three corners of
+        # f, so the row pointer is 0, 3, 6, ... and no COO sort or duplicate sum is needed;
+        # corner columns are sorted within each row as CSR's canonical form asks.
+        order = np.argsort(self.F, axis=1, kind="stable")                 # (m,3)
+        cols = np.take_along_axis(self.F, order, axis=1).astype(np.int32)
+        data = np.take_along_axis(g, order[:, :, None], axis=1)           # (m,3 sorted,3 xyz)
+        data = np.ascontiguousarray(data.transpose(0, 2, 1)).ravel()     # rows (f, c), cols
+        indices = np.repeat(cols[:, None, :], 3, axis=1).ravel()
+        indptr = np.arange(0, 9 * self.m + 1, 3, dtype=np.int32 if 9 * self.m < 2 ** 31
+                           else np.int64)
+        G = sp.csr_matrix((data, indices, indptr), shape=(3 * self.m, self.n))
+        G.has_sorted_indices = True
+        return G
 
     # ------------------------------------------------------------------ topology
+    @cached_property
+    def edge_graph(self):
+        """(n,n) scipy.sparse.csr_matrix: upper triangle of the edge graph, entry (i,j),
+        i<j, the 3D length of edge ij (shortest paths: `geodesic.edge_path_distance`)."""
+        import scipy.sparse as sp
+        E = self.edges      # sorted by (i, j): the CSR arrays directly
+        length = np.linalg.norm(self.V[E[:, 1]] - self.V[E[:, 0]], axis=1)
+        indptr = np.searchsorted(E[:, 0], np.arange(self.n + 1))
+        return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
+
     @cached_property
     def halfedges(self) -> np.ndarray:
         """(3m,2) int64 directed edges (tail, head) in face orientation, corner order."""

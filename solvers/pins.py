@@ -3,15 +3,16 @@
 Conformal energies are invariant under z -> a z + b (ch. 4.1), so two vertices are fixed.
 Without user pins the farthest pair of *boundary* vertices is taken (double sweep): pinning
 interior vertices, as Blender's bounding-box choice can, folds the map around them. The
-distance is geodesic for LSCM (heat method) and Euclidean for LinABF, whose flattened
-triangulation does not depend on the pins (ch. 5.1.1) so a cheap choice does.
+distance is the shortest path along the edges for LSCM (`geodesic.edge_path_distance`:
+Dijkstra, no factorization) and Euclidean for LinABF, whose flattened triangulation does not
+depend on the pins (ch. 5.1.1) so a cheap choice does.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .errors import MeshError
-from .geodesic import heat_geodesic, prefactor
+from .geodesic import edge_path_distance
 
 
 def island_pins(V, b, bc, rows):
@@ -67,9 +68,12 @@ def _merge_pins(b, bc, fixed):
 
 
 def geodesic_distance(geom, sources) -> np.ndarray:
-    """(n,) heat-method geodesic distance from the vertices `sources` (ch. 8.3)."""
-    prefactor(geom)
-    return heat_geodesic(geom, sources)
+    """(n,) distance along the surface from the vertices `sources`: the shortest path along
+    the edges (`geodesic.edge_path_distance`). The heat method (`geodesic.heat_geodesic`,
+    ch. 8.3) chose pairs up to 35 % shorter on the shared meshes (its Neumann boundary
+    underestimates distances along the boundary, and its far field underflows on fine
+    meshes: 10.8 against 30.2 at 200k vertices) and cost two factorizations."""
+    return edge_path_distance(geom, sources)
 
 
 def euclidean_distance(geom, sources) -> np.ndarray:

@@ -207,3 +207,66 @@ def test_pin_constraints_are_exact_and_conflicting_pins_are_named():
     assert m["flipped"] == 0
     with pytest.raises(ConstraintError, match="pinned twice"):
         solve_island("LSCM", V, F, b=[0], bc=[[0.5, 0.5]], constraints=cons)
+
+
+# ------------------------------------------------------------------ reweighting rounds
+def _objectives(monkeypatch):
+    """The objectives `lscm._reweighted` saw (plain solve first, then one per round)."""
+    import constrained_unwrap.solvers.lscm as lscm_module
+    seen = []
+    original = lscm_module._reweighted
+
+    def spy(*args, **kwargs):
+        z, warnings, objectives = original(*args, **kwargs)
+        seen.append((objectives, z))
+        return z, warnings, objectives
+    monkeypatch.setattr(lscm_module, "_reweighted", spy)
+    return seen
+
+
+@pytest.mark.parametrize("rounds", [1, 6])
+def test_reweighting_stops_after_the_round_that_stops_falling(monkeypatch, camel, rounds):
+    """Every round run but the last lowered the best objective by more than
+    REWEIGHT_MIN_FALL of it; the last one did not, or it was the last allowed; the round
+    kept is the best one (the final layout's objective is the minimum, to rounding)."""
+    from constrained_unwrap.solvers.lscm import (REWEIGHT_MIN_FALL, conformal_objective)
+    from constrained_unwrap.solvers.mesh import MeshGeometry
+    V, F, w = camel
+    seen = _objectives(monkeypatch)
+    UV, info, _ = _solve(V, F, [Constraint("line", "spine", vertices=w.chord(18))],
+                         reweight_iterations=rounds)
+    (objectives, z), = seen
+    assert info.reweight_rounds == len(objectives) - 1 >= 1
+    best = [min(objectives[:k + 1]) for k in range(len(objectives))]
+    for k in range(1, len(objectives) - 1):
+        assert objectives[k] < best[k - 1] * (1 - REWEIGHT_MIN_FALL), objectives
+    last = len(objectives) - 1
+    assert last == rounds or objectives[last] >= best[last - 1] * (1 - REWEIGHT_MIN_FALL)
+    q = conformal_objective(MeshGeometry(V, F), UV[:, 0] + 1j * UV[:, 1], len(F))
+    assert abs(q - min(objectives)) <= 1e-9 * min(objectives), (q, objectives)
+
+
+def test_a_constrained_solve_analyses_each_pattern_once(monkeypatch, camel):
+    """CHOLMOD calls of one constrained LSCM solve with a hard and a soft line: the pins
+    factor nothing (shortest paths), H_ff and H_ff + soft penalties are each analysed once
+    (two symbolic analyses), and every solve factors both numerically once: the plain
+    constrained solve and each reweighting round run."""
+    import cvxopt.cholmod as cm
+    from constrained_unwrap.solvers import linalg
+    V, F, w = camel
+    calls = {"symbolic": 0, "numeric": 0}
+
+    def counted(name, function):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return function(*args, **kwargs)
+        return wrapper
+    monkeypatch.setattr(cm, "symbolic", counted("symbolic", cm.symbolic))
+    monkeypatch.setattr(cm, "numeric", counted("numeric", cm.numeric))
+    cons = [Constraint("line", "hard", vertices=w.chord(10)),
+            Constraint("line", "soft", vertices=w.chord(8, 0.3), hard=False, weight=1.0)]
+    with linalg.use_backend("cholmod"):
+        UV, info, _ = _solve(V, F, cons)
+    assert info.backend == "cholmod"
+    assert calls["symbolic"] == 2, calls
+    assert calls["numeric"] == 2 * (1 + info.reweight_rounds), (calls, info.reweight_rounds)

@@ -1,7 +1,8 @@
-"""Heat-method geodesics against exact distances on developable surfaces."""
+"""Heat-method geodesics against exact distances on developable surfaces; shortest edge
+paths (the pin choice's distance) against their bounds."""
 import numpy as np
 
-from constrained_unwrap.solvers.geodesic import heat_geodesic
+from constrained_unwrap.solvers.geodesic import edge_path_distance, heat_geodesic
 from constrained_unwrap.solvers.mesh import MeshGeometry
 
 from meshgen import cylinder_patch, grid
@@ -33,3 +34,29 @@ def test_laplacian_factor_is_cached_for_reuse():
     factor = g._factors["laplacian_grounded"]
     heat_geodesic(g, [5])
     assert g._factors["laplacian_grounded"] is factor
+
+
+def test_edge_paths_on_a_flat_grid_are_between_euclid_and_manhattan():
+    """On a regular planar grid every edge path is at least the straight distance (the
+    plane's shortest path) and the best one at most the axis-parallel (Manhattan)
+    distance, which is at most sqrt(2) times the straight one; along a grid row it is
+    the straight distance itself (to rounding of the summed edge lengths)."""
+    V, F = grid(20, 12)
+    g = MeshGeometry(V, F)
+    src = 0
+    d = edge_path_distance(g, [src])
+    straight = np.linalg.norm(V - V[src], axis=1)
+    manhattan = np.abs(V - V[src]).sum(axis=1)
+    assert d[src] == 0.0
+    assert (d >= straight - 1e-12).all()
+    assert (d <= manhattan + 1e-12).all() and (manhattan <= np.sqrt(2) * straight + 1e-12).all()
+    row = np.flatnonzero(np.abs(V[:, 1] - V[src, 1]) < 1e-12)
+    np.testing.assert_allclose(d[row], straight[row], rtol=1e-12, atol=1e-15)
+
+
+def test_edge_paths_from_several_sources_take_the_nearest():
+    V, F = grid(10, 10, jitter=0.2)
+    g = MeshGeometry(V, F)
+    both = edge_path_distance(g, [0, 57])
+    np.testing.assert_array_equal(both, np.minimum(edge_path_distance(g, [0]),
+                                                   edge_path_distance(g, [57])))

@@ -273,7 +273,9 @@ def test_a_given_ordering_is_used():
 @pytest.mark.slow
 def test_reweighting_rounds_reuse_the_symbolic_analysis(monkeypatch):
     """Constrained LSCM's reweighting rounds factor matrices of one pattern: more rounds add
-    CHOLMOD numeric steps only, no symbolic analysis (cvxopt's calls counted)."""
+    CHOLMOD numeric steps only, one per round run, no symbolic analysis (cvxopt's calls
+    counted). The rounds stop once the objective stops falling (`lscm._reweighted`), so the
+    rounds run, not the rounds allowed, set the count."""
     import cvxopt.cholmod as cm
     from meshgen import Walker
     from constrained_unwrap.constraints.model import Constraint
@@ -289,16 +291,18 @@ def test_reweighting_rounds_reuse_the_symbolic_analysis(monkeypatch):
         return wrapper
     monkeypatch.setattr(cm, "symbolic", counted("symbolic", cm.symbolic))
     monkeypatch.setattr(cm, "numeric", counted("numeric", cm.numeric))
-    seen = []
+    seen, run = [], []
     with linalg.use_backend("cholmod"):
-        for rounds in (2, 6):
+        for rounds in (0, 6):
             before = dict(calls)
             UV, info = solve_island("LSCM", V, F, constraints=line,
                                     reweight_iterations=rounds)
             assert info.backend == "cholmod"
             seen.append({k: calls[k] - before[k] for k in calls})
+            run.append(info.reweight_rounds)
+    assert run[0] == 0 and 1 <= run[1] <= 6
     assert seen[1]["symbolic"] == seen[0]["symbolic"]
-    assert seen[1]["numeric"] == seen[0]["numeric"] + 4
+    assert seen[1]["numeric"] == seen[0]["numeric"] + run[1]
 
 
 @pytest.mark.parametrize("name_", ["cholmod", "superlu"])

@@ -27,6 +27,28 @@ def test_laplacian_is_gradient_gram_matrix():
     assert abs(GtAG - g.laplacian).max() < 1e-12 * abs(g.laplacian).max()
 
 
+
+@pytest.mark.parametrize("mesh", ["jittered grid", "camelhead"])
+def test_gradient_built_as_csr_equals_the_coo_build(mesh):
+    """The gradient is assembled as CSR directly (row pointer 0, 3, 6, ...); the COO build
+    it replaced (summing no duplicates: each row holds one face's three corners) gives
+    the same matrix bit for bit: same row pointer, column indices and values."""
+    import scipy.sparse as sp
+    from meshgen import real_mesh
+    V, F = grid(30, 20, jitter=0.3) if mesh == "jittered grid" else real_mesh("camelhead.off")
+    g = MeshGeometry(V, F)
+    N = g.face_normals_scaled / g.double_areas[:, None]
+    gr = np.cross(N[:, None, :], g.edge_vectors) / g.double_areas[:, None, None]
+    rows = np.broadcast_to(3 * np.arange(g.m)[:, None, None] + np.arange(3)[None, None, :],
+                           (g.m, 3, 3))
+    cols = np.broadcast_to(g.F[:, :, None], (g.m, 3, 3))
+    old = sp.csr_matrix((gr.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * g.m, g.n))
+    new = g.gradient
+    assert new.has_canonical_format and old.has_canonical_format
+    np.testing.assert_array_equal(new.indptr, old.indptr)
+    np.testing.assert_array_equal(new.indices, old.indices)
+    np.testing.assert_array_equal(new.data, old.data)
+
 def per_face_energy_matrix(g, weight):
     """Reference assembly: H = sum_T w_T/(8 A_T) conj(e) e^T face by face, from
     dz/dw_bar = (i/4A) sum_k z_k e_k (e_k the flat edge opposite corner k)."""
