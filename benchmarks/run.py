@@ -16,12 +16,16 @@ ours (above 1: we are faster), in wall and in CPU seconds. Rows:
 - ``Blender CONFORMAL / ANGLE_BASED / MINIMUM_STRETCH`` through `bpy.ops.uv.unwrap` on the
   same mesh (their time includes Blender's own packing), and ``xatlas``.
 
-Metrics come from `solvers.metrics.distortion` for everyone. Below the table: per method the
+Metrics come from `solvers.metrics.distortion` for everyone. After the table, two constrained
+cases against their free solve: camelhead with one interior line (`straighten.interior_chain`)
+and the 11 x 9 curved grid with each of its 20 rows and columns a hard line (the case of
+`tests/test_solver_regressions.py`, where the old per-line direction search took over 60 s). Below the table: per method the
 scaling exponent, the slope of log(time) against log(vertices) by least squares over the
 face ladder (10k to 200k; with ``--full`` to 800k for ours and libigl), and our profile.
 
 `make bench` skips the peers at the sizes where they take minutes (Blender's ANGLE_BASED and
-MINIMUM_STRETCH above 50k vertices, xatlas above 50k) so it finishes in under 10 minutes;
+MINIMUM_STRETCH above 50k vertices, xatlas above 50k, ours with constraints above 110k) so it
+finishes in under 10 minutes;
 `--full` runs every method at every size, and ours and libigl at 800k in a subprocess that
 reports its peak memory. OpenBLAS is pinned to one thread (before numpy loads) unless
 `--blas-threads`, as in `arap_bench.py`.
@@ -51,6 +55,9 @@ from timing import Clock, backend  # noqa: E402
 BLENDER_METHODS = ["CONFORMAL", "ANGLE_BASED", "MINIMUM_STRETCH"]
 QUICK_LIMIT = {"CONFORMAL": 10**9, "ANGLE_BASED": 60_000, "MINIMUM_STRETCH": 30_000,
                "xatlas": 60_000}
+# ours with constraints above this size only with --full: at 200k its Schur blocks are
+# 200k x ~330 complex (1 GB each) and every reweighting round recomputes them
+CONSTRAINED_QUICK_LIMIT = 110_000
 KEYS = ["conformal_mean", "area_distortion_mean", "symmetric_dirichlet_mean", "flipped",
         "boundary_overlap"]
 
@@ -105,6 +112,8 @@ def run_case(label, V, F, full, rows, profiles, blender=True):
     row(OURS, UV, t_ours, c_ours, info.backend)
     profiles[label] = info.timings
     try:
+        if not full and n > CONSTRAINED_QUICK_LIMIT:
+            raise ValueError(f"not run above {CONSTRAINED_QUICK_LIMIT} vertices without --full")
         UVc, t, c, cinfo, edges, kept = ours_constrained(V, F)
         row(OURS_C, UVc, t, c, cinfo.backend, chain_edges=edges, kept_vertices=kept,
             max_residual=max(abs(r.residual) for r in cinfo.residuals),
@@ -125,6 +134,45 @@ def run_case(label, V, F, full, rows, profiles, blender=True):
     if blender and (full or n <= QUICK_LIMIT["xatlas"]):
         Vx, Fx, UVx, charts, t, c = xatlas_unwrap(V, F)
         row("xatlas", UVx, t, c, "xatlas", mesh=(Vx, Fx), island=charts)
+
+
+def line_grid():
+    """(V, F, constraints): the 11 x 9 vertex grid bent into z = 0.3 sin(x) + 0.2 y^2 over
+    [0,3] x [0,2], each of its 9 rows and 11 columns a hard line (20 lines)."""
+    from constrained_unwrap.constraints.model import Constraint
+    from meshgen import grid
+    V, F = grid(10, 8)
+    x, y = 3 * V[:, 0], 2 * V[:, 1]
+    V = np.column_stack([x, y, 0.3 * np.sin(x) + 0.2 * y ** 2])
+    idx = np.arange(11 * 9).reshape(9, 11)
+    paths = [idx[r, :] for r in range(9)] + [idx[:, c] for c in range(11)]
+    return V, F, [Constraint(type="line", name=f"L{i}", vertices=p) for i, p in enumerate(paths)]
+
+
+def constrained_cases() -> list[dict]:
+    """Free and constrained LSCM (`solve.solve_island`) on camelhead with one interior line
+    and on the 20-line grid: wall and CPU seconds of each, their ratio, rounds, residual."""
+    from constrained_unwrap.constraints.model import Constraint
+    from constrained_unwrap.solve import solve_island
+    from meshes import load_real
+    from straighten import interior_chain
+    V, F = load_real("camelhead.off")
+    cases = [("camelhead, 1 line", V, F,
+              [Constraint(type="line", name="line", vertices=interior_chain(V, F))]),
+             ("grid, 20 lines", *line_grid())]
+    out = []
+    for label, V, F, cons in cases:
+        solve_island("LSCM", V, F)     # warm: imports and caches out of the timings
+        with Clock() as free:
+            solve_island("LSCM", V, F)
+        with Clock() as con:
+            _, info = solve_island("LSCM", V, F, constraints=cons)
+        out.append(dict(case=label, n=len(V), lines=len(cons), free_s=free.wall,
+                        free_cpu_s=free.cpu, time_s=con.wall, cpu_s=con.cpu,
+                        ratio=con.wall / free.wall, cpu_ratio=con.cpu / free.cpu,
+                        reweight_rounds=info.reweight_rounds, backend=info.backend,
+                        max_residual=max(abs(r.residual) for r in info.residuals)))
+    return out
 
 
 def print_table(rows):
@@ -215,13 +263,22 @@ def main(argv=None):
     if igl_rows:
         print("\nlibigl against ours, same pins: largest UV difference / UV extent "
               + ", ".join(f"{r['mesh']} {r['uv_difference']:.1e}" for r in igl_rows))
+    extra = constrained_cases()
+    print("\nconstrained LSCM against the free solve (same run):")
+    for r in extra:
+        print(f"  {r['case']:<20}{r['n']:>7} vertices  free {r['free_s']:.3f} s "
+              f"(cpu {r['free_cpu_s']:.3f})  constrained {r['time_s']:.3f} s "
+              f"(cpu {r['cpu_s']:.3f})  x {r['ratio']:.1f} (cpu x {r['cpu_ratio']:.1f})  "
+              f"{r['reweight_rounds']} reweighting rounds, max residual "
+              f"{r['max_residual']:.1e} ({r['backend']})")
     print("\nprofile of ours (seconds per phase):")
     for label, t in profiles.items():
         print(f"  {label:<18}" + "  ".join(f"{k} {v:.3f}" for k, v in t.items()))
     print(f"\nbenchmark wall time {time.perf_counter() - t_start:.0f} s")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(dict(rows=rows, profiles=profiles,
-                                              exponents=exponents, memory_probe=probe),
+                                              exponents=exponents, memory_probe=probe,
+                                              constrained_cases=extra),
                                          indent=1))
 
 

@@ -70,9 +70,9 @@ def _merge_pins(b, bc, fixed):
 def geodesic_distance(geom, sources) -> np.ndarray:
     """(n,) distance along the surface from the vertices `sources`: the shortest path along
     the edges (`geodesic.edge_path_distance`). The heat method (`geodesic.heat_geodesic`,
-    ch. 8.3) chose pairs up to 35 % shorter on the shared meshes (its Neumann boundary
+    ch. 8.3) cost two factorizations and chose shorter pairs (its Neumann boundary
     underestimates distances along the boundary, and its far field underflows on fine
-    meshes: 10.8 against 30.2 at 200k vertices) and cost two factorizations."""
+    meshes: README, "The conformal solver")."""
     return edge_path_distance(geom, sources)
 
 
