@@ -97,11 +97,20 @@ def libigl_lscm(V, F, pins, UV):
     return np.asarray(UVi), clock.wall, clock.cpu
 
 
-def run_case(label, V, F, full, rows, profiles, blender=True):
+def best_of(repeat, call):
+    """`call()` -> (result, wall, cpu, *rest) run `repeat` times: the last result with the
+    least wall and the least CPU seconds of the runs (noisy shared machines)."""
+    runs = [call() for _ in range(max(1, repeat))]
+    out = list(runs[-1])
+    out[1], out[2] = min(r[1] for r in runs), min(r[2] for r in runs)
+    return tuple(out)
+
+
+def run_case(label, V, F, full, rows, profiles, blender=True, repeat=1):
     from blender_peers import blender_unwrap, xatlas_unwrap
     from constrained_unwrap.solvers.metrics import distortion
     n = len(V)
-    UV, t_ours, c_ours, info = ours(V, F)
+    UV, t_ours, c_ours, info = best_of(repeat, lambda: ours(V, F))
 
     def row(method, UVr, t, c, backend_name, mesh=(V, F), island=None, **extra):
         m = distortion(*mesh, UVr, island=island) if island is not None else \
@@ -123,7 +132,7 @@ def run_case(label, V, F, full, rows, profiles, blender=True):
         print(f"  {label}: no constrained row ({exc})")
     peer = libigl_lscm(V, F, info.pins, UV)
     if peer is not None:
-        UVi, t, c = peer
+        UVi, t, c = best_of(repeat, lambda: libigl_lscm(V, F, info.pins, UV))
         row(IGL, UVi, t, c, "Eigen", uv_difference=float(np.abs(UVi - UV).max()
                                                          / np.ptp(UV, axis=0).max()))
     for method in BLENDER_METHODS if blender else ():
@@ -134,6 +143,17 @@ def run_case(label, V, F, full, rows, profiles, blender=True):
     if blender and (full or n <= QUICK_LIMIT["xatlas"]):
         Vx, Fx, UVx, charts, t, c = xatlas_unwrap(V, F)
         row("xatlas", UVx, t, c, "xatlas", mesh=(Vx, Fx), island=charts)
+
+
+def warm_up(V, F):
+    """One untimed solve of each kind (imports, first-call set-up of scipy, cvxopt and
+    libigl), so the first mesh of the run is timed like the others."""
+    UV, _, _, info = ours(V, F)
+    libigl_lscm(V, F, info.pins, UV)
+    try:
+        ours_constrained(V, F)
+    except ValueError:
+        pass
 
 
 def line_grid():
@@ -236,6 +256,8 @@ def main(argv=None):
     ap.add_argument("--no-real", action="store_true", help="skip the real meshes (tests/meshes)")
     ap.add_argument("--no-blender", action="store_true",
                     help="skip Blender's methods and xatlas (ours and libigl only)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="time ours and libigl's free LSCM this many times, keep the least")
     ap.add_argument("--blas-threads", action="store_true",
                     help="leave OpenBLAS threading as the environment sets it")
     ap.add_argument("--out", default=str(HERE.parent / "bench_out" / "bench.json"))
@@ -245,8 +267,9 @@ def main(argv=None):
     rows, profiles = [], {}
     t_start = time.perf_counter()
     cases = bench_cases([] if args.no_real else REAL, args.sizes)
+    warm_up(*cases[0][1:])
     for label, V, F in cases:
-        run_case(label, V, F, args.full, rows, profiles, not args.no_blender)
+        run_case(label, V, F, args.full, rows, profiles, not args.no_blender, args.repeat)
         print(f"  done {label} ({len(V)} vertices)", flush=True)
     print()
     probe = memory_probe(800_000) if args.full else None

@@ -28,7 +28,10 @@ with b = a + p and X = conj(ph) G ph. Every evaluation costs one K x K Cholesky 
 least-squares direction of each group in z0 (the rows that z0 misses least), and with at most
 `SCAN_GROUPS` free groups each group's direction is first scanned on a grid of
 `SCAN_POINTS` over [0, pi) (F has period pi: a line is undirected), as a guard against a
-local minimum when a line fights its natural direction.
+local minimum when a line fights its natural direction. The descent ends with Newton steps
+on the exact gradient (its Jacobian by central differences): near the minimum F changes by
+rounding only and BFGS's line search on F stalls with the gradient at ~1e-7 of the scale,
+while the gradient itself stays accurate, so Newton resolves the directions to rounding.
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ Holes. Inner boundary loops are closed by virtual fans for the solve (Blender's 
 same, `fill_holes`), otherwise free-boundary LSCM shrinks them to points and overlaps.
 
 Pins. E_C is invariant under z -> a z + b, so two vertices are fixed. Without user pins we
-take the farthest pair of *boundary* vertices by heat-method geodesics (double sweep): pinning
+take the farthest pair of *boundary* vertices by shortest edge paths (double sweep): pinning
 interior vertices, as Blender's bounding-box choice can, folds the map around them (DESIGN.md
 measured 2466 flips on camelhead).
 

@@ -85,8 +85,12 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     """Two boundary vertices approximately farthest apart by `distance`.
 
     Double sweep: from the boundary vertex farthest (in space) from the area centroid, the
-    farthest boundary vertex a; from a, the farthest boundary vertex b. Geometry alone decides,
-    so the choice does not depend on vertex order or on rigid motions of the input.
+    boundary vertex a farthest from it in space; from a, the farthest boundary vertex b by
+    `distance`. The first hop is in space because it only has to reach an extreme of the
+    boundary: by edge paths it gave the same pairs on camelhead and lion, pairs 0.2-2.5 %
+    longer on face.obj and its 10k-200k resamplings and 0.4 % shorter on halftunnel, for
+    one shortest-path sweep instead of two. Geometry alone decides, so the choice does not
+    depend on vertex order or on rigid motions of the input.
 
     Returns
     -------
@@ -95,8 +99,7 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     bnd = geom.boundary_vertices
     centroid = (geom.V[geom.F].mean(axis=1) * geom.areas[:, None]).sum(0) / geom.areas.sum()
     start = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - centroid, axis=1))]
-    d0 = distance(geom, [start])
-    a = bnd[np.argmax(d0[bnd])]
+    a = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - geom.V[start], axis=1))]
     da = distance(geom, [a])
     b = bnd[np.argmax(da[bnd])]
     if a == b:
