@@ -114,7 +114,7 @@ class LineRows:
     def solve(self, psi: dict) -> np.ndarray:
         """(nf,) complex minimiser with the rows at the directions psi."""
         ph, mu, _, _ = self.evaluate(psi)
-        return self.z0f + (self.Y * ph[None, :]) @ mu
+        return self.z0f + self.Y @ (ph * mu)     # Y diag(ph) mu without an (nf,K) temporary
 
     # ------------------------------------------------------------------ directions
     def start(self, groups) -> dict:
