@@ -3,15 +3,16 @@
 Conformal energies are invariant under z -> a z + b (ch. 4.1), so two vertices are fixed.
 Without user pins the farthest pair of *boundary* vertices is taken (double sweep): pinning
 interior vertices, as Blender's bounding-box choice can, folds the map around them. The
-distance is geodesic for LSCM (heat method) and Euclidean for LinABF, whose flattened
-triangulation does not depend on the pins (ch. 5.1.1) so a cheap choice does.
+distance is the shortest path along the edges for LSCM (`geodesic.edge_path_distance`:
+Dijkstra, no factorization) and Euclidean for LinABF, whose flattened triangulation does not
+depend on the pins (ch. 5.1.1) so a cheap choice does.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .errors import MeshError
-from .geodesic import heat_geodesic, prefactor
+from .geodesic import edge_path_distance
 
 
 def island_pins(V, b, bc, rows):
@@ -67,9 +68,12 @@ def _merge_pins(b, bc, fixed):
 
 
 def geodesic_distance(geom, sources) -> np.ndarray:
-    """(n,) heat-method geodesic distance from the vertices `sources` (ch. 8.3)."""
-    prefactor(geom)
-    return heat_geodesic(geom, sources)
+    """(n,) distance along the surface from the vertices `sources`: the shortest path along
+    the edges (`geodesic.edge_path_distance`). The heat method (`geodesic.heat_geodesic`,
+    ch. 8.3) cost two factorizations and chose shorter pairs (its Neumann boundary
+    underestimates distances along the boundary, and its far field underflows on fine
+    meshes: README, "The conformal solver")."""
+    return edge_path_distance(geom, sources)
 
 
 def euclidean_distance(geom, sources) -> np.ndarray:
@@ -81,8 +85,12 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     """Two boundary vertices approximately farthest apart by `distance`.
 
     Double sweep: from the boundary vertex farthest (in space) from the area centroid, the
-    farthest boundary vertex a; from a, the farthest boundary vertex b. Geometry alone decides,
-    so the choice does not depend on vertex order or on rigid motions of the input.
+    boundary vertex a farthest from it in space; from a, the farthest boundary vertex b by
+    `distance`. The first hop is in space because it only has to reach an extreme of the
+    boundary: by edge paths it gave the same pairs on camelhead and lion, pairs 0.2-2.5 %
+    longer on face.obj and its 10k-200k resamplings and 0.4 % shorter on halftunnel, for
+    one shortest-path sweep instead of two. Geometry alone decides, so the choice does not
+    depend on vertex order or on rigid motions of the input.
 
     Returns
     -------
@@ -91,8 +99,7 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     bnd = geom.boundary_vertices
     centroid = (geom.V[geom.F].mean(axis=1) * geom.areas[:, None]).sum(0) / geom.areas.sum()
     start = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - centroid, axis=1))]
-    d0 = distance(geom, [start])
-    a = bnd[np.argmax(d0[bnd])]
+    a = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - geom.V[start], axis=1))]
     da = distance(geom, [a])
     b = bnd[np.argmax(da[bnd])]
     if a == b:
