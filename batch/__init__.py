@@ -54,7 +54,8 @@ import sys
 
 from .cli import (EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,  # noqa: F401
                   EXIT_USAGE, INPUT_EXTENSIONS, argv_after_dashes, build_parser,
-                  collect_inputs, exit_status, parse_arguments, progress_line)
+                  collect_inputs, entries_exit_status, exit_status, parse_arguments,
+                  progress_line)
 from .files import PNG_SIZE, write_reports  # noqa: F401
 from .jobs import BASELINE_UV_NAME, process_blend, process_mesh_file  # noqa: F401
 from .report import METRIC_KEYS, ObjectReport  # noqa: F401
@@ -62,30 +63,80 @@ from .report import metrics_subset as _metrics_subset  # noqa: F401
 from .report import residuals_json as _residuals_json  # noqa: F401
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, *, inside_blender: bool = False) -> int:
     """Run the batch; returns the exit status (module docstring: 0 ok, 1 failed, 2 bad
-    arguments or constraints, 3 degraded, 130 interrupted)."""
+    arguments or constraints, 3 degraded, 130 interrupted). ``inside_blender``: run by
+    Blender's own Python (``tools/blender_batch.py``), where inputs run in this process."""
     try:
-        return _run(argv)
+        return _run(argv, inside_blender)
     except KeyboardInterrupt:
         print("interrupted: outputs of the input in progress may be missing", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
-def _run(argv: list[str] | None) -> int:
+def _run(argv: list[str] | None, inside_blender: bool) -> int:
     from pathlib import Path
-    from ..unwrap import UnwrapSettings
+    from . import pool
+    from .dask_engine import DaskUnavailable, run_dask
+    from .manifest import ManifestError, tasks_from_manifest, tasks_from_paths
+    from .summary import resumable, summary_doc, write_failed_report, write_summary
     args, inputs = parse_arguments(argv_after_dashes(sys.argv[1:]) if argv is None else argv)
-    out_dir = Path(args.out)
-    settings = UnwrapSettings(method=args.method, placement=args.placement, margin=args.margin)
-    reports_all = []
-    for path in inputs:
-        if path.suffix.lower() == ".blend":
-            reports = process_blend(path, out_dir, settings, args)
-        else:
-            reports = [process_mesh_file(path, out_dir, settings, args)]
-        write_reports(path, out_dir, reports, args.baseline is not None)
-        for r in reports:
-            print(progress_line(r), flush=True)
-        reports_all.extend(reports)
-    return exit_status(reports_all)
+    out_dir = Path(args.out).resolve()
+    if args.manifest:
+        try:
+            task_list = tasks_from_manifest(Path(args.manifest), args, INPUT_EXTENSIONS)
+        except ManifestError as exc:
+            build_parser().error(str(exc))
+    else:
+        task_list = tasks_from_paths(inputs, args)
+    entries: list = [None] * len(task_list)
+    todo = []
+    for i, task in enumerate(task_list):
+        entries[i] = resumable(task, out_dir) if args.resume else None
+        if entries[i] is None:
+            todo.append(i)
+
+    def emit(k: int, entry: dict) -> None:
+        i = todo[k]
+        if entry.pop("unreported", False):
+            write_failed_report(entry, out_dir, task_list[i].output)
+        entries[i] = entry
+        for line in entry["lines"]:
+            print(line, flush=True)
+
+    run_list = [task_list[i] for i in todo]
+    jobs = _jobs(args, len(run_list), inside_blender)
+    engine = f"dask {args.dask}" if args.dask else (f"{jobs} worker processes" if jobs
+                                                     else "in process")
+    if args.dask:
+        try:
+            run_dask(run_list, str(out_dir), args.dask, emit, args.timeout)
+        except DaskUnavailable as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    elif jobs == 0:
+        pool.run_in_process(run_list, str(out_dir), emit)
+    else:
+        pool.run_pool(run_list, str(out_dir), jobs, emit, args.timeout, args.max_memory)
+    status = entries_exit_status(entries)
+    write_summary(summary_doc(entries, out_dir, engine, status), out_dir)
+    return status
+
+
+def _jobs(args, n_inputs: int, inside_blender: bool) -> int:
+    """Worker processes to use, 0 for this process: --jobs, else the number of cores, but
+    this process for a single input without limits, and always inside Blender (its Python
+    has no bpy module to start workers with)."""
+    import os
+    if inside_blender:
+        if args.jobs:
+            build_parser().error("inside Blender the inputs run in Blender's process (--jobs "
+                                 "0): split them over Blender processes (farm/) or run "
+                                 "python -m constrained_unwrap.batch --jobs N")
+        return 0
+    if args.jobs is not None:
+        return args.jobs
+    if n_inputs <= 1 and args.timeout is None and args.max_memory is None:
+        return 0
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)

@@ -3,4 +3,6 @@ import sys
 
 from . import main
 
-sys.exit(main())
+# guarded: spawned worker processes import the main module again
+if __name__ == "__main__":
+    sys.exit(main())

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import tempfile
 from pathlib import Path
 
 from ..bridge import meshio
@@ -18,8 +20,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m constrained_unwrap.batch",
         description="Unwrap meshes (.obj/.ply/.off) and .blend files headlessly; write UVs, "
                     "a JSON report and a PNG of the layout per input.")
-    p.add_argument("inputs", nargs="+", metavar="INPUT",
+    p.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="mesh or .blend files, or folders searched recursively")
+    p.add_argument("--manifest", metavar="FILE.json|csv", default=None,
+                   help="inputs with their own method, constraints, placement and output "
+                        "name (instead of INPUT paths; see batch.manifest)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     default = next(iter(METHODS))
     p.add_argument("--method", default=default, type=str.upper, choices=sorted(METHODS),
@@ -45,7 +50,31 @@ def build_parser() -> argparse.ArgumentParser:
                         ".blend's UV map) instead of unwrapping (paper ch. 7)")
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="with --enforce: gradual steps (default 1)")
+    _add_run_options(p)
     return p
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """How the inputs run: worker processes or a Dask cluster, limits, resume, trust."""
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes (default: the number of cores; a single input "
+                        "without --timeout/--max-memory runs in this process); 0: every "
+                        "input in this process, one after another, not isolated")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="seconds one input may take in its worker before it is stopped "
+                        "and fails")
+    p.add_argument("--max-memory", type=int, default=None, metavar="MB",
+                   help="address-space limit of each worker; an input that needs more fails")
+    p.add_argument("--resume", action="store_true",
+                   help="skip inputs whose report DIR/NAME.json is newer than the input and "
+                        "its constraints file and has no failed object")
+    p.add_argument("--dask", default=None, metavar="tcp://HOST:PORT|local:N",
+                   help="send the inputs to a Dask scheduler, or start a local cluster of N "
+                        "worker processes (needs dask.distributed: pip install "
+                        "constrained_unwrap[dask]); DIR must be a folder every worker sees")
+    p.add_argument("--trust-scripts", action="store_true",
+                   help="let .blend inputs run their embedded Python (registered text "
+                        "blocks, drivers); by default they are opened with scripts disabled")
 
 
 def _margin(text: str) -> float:
@@ -66,7 +95,11 @@ def parse_arguments(argv: list[str]) -> tuple[argparse.Namespace, list[Path]]:
     output folder exists) and the input files; parser.error (exit 2) on misuse."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    files = collect_inputs(args.inputs, parser)
+    if bool(args.inputs) == bool(args.manifest):
+        parser.error("give INPUT paths or --manifest FILE, not both" if args.inputs
+                     else "no inputs: give INPUT paths or --manifest FILE")
+    files = collect_inputs(args.inputs, parser) if args.inputs else []
+    _check_run_options(args, parser)
     if args.enforce and (args.baseline or args.seams):
         parser.error("--enforce keeps the existing layout: it does not combine with "
                      "--baseline or --seams")
@@ -81,7 +114,38 @@ def parse_arguments(argv: list[str]) -> tuple[argparse.Namespace, list[Path]]:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         parser.error(f"cannot create output folder {out_dir}: {exc.strerror or exc}")
+    _check_writable(out_dir, parser)
     return args, files
+
+
+def _check_run_options(args, parser) -> None:
+    if args.jobs is not None and args.jobs < 0:
+        parser.error(f"--jobs must be 0 or more, got {args.jobs}")
+    if args.timeout is not None and not args.timeout > 0:
+        parser.error(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    if args.max_memory is not None and args.max_memory < 64:
+        parser.error(f"--max-memory must be at least 64 MB, got {args.max_memory}")
+    if args.dask is not None:
+        if args.jobs is not None:
+            parser.error("--dask and --jobs do not combine: the cluster's workers run the "
+                         "inputs")
+        if args.dask.startswith("local:"):
+            n = args.dask[len("local:"):]
+            if not n.isdigit() or int(n) < 1:
+                parser.error(f"--dask local:N needs N >= 1 worker processes, got {args.dask!r}")
+        elif "://" not in args.dask:
+            parser.error(f"--dask expects tcp://HOST:PORT or local:N, got {args.dask!r}")
+
+
+def _check_writable(out_dir: Path, parser) -> None:
+    """A file can be created in the output folder (permissions alone do not say so: a
+    read-only file system, or root)."""
+    try:
+        fd, name = tempfile.mkstemp(dir=out_dir, prefix=".write-test-")
+    except OSError as exc:
+        parser.error(f"output folder {out_dir} is not writable: {exc.strerror or exc}")
+    os.close(fd)
+    os.unlink(name)
 
 
 def collect_inputs(paths: list[str], parser: argparse.ArgumentParser) -> list[Path]:
@@ -130,6 +194,18 @@ def _read_constraints_file(args, parser) -> dict | None:
     except UnwrapError as exc:
         parser.error(f"--constraints {args.constraints}: {exc}")
     return doc
+
+
+def entries_exit_status(entries: list[dict]) -> int:
+    """``exit_status`` of a run's summary entries (each object of each input counts)."""
+    if any(e.get("bad_input") for e in entries):
+        return EXIT_USAGE
+    statuses = {o["status"] for e in entries for o in e.get("objects") or [e]}
+    if "failed" in statuses:
+        return EXIT_FAILED
+    if "degraded" in statuses:
+        return EXIT_DEGRADED
+    return EXIT_OK
 
 
 def exit_status(reports: list) -> int:

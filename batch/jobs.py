@@ -123,7 +123,10 @@ def process_blend(path: Path, out_dir: Path, settings, args) -> list[ObjectRepor
 def _process_blend(path: Path, out_dir: Path, settings, args) -> list[ObjectReport]:
     import bpy
     try:
-        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+        # use_scripts=False whatever the preferences say: a .blend from anywhere must not
+        # run its registered text blocks or Python drivers (--trust-scripts allows them)
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False,
+                                 use_scripts=bool(getattr(args, "trust_scripts", False)))
     except RuntimeError as exc:
         # Blender reports an unreadable file as RuntimeError("Error: ... ").
         msg = str(exc).strip().replace("Error: ", "", 1)
