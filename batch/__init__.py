@@ -95,6 +95,8 @@ def _run(argv: list[str] | None, inside_blender: bool) -> int:
         entries[i] = resumable(task, out_dir) if args.resume else None
         if entries[i] is None:
             todo.append(i)
+        else:
+            print("\n".join(entries[i]["lines"]), flush=True)
 
     def emit(k: int, entry: dict) -> None:
         i = todo[k]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable
 from multiprocessing.connection import wait
@@ -32,8 +33,22 @@ def run_in_process(task_list, out_dir: str, emit: Callable[[int, dict], None]) -
         emit(i, TASK_FUNCTION(task, out_dir))
 
 
-def _worker(conn, max_memory_mb: int | None) -> None:
+def worker_sys_path() -> list[str]:
+    """This process's module path without the script folders an imported bpy added: passed
+    on to a spawned worker they come first and their ``bpy`` (Blender's scripts, without
+    the compiled module) would shadow the real one."""
+    bpy = sys.modules.get("bpy")
+    if bpy is None:
+        return list(sys.path)
+    roots = [os.path.join(os.path.realpath(bpy.utils.resource_path(kind)), "")
+             for kind in ("LOCAL", "USER", "SYSTEM") if bpy.utils.resource_path(kind)]
+    return [p for p in sys.path
+            if not any(os.path.join(os.path.realpath(p), "").startswith(r) for r in roots)]
+
+
+def _worker(conn, max_memory_mb: int | None, path: list[str]) -> None:
     """A worker's loop: receive (function, task, out_dir), send back its entry; None stops."""
+    sys.path[:] = path
     if max_memory_mb:
         import resource
         limit = max_memory_mb * 2 ** 20
@@ -63,7 +78,8 @@ class _Slot:
 
     def __init__(self, ctx, max_memory_mb):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker, args=(child, max_memory_mb), daemon=True)
+        self.proc = ctx.Process(target=_worker, args=(child, max_memory_mb, worker_sys_path()),
+                                daemon=True)
         self.proc.start()
         child.close()
         self.index = None
