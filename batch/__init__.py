@@ -54,7 +54,7 @@ import sys
 
 from .cli import (EXIT_DEGRADED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,  # noqa: F401
                   EXIT_USAGE, INPUT_EXTENSIONS, argv_after_dashes, build_parser,
-                  collect_inputs, entries_exit_status, exit_status, parse_arguments,
+                  chunk_slice, collect_inputs, entries_exit_status, exit_status, parse_arguments,
                   progress_line)
 from .files import PNG_SIZE, write_reports  # noqa: F401
 from .jobs import BASELINE_UV_NAME, process_blend, process_mesh_file  # noqa: F401
@@ -89,6 +89,8 @@ def _run(argv: list[str] | None, inside_blender: bool) -> int:
             build_parser().error(str(exc))
     else:
         task_list = tasks_from_paths(inputs, args)
+    if args.chunk is not None:
+        task_list = task_list[chunk_slice(len(task_list), args.chunk)]
     entries: list = [None] * len(task_list)
     todo = []
     for i, task in enumerate(task_list):
@@ -121,7 +123,10 @@ def _run(argv: list[str] | None, inside_blender: bool) -> int:
     else:
         pool.run_pool(run_list, str(out_dir), jobs, emit, args.timeout, args.max_memory)
     status = entries_exit_status(entries)
-    write_summary(summary_doc(entries, out_dir, engine, status), out_dir)
+    if status == EXIT_DEGRADED and args.ok_degraded:
+        status = EXIT_OK
+    name = "summary" if args.chunk is None else "summary-{}-of-{}".format(*args.chunk)
+    write_summary(summary_doc(entries, out_dir, engine, status), out_dir, name)
     return status
 
 

@@ -72,9 +72,29 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="send the inputs to a Dask scheduler, or start a local cluster of N "
                         "worker processes (needs dask.distributed: pip install "
                         "constrained_unwrap[dask]); DIR must be a folder every worker sees")
+    p.add_argument("--chunk", type=_chunk, default=None, metavar="K/N",
+                   help="run only the K-th of N equal slices of the (sorted) inputs, and "
+                        "write DIR/summary-K-of-N.json/csv (a farm's tasks, farm/)")
+    p.add_argument("--ok-degraded", action="store_true",
+                   help="exit 0 instead of 3 when everything was written but some is "
+                        "degraded (for farms that fail a task on any other exit status)")
     p.add_argument("--trust-scripts", action="store_true",
                    help="let .blend inputs run their embedded Python (registered text "
                         "blocks, drivers); by default they are opened with scripts disabled")
+
+
+def _chunk(text: str) -> tuple[int, int]:
+    """K/N with 1 <= K <= N."""
+    k, _, n = text.partition("/")
+    if not (k.isdigit() and n.isdigit() and 1 <= int(k) <= int(n)):
+        raise argparse.ArgumentTypeError(f"expected K/N with 1 <= K <= N, got {text!r}")
+    return int(k), int(n)
+
+
+def chunk_slice(n_items: int, chunk: tuple[int, int]) -> slice:
+    """The K-th of N slices of n_items, sizes differing by at most one, in order."""
+    k, n = chunk
+    return slice((k - 1) * n_items // n, k * n_items // n)
 
 
 def _margin(text: str) -> float:

@@ -54,10 +54,10 @@ def summary_doc(entries: list[dict], out_dir: Path, engine: str, exit_code: int)
     return {"inputs": rows, "counts": counts, "engine": engine, "exit_status": exit_code}
 
 
-def write_summary(doc: dict, out_dir: Path) -> None:
-    """DIR/summary.json and DIR/summary.csv (one row per input, a column per metric), each
+def write_summary(doc: dict, out_dir: Path, name: str = "summary") -> None:
+    """DIR/NAME.json and DIR/NAME.csv (one row per input, a column per metric), each
     written to a temporary file and renamed into place."""
-    _atomic_write(out_dir / "summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    _atomic_write(out_dir / f"{name}.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     head = ["input", "output", "status", "time_s", "method", "error", "resumed"]
@@ -66,7 +66,7 @@ def write_summary(doc: dict, out_dir: Path) -> None:
         m = r["metrics"] or {}
         writer.writerow([("" if r[k] is None else r[k]) for k in head]
                         + [("" if m.get(k) is None else m[k]) for k in METRIC_KEYS])
-    _atomic_write(out_dir / "summary.csv", buf.getvalue())
+    _atomic_write(out_dir / f"{name}.csv", buf.getvalue())
 
 
 def _atomic_write(path: Path, text: str) -> None:

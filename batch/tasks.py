@@ -111,7 +111,8 @@ def summary_entry(task: Task, objects: list[dict], published: list[str],
                       and not p.endswith(".xatlas.obj")), None)
     errors = [f"{o['name']}: {o['error']}" if len(objects) > 1 else o["error"]
               for o in objects if o.get("error")]
-    return {"input": task.input, "name": task.output, "output": uv_output, "status": status, "time_s": time_s,
+    return {"input": task.input, "name": task.output, "output": uv_output, "status": status,
+            "time_s": time_s,
             "method": objects[0]["method"] if objects else task.method,
             "metrics": worst_metrics([o["metrics"] for o in objects if o.get("metrics")]),
             "error": "; ".join(errors) or None, "objects": objects}

@@ -316,3 +316,12 @@ def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path, capsys):
     assert rc == batch.EXIT_USAGE
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
     assert not (tmp_path / "o" / "a.obj").exists()
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 7, 200])
+@pytest.mark.parametrize("chunks", [1, 3, 8])
+def test_chunks_split_inputs_in_order_once(n, chunks):
+    from constrained_unwrap.batch.cli import chunk_slice
+    parts = [list(range(n))[chunk_slice(n, (k, chunks))] for k in range(1, chunks + 1)]
+    assert sum(parts, []) == list(range(n))
+    assert max(map(len, parts)) - min(map(len, parts)) <= 1
