@@ -72,6 +72,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="send the inputs to a Dask scheduler, or start a local cluster of N "
                         "worker processes (needs dask.distributed: pip install "
                         "constrained_unwrap[dask]); DIR must be a folder every worker sees")
+    p.add_argument("--no-png", action="store_true",
+                   help="do not draw DIR/NAME.png (for small assets the 1024-pixel picture "
+                        "takes longer than the solve)")
     p.add_argument("--chunk", type=_chunk, default=None, metavar="K/N",
                    help="run only the K-th of N equal slices of the (sorted) inputs, and "
                         "write DIR/summary-K-of-N.json/csv (a farm's tasks, farm/)")

@@ -43,15 +43,17 @@ def write_mesh_outputs(out_dir: Path, name: str, poly: meshio.PolyMesh, method: 
                          header=f"{name}: xatlas baseline on the same islands")
 
 
-def write_reports(path: Path, out_dir: Path, reports: list, with_baseline: bool) -> None:
-    """DIR/NAME.json (always) and DIR/NAME.png (when any object has a layout)."""
+def write_reports(path: Path, out_dir: Path, reports: list, with_baseline: bool,
+                  picture: bool = True) -> None:
+    """DIR/NAME.json (always) and DIR/NAME.png (when ``picture`` and any object has a
+    layout)."""
     doc = {"input": str(path), "objects": [r.to_json(with_baseline) for r in reports]}
     with open(out_dir / f"{path.stem}.json", "w", encoding="utf-8") as fh:
         # allow_nan=False: every number was made finite or null above; never bare Infinity
         json.dump(doc, fh, indent=2, allow_nan=False)
         fh.write("\n")
     layouts = [r.layout for r in reports if r.layout is not None]
-    if layouts:
+    if layouts and picture:
         layout_png.write_png(out_dir / f"{path.stem}.png", _tile_layouts(layouts))
 
 

@@ -35,7 +35,7 @@ def tasks_from_paths(files: list[Path], args) -> list[Task]:
 def _task(args, **fields) -> Task:
     return Task(margin=args.margin, baseline=args.baseline, seams=args.seams,
                 enforce=args.enforce, steps=args.steps, trust_scripts=args.trust_scripts,
-                **fields)
+                picture=not args.no_png, **fields)
 
 
 def read_rows(path: Path) -> list[dict]:

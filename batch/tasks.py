@@ -38,6 +38,7 @@ class Task:
     enforce: bool = False
     steps: int = 1
     trust_scripts: bool = False
+    picture: bool = True
 
     def args(self) -> SimpleNamespace:
         """The option namespace ``jobs.process_mesh_file`` and ``jobs.process_blend`` read."""
@@ -70,7 +71,7 @@ def run_task(task: Task, out_dir: str) -> dict:
                 reports = package.process_blend(path, stage, settings, task.args())
             else:
                 reports = [package.process_mesh_file(path, stage, settings, task.args())]
-        package.write_reports(path, stage, reports, task.baseline is not None)
+        package.write_reports(path, stage, reports, task.baseline is not None, task.picture)
         published = publish(stage, path.stem, out, task.output)
     finally:
         shutil.rmtree(stage, ignore_errors=True)

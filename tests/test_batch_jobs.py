@@ -325,3 +325,23 @@ def test_chunks_split_inputs_in_order_once(n, chunks):
     parts = [list(range(n))[chunk_slice(n, (k, chunks))] for k in range(1, chunks + 1)]
     assert sum(parts, []) == list(range(n))
     assert max(map(len, parts)) - min(map(len, parts)) <= 1
+
+
+def test_no_png_and_ok_degraded(tmp_path):
+    """--no-png writes everything but the picture (the same mesh bytes); --ok-degraded turns
+    status 3 into 0 and leaves 1 and 2 alone."""
+    (src,) = small_inputs(tmp_path / "in", ("a",))
+    assert run([src, "--out", tmp_path / "png", "--jobs", "0"]) == batch.EXIT_OK
+    assert run([src, "--out", tmp_path / "nopng", "--jobs", "0", "--no-png"]) == batch.EXIT_OK
+    assert (tmp_path / "png" / "a.png").exists() and not (tmp_path / "nopng" / "a.png").exists()
+    assert (tmp_path / "png" / "a.obj").read_bytes() == (tmp_path / "nopng" / "a.obj").read_bytes()
+    # halftunnel is degraded (one flip ARAP leaves): 3, or 0 with --ok-degraded
+    tunnel = mesh_path("halftunnel.off")
+    assert run([tunnel, "--out", tmp_path / "t", "--no-png", "--jobs", "0"]) == 3
+    assert run([tunnel, "--out", tmp_path / "t", "--no-png", "--ok-degraded"]) == 0
+    assert summary(tmp_path / "t")["halftunnel"]["status"] == "degraded"
+    from constrained_unwrap.batch.cli import entries_exit_status
+    degraded = [{"objects": [{"status": "ok"}, {"status": "degraded"}]}]
+    assert entries_exit_status(degraded) == batch.EXIT_DEGRADED
+    assert entries_exit_status(degraded + [{"bad_input": True, "objects": []}]) == 2
+    assert entries_exit_status(degraded + [{"objects": [{"status": "failed"}]}]) == 1
