@@ -5,7 +5,17 @@ Usage::
     python -m constrained_unwrap.batch INPUT... --out DIR [--method arap|lscm|abf]
         [--baseline xatlas] [--seams auto] [--placement pack|in_place] [--margin M]
         [--constraints FILE.json] [--enforce [--steps N]]
+        [--jobs N | --dask tcp://HOST:PORT|local:N] [--timeout S] [--max-memory MB]
+        [--resume] [--chunk K/N] [--no-png] [--ok-degraded] [--trust-scripts]
+    python -m constrained_unwrap.batch --manifest FILE.json|csv --out DIR ...
     blender -b --python tools/blender_batch.py -- INPUT... --out DIR ...
+
+Each input is a task (:mod:`batch.tasks`) run in this process, on spawned worker processes
+(:mod:`batch.pool`, each input isolated) or on a Dask cluster (:mod:`batch.dask_engine`); its
+files are staged and renamed into place; ``DIR/summary.json`` and ``DIR/summary.csv`` list
+every input (:mod:`batch.summary`). A manifest gives each input its own options
+(:mod:`batch.manifest`). .blend inputs are opened with their scripts disabled unless
+``--trust-scripts``.
 
 For every input ``path/NAME.EXT`` (``.obj``, ``.ply``, ``.off`` or ``.blend``; folders are
 searched recursively, in sorted order) it writes
@@ -109,7 +119,7 @@ def _run(argv: list[str] | None, inside_blender: bool) -> int:
             print(line, flush=True)
 
     run_list = [task_list[i] for i in todo]
-    jobs = _jobs(args, len(run_list), inside_blender)
+    jobs = 0 if args.dask else _jobs(args, len(run_list), inside_blender)
     engine = f"dask {args.dask}" if args.dask else (f"{jobs} worker processes" if jobs
                                                      else "in process")
     if args.dask:
@@ -136,11 +146,15 @@ def _jobs(args, n_inputs: int, inside_blender: bool) -> int:
     has no bpy module to start workers with)."""
     import os
     if inside_blender:
-        if args.jobs:
-            build_parser().error("inside Blender the inputs run in Blender's process (--jobs "
-                                 "0): split them over Blender processes (farm/) or run "
-                                 "python -m constrained_unwrap.batch --jobs N")
+        if args.jobs or args.timeout is not None or args.max_memory is not None:
+            build_parser().error("inside Blender the inputs run in Blender's process (no "
+                                 "--jobs, --timeout, --max-memory): split them over Blender "
+                                 "processes (--chunk K/N) or run python -m "
+                                 "constrained_unwrap.batch --jobs N")
         return 0
+    if args.jobs == 0 and (args.timeout is not None or args.max_memory is not None):
+        build_parser().error("--timeout and --max-memory apply to worker processes: not "
+                             "with --jobs 0")
     if args.jobs is not None:
         return args.jobs
     if n_inputs <= 1 and args.timeout is None and args.max_memory is None:

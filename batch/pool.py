@@ -154,8 +154,12 @@ def run_pool(task_list, out_dir: str, jobs: int, emit: Callable[[int, dict], Non
                 emit(next_emit, done.pop(next_emit))
                 next_emit += 1
     finally:
+        # Ctrl-C or an error here: stop the workers, drop what the busy ones had staged
         for slot in slots:
-            slot.stop(kill=slot.index is not None)
+            busy = slot.index is not None
+            slot.stop(kill=busy)
+            if busy:
+                tasks_module.clean_staging(out_dir, task_list[slot.index])
 
 
 def _collect(slot: _Slot, ready: set, timeout, task_list, out_dir) -> dict | None:

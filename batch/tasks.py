@@ -141,8 +141,9 @@ def worst_metrics(metrics: list[dict]) -> dict | None:
 def failed_entry(task: Task, error: str, time_s: float = 0.0) -> dict:
     """The entry of an input whose run ended without a result (its worker died, it timed
     out, ran out of memory or raised): nothing of it is published."""
-    obj = {"name": Path(task.input).stem, "status": "failed", "method": task.method,
-           "metrics": None, "error": error}
+    from .report import ObjectReport
+    obj = ObjectReport(name=Path(task.input).stem, method=task.method, error=error,
+                       time_s=time_s).to_json(task.baseline is not None)
     entry = summary_entry(task, [obj], [], time_s)
     # unreported: the caller writes its DIR/NAME.json, since no worker did
     entry.update(bad_input=False, unreported=True, lines=[f"{obj['name']}: FAILED: {error}"])

@@ -16,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -119,12 +120,27 @@ def test_outputs_do_not_depend_on_jobs(real_inputs, tmp_path, capsys):
 # Replacements for pool.TASK_FUNCTION: module-level, so that spawned workers import them.
 def kill_victim(task, out_dir):
     if Path(task.input).stem == "victim":
-        # half an output in the staging folder, then SIGKILL (as kill -9 sends it)
+        # half an output in the staging folder, then wait for the test's kill -9
         stage = Path(out_dir) / f"{tasks.STAGING_PREFIX}{task.output}"
         stage.mkdir(parents=True, exist_ok=True)
         (stage / "victim.obj").write_text("v 0 0 0\n")
-        os.kill(os.getpid(), signal.SIGKILL)
+        pid_file = Path(out_dir).parent / "victim.pid"
+        pid_file.with_suffix(".tmp").write_text(str(os.getpid()))
+        pid_file.with_suffix(".tmp").rename(pid_file)
+        time.sleep(600)
     return tasks.run_task(task, out_dir)
+
+
+def kill_when_started(pid_file: Path) -> threading.Thread:
+    """A thread that sends SIGKILL (kill -9) to the worker that wrote ``pid_file``."""
+    def watch():
+        deadline = time.monotonic() + 300
+        while not pid_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(int(pid_file.read_text()), signal.SIGKILL)
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
 
 
 def hang_victim(task, out_dir):
@@ -148,14 +164,17 @@ def bloat_victim(task, out_dir):
 ])
 def test_one_input_fails_the_others_go_on(tmp_path, monkeypatch, capsys, function, options,
                                           message):
-    """The input whose worker is killed, hangs or runs out of memory is a named failed entry
-    with its report; nothing of it is published; the others (before and after it, on a
-    replacement worker) are exactly what a clean run writes."""
+    """The input whose worker is killed (kill -9 from this process), hangs or runs out of
+    memory is a named failed entry with its report; nothing of it is published; the others
+    (before and after it, on a replacement worker) are exactly what a clean run writes."""
     inputs = small_inputs(tmp_path / "in", ("a", "victim", "b", "c"))
     run([inputs[0], inputs[2], inputs[3], "--out", tmp_path / "clean", "--jobs", "1"])
     monkeypatch.setattr(pool, "TASK_FUNCTION", function)
     out = tmp_path / "out"
+    killer = kill_when_started(tmp_path / "victim.pid") if function is kill_victim else None
     assert run([*inputs, "--out", out, "--jobs", "2", *options]) == batch.EXIT_FAILED
+    if killer is not None:
+        killer.join()
     entries = summary(out)
     assert entries["victim"]["status"] == "failed" and entries["victim"]["output"] is None
     assert entries["victim"]["error"] == message
@@ -263,6 +282,8 @@ def test_bad_run_options_and_unwritable_output(tmp_path, capsys):
             (["--out", tmp_path / "file" / "o"], "cannot create output folder"),
             (["--out", tmp_path / "o", "--jobs", "-1"], "--jobs must be 0 or more"),
             (["--out", tmp_path / "o", "--timeout", "0"], "--timeout must be a positive"),
+            (["--out", tmp_path / "o", "--jobs", "0", "--timeout", "5"], "not with --jobs 0"),
+            (["--out", tmp_path / "o", "--chunk", "3/2"], "expected K/N with 1 <= K <= N"),
             (["--out", tmp_path / "o", "--dask", "local:0"], "needs N >= 1"),
             (["--out", tmp_path / "o", "--dask", "local:2", "--jobs", "2"], "do not combine"),
             (["--out", tmp_path / "o", "--manifest", tmp_path / "m.json"], "not both")]:
