@@ -187,6 +187,7 @@ def test_one_input_fails_the_others_go_on(tmp_path, monkeypatch, capsys, functio
     assert f"victim: FAILED: {message}" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_resume_skips_finished_inputs(tmp_path, capsys):
     """--resume runs only what is missing, failed, or older than its input."""
     inputs = small_inputs(tmp_path / "in", ("a", "b"))
@@ -292,6 +293,41 @@ def test_bad_run_options_and_unwritable_output(tmp_path, capsys):
         assert info.value.code == 2 and message in capsys.readouterr().err, message
 
 
+def read_only_folder(path: Path):
+    """Make ``path`` refuse new files: mode 0555, or (root ignores modes) the immutable flag;
+    returns the undo function, or None when neither works here."""
+    path.chmod(0o555)
+    try:
+        (path / "probe").touch()
+    except OSError:
+        return lambda: path.chmod(0o755)
+    (path / "probe").unlink()
+    path.chmod(0o755)
+    if shutil.which("chattr") and subprocess.run(["chattr", "+i", str(path)],
+                                                 capture_output=True).returncode == 0:
+        return lambda: subprocess.run(["chattr", "-i", str(path)], check=True)
+    return None
+
+
+def test_output_folder_that_is_not_writable(tmp_path, capsys):
+    (src,) = small_inputs(tmp_path / "in", ("a",))
+    out = tmp_path / "locked"
+    out.mkdir()
+    undo = read_only_folder(out)
+    if undo is None:
+        pytest.skip("cannot make a folder read-only here (no permission bits for root, no "
+                    "chattr)")
+    try:
+        with pytest.raises(SystemExit) as info:
+            run([src, "--out", out])
+    finally:
+        undo()
+    assert info.value.code == 2 and f"output folder {out} is not writable" in \
+        capsys.readouterr().err
+    assert list(out.iterdir()) == []
+
+
+@pytest.mark.slow
 @pytest.mark.blender
 def test_blend_scripts_do_not_run_unless_trusted(tmp_path):
     """A .blend with a text block registered to run on load (it writes a marker file): the
@@ -328,6 +364,7 @@ def test_dask_local_cluster_matches_jobs_1(real_inputs, tmp_path, capsys):
         [(e["status"], e["metrics"]) for e in b["inputs"]]
 
 
+@pytest.mark.slow
 def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path, capsys):
     pytest.importorskip("distributed")
     (src,) = small_inputs(tmp_path / "in", ("a",))

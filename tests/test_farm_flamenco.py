@@ -76,6 +76,7 @@ def test_bad_settings_are_errors(settings, message):
     assert message in doc["error"]
 
 
+@pytest.mark.slow
 def test_recorded_commands_cover_every_input_once(tmp_path):
     """Run each task's command line (`blender ARGS_BEFORE BLENDFILE ARGS`) with Python for
     Blender: `--python-expr EXPR` becomes `-c EXPR`; bl_ext.user_default.constrained_unwrap
