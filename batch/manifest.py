@@ -33,9 +33,11 @@ def tasks_from_paths(files: list[Path], args) -> list[Task]:
 
 
 def _task(args, **fields) -> Task:
+    # the input list stays behind: each task is pickled to its worker
+    options = {k: v for k, v in vars(args).items() if k != "inputs"}
     return Task(margin=args.margin, baseline=args.baseline, seams=args.seams,
                 enforce=args.enforce, steps=args.steps, trust_scripts=args.trust_scripts,
-                picture=not args.no_png, **fields)
+                picture=not args.no_png, options=options, **fields)
 
 
 def read_rows(path: Path) -> list[dict]:

@@ -39,13 +39,18 @@ class Task:
     steps: int = 1
     trust_scripts: bool = False
     picture: bool = True
+    # every other command-line option, as parsed: an option added to the command line
+    # reaches the per-input step without changes here
+    options: dict = dataclasses.field(default_factory=dict)
 
     def args(self) -> SimpleNamespace:
-        """The option namespace ``jobs.process_mesh_file`` and ``jobs.process_blend`` read."""
-        return SimpleNamespace(constraints=self.constraints,
-                               constraints_doc=self.constraints_doc, baseline=self.baseline,
-                               seams=self.seams, enforce=self.enforce, steps=self.steps,
-                               trust_scripts=self.trust_scripts)
+        """The option namespace ``jobs.process_mesh_file`` and ``jobs.process_blend`` read:
+        the command line's, with this input's own values."""
+        return SimpleNamespace(**{**self.options, **dict(
+            method=self.method, placement=self.placement, margin=self.margin,
+            constraints=self.constraints, constraints_doc=self.constraints_doc,
+            baseline=self.baseline, seams=self.seams, enforce=self.enforce, steps=self.steps,
+            trust_scripts=self.trust_scripts)})
 
 
 def run_task(task: Task, out_dir: str) -> dict:

@@ -403,3 +403,22 @@ def test_no_png_and_ok_degraded(tmp_path):
     assert entries_exit_status(degraded) == batch.EXIT_DEGRADED
     assert entries_exit_status(degraded + [{"bad_input": True, "objects": []}]) == 2
     assert entries_exit_status(degraded + [{"objects": [{"status": "failed"}]}]) == 1
+
+
+def test_every_option_reaches_the_per_input_step(tmp_path):
+    """A task carries the whole parsed command line (an option added later reaches
+    jobs.process_mesh_file unchanged), with the input's own values on top, and stays
+    picklable without the input list."""
+    import pickle
+    from constrained_unwrap.batch.cli import parse_arguments
+    from constrained_unwrap.batch.manifest import tasks_from_paths
+    inputs = small_inputs(tmp_path / "in", ("a", "b"))
+    args, files = parse_arguments([str(tmp_path / "in"), "--out", str(tmp_path / "o"),
+                                   "--method", "lscm", "--margin", "0.01", "--no-png"])
+    args.some_later_option = "kept"
+    found = tasks_from_paths(files, args)
+    assert [t.input for t in found] == [str(p.resolve()) for p in inputs]
+    ns = pickle.loads(pickle.dumps(found[1])).args()
+    assert (ns.method, ns.margin, ns.no_png, ns.some_later_option) == ("LSCM", 0.01, True,
+                                                                        "kept")
+    assert not hasattr(ns, "inputs")
