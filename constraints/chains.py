@@ -28,6 +28,7 @@ import numpy as np
 
 from ..solvers.errors import ConstraintError
 from .model import CHAIN_TYPES, RECTANGLE_SIDES, Constraint
+from .rectangle import is_multi_chain
 from .validate import validate_constraints
 
 
@@ -312,6 +313,8 @@ def _place_rectangle(c: Constraint, islands: list[IslandTopology], lookup: _Isla
     together one simple loop. The island loop is rotated (and reversed) so that it starts
     and runs like the mesh loop, then cut at the same side lengths.
     """
+    if is_multi_chain(c):
+        return _place_side_chains(c, islands, lookup)
     sides = c.sides
     loop = np.concatenate([s[:-1] for s in sides])
     side_c = Constraint("keep_shape", c.name, vertices=loop)
@@ -335,6 +338,34 @@ def _place_rectangle(c: Constraint, islands: list[IslandTopology], lookup: _Isla
     ring = np.concatenate([path, path[:1]])
     isl_sides = [ring[bounds[j]:bounds[j + 1] + 1] for j in range(4)]
     return [(k, replace(c, sides=isl_sides))], []
+
+
+def _place_side_chains(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges
+                       ) -> tuple[list[tuple[int, Constraint]], list[str]]:
+    """A rectangle whose sides are lists of chains (ch. 8.4): every chain -> one island-vertex
+    path in the same one island, in the chain's own order."""
+    placed, where = [], set()
+    for label, side in zip(RECTANGLE_SIDES, c.sides):
+        out = []
+        for j, chain in enumerate(side):
+            what = f"rectangle '{c.name}' side {label} chain {j + 1}"
+            pieces = _pieces_per_island(c, chain, False, islands, lookup, what)
+            if pieces is None:
+                return [], [f"rectangle '{c.name}' is outside the selected faces: skipped"]
+            if len(pieces) != 1 or len(pieces[next(iter(pieces))]) != 1:
+                raise ConstraintError(f"{what} crosses a seam: a rectangle's chains must lie "
+                                      "in one island", [c.name])
+            k = next(iter(pieces))
+            path = pieces[k][0][0]
+            if islands[k].mesh_vertex[path[0]] != chain[0]:
+                path = path[::-1]
+            where.add(k)
+            out.append(np.asarray(path, dtype=np.int64))
+        placed.append(out)
+    if len(where) != 1:
+        raise ConstraintError(f"rectangle '{c.name}' spans {len(where)} islands: its chains "
+                              "must lie in one island", [c.name])
+    return [(where.pop(), replace(c, sides=placed))], []
 
 
 def _place_pin(c: Constraint, islands: list[IslandTopology], lookup: _IslandEdges

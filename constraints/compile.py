@@ -12,6 +12,7 @@ import numpy as np
 
 from ..solvers.rows import MAX_SOFT_WEIGHT, IslandRows
 from .model import Constraint
+from .rectangle import is_multi_chain, side_paths
 from .reduce import reduce_island, rectangle_size
 from .validate import validate_constraints
 
@@ -66,7 +67,7 @@ def support(c: Constraint, F) -> np.ndarray:
     if c.type == "keep_region":
         return np.unique(np.asarray(F)[np.asarray(c.faces, dtype=np.int64)])
     if c.type == "rectangle":
-        return np.unique(np.concatenate([np.asarray(s) for s in c.sides]))
+        return np.unique(np.concatenate(side_paths(c)))
     return np.zeros(0, dtype=np.int64)
 
 
@@ -77,7 +78,7 @@ def _lock_paths(constraints) -> dict:
     for c in constraints:
         if c.type == "line" and c.direction != "FREE":
             out[c.name] = np.asarray(c.vertices, dtype=np.int64)
-        elif c.type == "rectangle" and c.axis_aligned:
+        elif c.type == "rectangle" and c.axis_aligned and not is_multi_chain(c):
             out[c.name] = np.asarray(c.sides[0], dtype=np.int64)
     return out
 
@@ -98,7 +99,7 @@ def _anchors(V, constraints, red) -> list[tuple]:
             else:
                 out.append((c.name, int(path[0]), int(path[1]),
                             float(np.linalg.norm(V[path[1]] - V[path[0]]))))
-        elif c.type == "rectangle":
+        elif c.type == "rectangle" and not is_multi_chain(c):   # a frame is fixed: sized
             s0 = np.asarray(c.sides[0], dtype=np.int64)
             L0 = np.linalg.norm(np.diff(V[s0], axis=0), axis=1)
             w, _ = rectangle_size(V, c)

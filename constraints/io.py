@@ -23,7 +23,11 @@ rectangle. ``a`` and ``b`` of an angle index this list and must be lines; they b
 lines' names. A circle's vertices form a closed loop (the first vertex is not repeated;
 a repeated first vertex at the end is accepted and dropped). A keep_shape chain is closed
 when its last vertex repeats its first. Rectangle sides are bottom, right, top, left, each
-starting at the previous one's last vertex, the left side ending where the bottom starts.
+starting at the previous one's last vertex, the left side ending where the bottom starts;
+or (paper ch. 8.4, a patch whose trimmed-away boundary is free) each side a list of chains,
+``"sides": [[[...], [...]], [[...]], ...]``, every chain counter-clockwise along the mesh
+boundary, chains of a side in order, sides that need not meet (the boundary between the
+chains moves freely inside the rectangle; see ``constraints.rectangle.rectangle_frame``).
 
 The file's structure (keys, types, angle references, direction forms) is checked here; every
 value is checked by ``constraints.validate`` — the same checks the Python API gets — with the

@@ -55,7 +55,9 @@ class Constraint:
         the first vertex is not repeated
     faces : (k,) int mesh polygon indices (keep_region)
     sides : four (k_i,) int ordered vertex chains, bottom, right, top, left (rectangle);
-        each starts at the previous one's last vertex
+        each starts at the previous one's last vertex. Or (ch. 8.4) four lists of such
+        chains, each counter-clockwise along the boundary, the sides not necessarily
+        meeting (`constraints.rectangle.is_multi_chain`); the boundary between them is free
     a, b : names of the two line constraints related by an angle constraint
     degrees : the angle from line a to line b, counter-clockwise, in degrees
     direction : a line's direction: FREE (solver chooses), U (horizontal), V (vertical),

@@ -53,3 +53,97 @@ def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarr
     mean_v = [vertex_uv[side, 1].mean() for side in sides]
     first = int(np.argmin(mean_v))
     return sides[first:] + sides[:first]
+
+
+# ---------------------------------------------------------------- sides of several chains
+# Ch. 8.4: a side made of several chains gets its length from the chains' 3D lengths plus the
+# Euclidean distances between the endpoints of adjacent chains, times a conservative safety
+# factor: a gap's chord is shorter than the missing stretch of side on a curved surface, and a
+# rectangle too small would push trimmed-away boundary outside it.
+SIDE_GAP_SAFETY = 1.25
+
+
+def is_multi_chain(c) -> bool:
+    """True when a (validated) rectangle has a side of several chains, or sides that do not
+    meet at corners: its sides are then four lists of chains (`side_chains`)."""
+    return bool(c.sides) and isinstance(c.sides[0], list)
+
+
+def side_chains(c) -> list[list[np.ndarray]]:
+    """Four lists of (k,) int chains, bottom, right, top, left, of any validated rectangle."""
+    if is_multi_chain(c):
+        return [[np.asarray(ch, dtype=np.int64) for ch in side] for side in c.sides]
+    return [[np.asarray(s, dtype=np.int64)] for s in c.sides]
+
+
+def side_paths(c) -> list[np.ndarray]:
+    """Four (k,) int arrays: each side's chains joined in order (a vertex shared by two
+    consecutive chains once), for straightness and corner measurements."""
+    out = []
+    for side in side_chains(c):
+        verts = [side[0]] + [ch[1:] if ch[0] == prev[-1] else ch
+                             for prev, ch in zip(side, side[1:])]
+        out.append(np.concatenate(verts))
+    return out
+
+
+def _arc(V, chain) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(V[chain], axis=0), axis=1))])
+
+
+def rectangle_frame(V, sides, size=()) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """Target UV of every labelled vertex of a rectangle whose sides are lists of chains
+    (ch. 8.4), the rectangle [0, W] x [0, H] axis-aligned, bottom along +U.
+
+    Along a side the vertices keep their 3D arc-length spacing; between adjacent chains of a
+    side the gap is their endpoints' distance times `SIDE_GAP_SAFETY`; where two sides do not
+    meet (a trimmed corner) the chord between the last vertex of one and the first of the next
+    times `SIDE_GAP_SAFETY` is split equally between the two legs of the corner (each
+    chord / sqrt 2: the legs of a corner cut at 45 degrees). Each side's estimate is then scaled
+    to W (bottom, top) or H (right, left), the means of the opposite sides' estimates as for
+    sides of one chain, or `size`.
+
+    Parameters
+    ----------
+    V : (n,3) float64 positions
+    sides : four lists of (k_i,) int chains, bottom, right, top, left, counter-clockwise
+    size : () or (width, height)
+
+    Returns
+    -------
+    vertices : (k,) int labelled vertices (a shared corner once)
+    uv : (k,2) float64 their targets
+    (W, H) : the rectangle
+    """
+    V = np.asarray(V, dtype=np.float64)
+    sides = [[np.asarray(ch, dtype=np.int64) for ch in side] for side in sides]
+    corner = []                 # leg length at the corner after side k (from side k's end)
+    for k in range(4):
+        p, q = sides[k][-1][-1], sides[(k + 1) % 4][0][0]
+        corner.append(0.0 if p == q else
+                      SIDE_GAP_SAFETY * float(np.linalg.norm(V[q] - V[p])) / np.sqrt(2.0))
+    along, estimate = [], []
+    for k, side in enumerate(sides):
+        t, pos = corner[k - 1], []
+        for j, ch in enumerate(side):
+            if j:
+                t += SIDE_GAP_SAFETY * float(np.linalg.norm(V[ch[0]] - V[side[j - 1][-1]]))
+            pos.append(t + _arc(V, ch))
+            t = pos[-1][-1]
+        along.append(pos)
+        estimate.append(t + corner[k])
+    if len(size):
+        W, H = map(float, size)
+    else:
+        W, H = (estimate[0] + estimate[2]) / 2, (estimate[1] + estimate[3]) / 2
+    start = np.array([[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]])
+    step = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    target = {}
+    for k, side in enumerate(sides):
+        length = W if k % 2 == 0 else H
+        for ch, pos in zip(side, along[k]):
+            s = pos * (length / estimate[k]) if estimate[k] > 0 else pos
+            for v, uv in zip(ch, start[k] + s[:, None] * step[k]):
+                target.setdefault(int(v), uv)
+    verts = np.array(list(target), dtype=np.int64)
+    return verts, np.array([target[int(v)] for v in verts]).reshape(-1, 2), (W, H)

@@ -28,6 +28,7 @@ from ..solvers.errors import ConstraintError
 from ..solvers.planar import cyclic_polygon, face_normals, plane_fit, project  # noqa: F401
 from .model import (RECTANGLE_SIDES, Constraint, EdgeRelation, FixedVertex,
                     SimilarTriangle)
+from .rectangle import is_multi_chain, rectangle_frame
 from .validate import validate_constraints
 
 # Above this relative distance from the best-fit plane a kept shape or region gets a warning:
@@ -315,6 +316,43 @@ def rectangle_relations(V, F, c: Constraint, geom=None) -> list[EdgeRelation]:
     return rel
 
 
+def side_chain_pins(V, F, c: Constraint) -> list[FixedVertex]:
+    """A rectangle whose sides are lists of boundary chains (ch. 8.4) as fixed vertices: each
+    labelled vertex at its place on the axis-aligned rectangle (`rectangle_frame`), the rest
+    of the boundary (what the surface's trim cuts away) free inside it.
+
+    Fixing the frame instead of relating its edges: the chains of one side need not touch, so
+    "on the same line" ties vertices that share no edge, which the edge relations and line
+    rows (built on consecutive edges) cannot express; with the frame at its 3D size every
+    method keeps it exactly. Raises ConstraintError for a soft one, a chain that is not on
+    the island's boundary or runs clockwise along it.
+    """
+    if not c.hard:
+        raise ConstraintError(f"rectangle '{c.name}': sides of several chains must be hard "
+                              "(remove its weight)", [c.name])
+    half = {}
+    for f in np.asarray(F, dtype=np.int64):
+        for t in range(3):
+            half[(int(f[t]), int(f[(t + 1) % 3]))] = half.get((int(f[t]), int(f[(t + 1) % 3])),
+                                                               0) + 1
+    for label, side in zip(RECTANGLE_SIDES, c.sides):
+        for j, ch in enumerate(side):
+            for a, b in zip(ch[:-1].tolist(), ch[1:].tolist()):
+                fwd, back = half.get((a, b), 0), half.get((b, a), 0)
+                if fwd + back != 1:
+                    raise ConstraintError(
+                        f"rectangle '{c.name}': side {label} chain {j + 1}: edge ({a}, {b}) is "
+                        "not on the boundary of the patch; label boundary chains only",
+                        [c.name])
+                if back:
+                    raise ConstraintError(
+                        f"rectangle '{c.name}': side {label} chain {j + 1} runs clockwise "
+                        f"along the boundary (edge {a} -> {b}); give every chain "
+                        "counter-clockwise, the patch on its left", [c.name])
+    verts, uv, _ = rectangle_frame(V, c.sides, c.size)
+    return [FixedVertex(int(v), (float(p[0]), float(p[1])), c.name) for v, p in zip(verts, uv)]
+
+
 def chain_target(path, closed: bool, relations) -> np.ndarray:
     """Positions of a chain's vertices that satisfy its own relations exactly.
 
@@ -499,6 +537,8 @@ def reduce_island(V, F, constraints: list[Constraint], geom=None) -> Reduction:
                 red.flippable.append(len(red.relations))
                 red.relations.append(angle_relation(V, c, lines[c.a].vertices,
                                                     lines[c.b].vertices))
+        elif c.type == "rectangle" and is_multi_chain(c):
+            red.fixed += side_chain_pins(V, F, c)
         elif c.type == "rectangle":
             rel = rectangle_relations(V, F, c, geom)
             red.relations += rel

@@ -30,6 +30,7 @@ import numpy as np
 from ..solvers.mesh import cross2
 from ..solvers.planar import fitted_direction  # noqa: F401
 from .model import Constraint, Residual
+from .rectangle import is_multi_chain, side_paths
 
 TOLERANCE = 1e-6
 TOLERANCE_DEGREES = 1e-4
@@ -180,7 +181,7 @@ def constraint_residuals(UV: np.ndarray, F: np.ndarray, constraints: list[Constr
             r = region_deviation(UV, F, np.array([t.face for t in mine]),
                                  np.stack([t.target for t in mine]))
         elif c.type == "rectangle":
-            zs = [_z(UV, s) for s in c.sides]
+            zs = [_z(UV, s) for s in side_paths(c)]
             dirs = [fitted_direction(z) for z in zs]
             corner = max(_undirected_angle_error(np.angle(dirs[(k + 1) % 4] / dirs[k]),
                                                  np.pi / 2) for k in range(4))
@@ -193,7 +194,8 @@ def constraint_residuals(UV: np.ndarray, F: np.ndarray, constraints: list[Constr
         else:
             continue
         if V is not None and c.mode == "exact" and c.hard and c.type in (
-                "line", "circle", "keep_shape", "rectangle", "keep_region"):
+                "line", "circle", "keep_shape", "rectangle", "keep_region") and not (
+                c.type == "rectangle" and is_multi_chain(c)):    # a fixed frame: 3D size
             if c.type == "keep_region":
                 ratio = region_scale(UV, F, V, c, reduction) / c.scale
             else:

@@ -21,7 +21,8 @@ before any solver code sees it. What a field may hold:
 | edges | (k,2) integers | instead of vertices: line >= 2 edges, circle >= 3, keep_shape >= 2 |
 | faces | integers | keep_region: >= 1, distinct |
 | sides | 4 integer lists | rectangle: bottom, right, top, left, >= 2 vertices each, |
-| | | each starting where the previous ends, one simple loop |
+| | | each starting where the previous ends, one simple loop; or 4 lists |
+| | | of chains (>= 2 vertices each, ch. 8.4), a vertex in two only as a joint |
 | size | () or 2 numbers | rectangle: each in SIZE_RANGE, longer / shorter <= MAX_ASPECT |
 | vertex | integer | pin |
 | uv | 2 numbers | pin: each within +-MAX_UV |
@@ -189,8 +190,14 @@ def _rectangle_fields(check: "_Checker", c: Constraint, n_vertices) -> dict:
             describe(c.sides)
         raise check.error("sides", f"must be four vertex lists (bottom, right, top, left), got "
                           f"{got}")
-    sides = [check.indices(f"side {s}", side, n_vertices, "vertex")
-             for s, side in zip(RECTANGLE_SIDES, c.sides)]
+    if any(_is_chain_list(side) for side in c.sides):
+        sides = _side_chain_lists(check, c, n_vertices)
+        if not _meets_at_corners(sides):
+            return {"sides": sides, "size": _rectangle_size_field(check, c)}
+        sides = [side[0] for side in sides]    # one chain per side, corners shared
+    else:
+        sides = [check.indices(f"side {s}", side, n_vertices, "vertex")
+                 for s, side in zip(RECTANGLE_SIDES, c.sides)]
     for s, side in zip(RECTANGLE_SIDES, sides):
         if len(side) < 2:
             raise check.error(f"side {s}", f"has {len(side)} vertices; at least 2 are needed "
@@ -208,6 +215,11 @@ def _rectangle_fields(check: "_Checker", c: Constraint, n_vertices) -> dict:
     if np.any(counts > 1):
         raise check.error("sides", f"visit vertex {int(uniq[counts > 1][0])} more than once; "
                           "the four sides must form one simple loop")
+    return {"sides": sides, "size": _rectangle_size_field(check, c)}
+
+
+def _rectangle_size_field(check: "_Checker", c: Constraint) -> tuple:
+    """A rectangle's size: () or (width, height) in `SIZE_RANGE` with a bounded aspect."""
     size = ()
     if not (isinstance(c.size, (list, tuple, np.ndarray)) and len(c.size) == 0):
         size = check.pair("size", c.size, *SIZE_RANGE, "[width, height] in 3D units, or () "
@@ -216,7 +228,44 @@ def _rectangle_fields(check: "_Checker", c: Constraint, n_vertices) -> dict:
             raise check.error("size", f"{list(size)} has a width / height ratio of "
                               f"{max(size) / min(size):.3g}; at most {MAX_ASPECT:.0e} is "
                               "allowed")
-    return {"sides": sides, "size": size}
+    return size
+
+
+def _is_chain_list(side) -> bool:
+    """True when a side is given as a list of chains (lists of vertex indices)."""
+    return (isinstance(side, (list, tuple)) and len(side) > 0
+            and all(isinstance(ch, (list, tuple, np.ndarray)) for ch in side))
+
+
+def _side_chain_lists(check: "_Checker", c: Constraint, n_vertices) -> list[list[np.ndarray]]:
+    """Four lists of chains (ch. 8.4): each chain >= 2 vertices; a vertex in two chains only
+    as the end of one and the start of the next (counter-clockwise along the boundary)."""
+    sides = []
+    for s, side in zip(RECTANGLE_SIDES, c.sides):
+        chains = side if _is_chain_list(side) else [side]
+        sides.append([check.indices(f"side {s} chain {j + 1}", ch, n_vertices, "vertex")
+                      for j, ch in enumerate(chains)])
+        for j, ch in enumerate(sides[-1]):
+            if len(ch) < 2:
+                raise check.error(f"side {s} chain {j + 1}", f"has {len(ch)} vertices; at "
+                                  "least 2 are needed (one edge)")
+    chains = [ch for side in sides for ch in side]
+    seen = {}
+    for j, ch in enumerate(chains):
+        for t, v in enumerate(ch.tolist()):
+            joint = (t == 0 and v == chains[j - 1][-1]) or (
+                t == len(ch) - 1 and v == chains[(j + 1) % len(chains)][0])
+            if v in seen and not joint or v in seen and seen[v] > 1:
+                raise check.error("sides", f"visit vertex {v} more than once; a vertex may "
+                                  "only join the end of one chain to the start of the next")
+            seen[v] = seen.get(v, 0) + 1
+    return sides
+
+
+def _meets_at_corners(sides) -> bool:
+    """One chain per side and each side starting where the previous one ends."""
+    return all(len(side) == 1 for side in sides) and all(
+        sides[k][0][-1] == sides[(k + 1) % 4][0][0] for k in range(4))
 
 
 # ------------------------------------------------------------------------------ values

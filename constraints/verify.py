@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .model import Constraint, Residual
+from .rectangle import is_multi_chain, rectangle_frame
 from .residuals import (TOLERANCE, TOLERANCE_DEGREES, fitted_direction, procrustes, roundness,
                         straightness)
 from .residuals import _poly_length as _length, _z
@@ -142,7 +143,10 @@ def _measure_line(UV, c: Constraint) -> tuple[float, float, str]:
 
 
 def _measure_rectangle(V, UV, c: Constraint) -> tuple[float, float, str]:
-    """Sides straight, corners square, aspect as asked, bottom along U when axis aligned."""
+    """Sides straight, corners square, aspect as asked, bottom along U when axis aligned;
+    sides of several chains: their vertices where the frame puts them, up to a similarity."""
+    if is_multi_chain(c):
+        return _measure_frame(V, UV, c)
     zs = [_z(UV, s) for s in c.sides]
     dirs = [fitted_direction(z) for z in zs]
     corner = max(_undirected(np.angle(dirs[(k + 1) % 4] / dirs[k]) - np.pi / 2)
@@ -166,6 +170,16 @@ def _measure_rectangle(V, UV, c: Constraint) -> tuple[float, float, str]:
     # the shortest side sets the rounding of its direction
     shortest = min(_length(z) for z in zs)
     return r, _rounding(UV, verts, min(shortest, total)), "; ".join(notes)
+
+
+def _measure_frame(V, UV, c: Constraint) -> tuple[float, float, str]:
+    """A rectangle of chains (ch. 8.4): the Procrustes residual of its labelled vertices
+    against `rectangle_frame` (straight sides, square corners, gaps and aspect at once)."""
+    verts, target, _ = rectangle_frame(V, c.sides, c.size)
+    z = _z(UV, verts)
+    r = procrustes(z, target[:, 0] + 1j * target[:, 1])
+    size = float(np.abs(z - z.mean()).max()) * 2
+    return r, _rounding(UV, verts, size), "frame of several chains per side"
 
 
 def _measure_region(V, F, UV, c: Constraint) -> tuple[float, float, str, float]:
@@ -218,6 +232,8 @@ def _exact_ratio(V, F, UV, c: Constraint, region_ratio) -> float | None:
         return None
     if c.type == "keep_region":
         return region_ratio / c.scale
+    if c.type == "rectangle" and is_multi_chain(c):
+        return None                 # the frame is fixed at its 3D size, `_measure_frame`
     if c.type == "rectangle":
         uv_len = sum(_length(_z(UV, s)) for s in c.sides)
     else:

@@ -228,3 +228,44 @@ def stored_uv(ob):
     if was_edit:
         bpy.ops.object.mode_set(mode='EDIT')
     return uv
+
+
+def trimmed_patch(nx: int = 12, ny: int = 8, trim: float = 1.55, notch: float = 0.1,
+                  height=None):
+    """A doubly curved grid patch over [0,3] x [0,2] (z = 0.3 sin x + 0.2 y^2 unless `height`
+    (x, y) -> z is given) with its top-right corner trimmed away (faces whose centroid has
+    x/3 + y/2 > trim) and, when notch > 0, a notch cut into the middle of the bottom side
+    (|x/3 - 1/2| < notch, y/2 < 1.5/ny).
+
+    Returns V (n,3), F (m,3) (unused vertices dropped), xy (n,2) the grid coordinates and
+    sides: four lists of boundary chains bottom, right, top, left, each chain
+    counter-clockwise (the runs of the grid square's sides that are still boundary edges).
+    """
+    V, F = grid(nx, ny)
+    idx = np.arange((nx + 1) * (ny + 1)).reshape(ny + 1, nx + 1)
+    c = V[F].mean(axis=1)
+    cut = c[:, 0] + c[:, 1] > trim
+    if notch > 0:
+        cut |= (np.abs(c[:, 0] - 0.5) < notch) & (c[:, 1] < 1.5 / ny)
+    F = F[~cut]
+    half = {(int(f[t]), int(f[(t + 1) % 3])) for f in F for t in range(3)}
+    ordered = [idx[0, :], idx[:, -1], idx[-1, ::-1], idx[::-1, 0]]
+    used = np.unique(F)
+    new = -np.ones(len(V), dtype=np.int64)
+    new[used] = np.arange(len(used))
+    sides = []
+    for path in ordered:
+        runs, run = [], []
+        for a, b in zip(path[:-1], path[1:]):
+            if (int(a), int(b)) in half and (int(b), int(a)) not in half:
+                run = run or [int(a)]
+                run.append(int(b))
+            elif run:
+                runs.append(run)
+                run = []
+        if run:
+            runs.append(run)
+        sides.append([new[np.array(r)] for r in runs])
+    xy = np.column_stack([3 * V[used, 0], 2 * V[used, 1]])
+    z = (height or (lambda x, y: 0.3 * np.sin(x) + 0.2 * y ** 2))(xy[:, 0], xy[:, 1])
+    return np.column_stack([xy, z]), new[F], xy, sides
