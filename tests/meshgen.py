@@ -234,7 +234,7 @@ def trimmed_patch(nx: int = 12, ny: int = 8, trim: float = 1.55, notch: float = 
                   height=None):
     """A doubly curved grid patch over [0,3] x [0,2] (z = 0.3 sin x + 0.2 y^2 unless `height`
     (x, y) -> z is given) with its top-right corner trimmed away (faces whose centroid has
-    x/3 + y/2 > trim) and, when notch > 0, a notch cut into the middle of the bottom side
+    x/3 + y/2 > trim; whole grid cells) and, when notch > 0, a notch cut into the middle of the bottom side
     (|x/3 - 1/2| < notch, y/2 < 1.5/ny).
 
     Returns V (n,3), F (m,3) (unused vertices dropped), xy (n,2) the grid coordinates and
@@ -243,7 +243,9 @@ def trimmed_patch(nx: int = 12, ny: int = 8, trim: float = 1.55, notch: float = 
     """
     V, F = grid(nx, ny)
     idx = np.arange((nx + 1) * (ny + 1)).reshape(ny + 1, nx + 1)
-    c = V[F].mean(axis=1)
+    # whole grid cells (both triangles) are cut, so the trimmed boundary is a monotone
+    # staircase without bow-tie vertices
+    c = (V[F].min(axis=1) + V[F].max(axis=1)) / 2
     cut = c[:, 0] + c[:, 1] > trim
     if notch > 0:
         cut |= (np.abs(c[:, 0] - 0.5) < notch) & (c[:, 1] < 1.5 / ny)

@@ -1,0 +1,114 @@
+"""Trimmed B-spline surface of a mesh patch (paper ch. 8.4): parameterize, fit, trim; no bpy.
+
+    patch + rectangle (sides of one or several boundary chains)
+      -> solve.solve_island (ARAP by default)     the labelled boundary on the rectangle,
+                                                  the rest of the boundary free inside it
+      -> the layout turned into [0, W] x [0, H]   (rectangle_frame: a similarity)
+      -> solvers.bspline.fit_surface              least squares + thin plate, grid by tolerance
+      -> preview (the patch's vertices moved onto the surface at their parameters),
+         deviation per vertex, trimmed area, trim loop in parameter space and in 3D.
+
+Blender cannot trim a surface, so the preview mesh is the trimmed result inside Blender
+(`bridge.surface_object`); IGES (`bridge.iges`) carries the real trimmed surface.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .constraints.model import Constraint
+from .constraints.rectangle import rectangle_frame, side_chains
+from .solve import solve_island
+from .solvers.bspline import (DEFAULT_DEGREE, DEFAULT_SMOOTHING, DEFAULT_TOLERANCE,
+                              SurfaceFit, SurfaceFitError, fit_surface)
+from .solvers.mesh import MeshGeometry, as_mesh
+
+
+@dataclass
+class PatchFit:
+    """A fitted trimmed surface of one patch.
+
+    fit : `solvers.bspline.SurfaceFit` (surface on [0,1]^2, deviation per vertex, rounds)
+    uv : (n,2) the layout in the rectangle [0, W] x [0, H]; domain : (W, H)
+    preview : (n,3) the vertices moved onto the surface at their parameters; F : (m,3)
+    trimmed_area : area of the preview mesh
+    trim : (k,) int the patch's boundary loop (counter-clockwise), whose parameters
+        fit.st[trim] are the trim curve in parameter space and preview[trim] on the surface
+    warnings : of the parameterization and the fit
+    """
+    fit: SurfaceFit
+    uv: np.ndarray
+    domain: tuple
+    preview: np.ndarray
+    F: np.ndarray
+    trimmed_area: float
+    trim: np.ndarray
+    warnings: list = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        return self.fit.status
+
+    def summary(self) -> dict:
+        """The batch report's `surface` entry."""
+        f = self.fit
+        return {"degree": f.surface.degree, "control_grid": list(f.surface.grid),
+                "smoothing": f.smoothing, "rms_deviation": f.rms, "max_deviation": f.max,
+                "diagonal": f.diagonal, "trimmed_area": self.trimmed_area,
+                "status": f.status, "rounds": [list(r) for r in f.rounds]}
+
+
+def triangle_area(P, F) -> float:
+    """Total area of triangles F over points P."""
+    e1, e2 = P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]]
+    return float(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1).sum())
+
+
+def into_frame(V, uv, rect: Constraint) -> tuple[np.ndarray, tuple]:
+    """The layout moved by the similarity that best puts the rectangle's labelled vertices on
+    their `rectangle_frame` places (the identity for sides of several chains, which are
+    fixed there; sides of one chain come out turned and scaled in mode similar)."""
+    verts, target, (W, H) = rectangle_frame(V, side_chains(rect), rect.size)
+    z = uv[:, 0] + 1j * uv[:, 1]
+    w = target[:, 0] + 1j * target[:, 1]
+    zc, wc = z[verts] - z[verts].mean(), w - w.mean()
+    a = np.vdot(zc, wc) / np.vdot(zc, zc).real
+    out = a * (z - z[verts].mean()) + w.mean()
+    return np.column_stack([out.real, out.imag]), (W, H)
+
+
+def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
+              degree: int = DEFAULT_DEGREE, grid=None, smoothing: float = DEFAULT_SMOOTHING,
+              tolerance: float = DEFAULT_TOLERANCE, corrections: int = 0) -> PatchFit:
+    """Fit a trimmed B-spline surface to one patch (one island) with its rectangle.
+
+    Parameters
+    ----------
+    V : (n,3) float64, F : (m,3) int the patch
+    rect : its island-level rectangle constraint; others : more island-level constraints
+    method : the parameterization (`solvers.methods.METHODS`; ARAP is the paper's)
+    degree, grid, smoothing, tolerance, corrections : `solvers.bspline.fit_surface`
+
+    Raises SurfaceFitError for a patch with holes (inner boundary loops: inner trim loops
+    are not supported), a layout leaving the rectangle and everything `fit_surface` refuses;
+    ConstraintError / MeshError from the parameterization.
+    """
+    V, F = as_mesh(V, F)
+    if not (isinstance(degree, (int, np.integer)) and degree >= 1):
+        raise SurfaceFitError(f"degree must be an integer >= 1, got {degree!r}")
+    if rect.type != "rectangle":
+        raise SurfaceFitError(f"'{rect.name}' is a {rect.type}, not a rectangle: a surface fit "
+                              "needs the patch's four sides")
+    loops = MeshGeometry(V, F).boundary_loops
+    if len(loops) != 1:
+        raise SurfaceFitError(
+            f"the patch has {len(loops) - 1} hole(s) (inner boundary loops); inner trim "
+            "loops are not supported: fill the holes or split the patch around them")
+    UV, info = solve_island(method, V, F, constraints=[rect, *others])
+    uv, domain = into_frame(V, UV, rect)
+    fit = fit_surface(V, uv, domain, degree, grid, smoothing, tolerance, corrections)
+    preview = fit.surface.evaluate(fit.st[:, 0], fit.st[:, 1])
+    warnings = list(info.warnings) + list(fit.notes)
+    return PatchFit(fit, uv, domain, preview, F, triangle_area(preview, F), loops[0],
+                    warnings)
