@@ -148,3 +148,10 @@ def objects_in_edit_mode(context) -> list:
     if not objects and active is not None and active.mode == 'EDIT':
         objects = [active]
     return [ob for ob in objects if ob.type == 'MESH']
+
+
+def enable_material_nodes(material) -> None:
+    """Give a material its node tree: `use_nodes` on 4.x; from 5.0 materials always have one
+    and the property is deprecated."""
+    if blender_version() < (5, 0, 0):
+        material.use_nodes = True
