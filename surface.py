@@ -112,3 +112,64 @@ def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
     warnings = list(info.warnings) + list(fit.notes)
     return PatchFit(fit, uv, domain, preview, F, triangle_area(preview, F), loops[0],
                     warnings)
+
+
+@dataclass
+class SurfaceSettings:
+    """The fit's options (operator and batch): `solvers.bspline.fit_surface`."""
+    method: str = "ARAP"
+    degree: int = DEFAULT_DEGREE
+    grid: tuple | None = None
+    smoothing: float = DEFAULT_SMOOTHING
+    tolerance: float = DEFAULT_TOLERANCE
+    corrections: int = 0
+
+
+def fit_arrays(arrays, settings: SurfaceSettings, face_mask=None, constraints=None,
+               mesh=None):
+    """Fit the surface of the masked faces of a mesh (one island with one rectangle).
+
+    Parameters
+    ----------
+    arrays : `bridge.arrays.MeshArrays`; face_mask : (P,) bool, default the selection flags
+    constraints : mesh-level constraints, or None for the ones stored on `mesh`
+
+    Returns (PatchFit, island): the island (`bridge.islands.Island`) maps the fit's vertices
+    to mesh vertices (`vert_index`). Writes nothing.
+
+    Raises SurfaceFitError when the faces are not one island or it has no (or several)
+    rectangles, plus what `fit_patch` raises.
+    """
+    from . import pipeline
+    from .bridge.islands import build_islands
+    mask = pipeline.face_mask_of(arrays, face_mask)
+    islands = build_islands(arrays.positions, arrays.face_sizes, arrays.corner_verts,
+                            arrays.corner_edges, arrays.seams, mask,
+                            arrays.corner_tris, arrays.tri_faces).islands
+    if len(islands) != 1:
+        raise SurfaceFitError(f"the selected faces form {len(islands)} islands: a surface is "
+                              "fitted to one patch (one island) at a time")
+    warnings: list[str] = []
+    cons = pipeline.island_constraints(islands, constraints, len(arrays.positions),
+                                       len(arrays.face_sizes), warnings, mesh)[0]
+    rects = [c for c in cons if c.type == "rectangle" and c.enabled]
+    if len(rects) != 1:
+        raise SurfaceFitError(
+            f"the patch has {len(rects)} rectangle constraints: mark exactly one, whose four "
+            "sides (each one or more boundary chains) are the untrimmed surface's sides")
+    others = [c for c in cons if c is not rects[0]]
+    s = settings
+    pf = fit_patch(islands[0].V, islands[0].F, rects[0], others, s.method, s.degree, s.grid,
+                   s.smoothing, s.tolerance, s.corrections)
+    pf.warnings[:0] = warnings
+    return pf, islands[0]
+
+
+def mesh_preview(positions, island, patch_fit) -> np.ndarray:
+    """(nv,3) the mesh's vertices, those of the patch moved onto the surface (a mesh vertex
+    on a seam inside the patch takes its first island copy)."""
+    out = np.array(positions, dtype=np.float64, copy=True)
+    idx = np.asarray(island.vert_index)
+    first = np.unique(idx, return_index=True)[1]
+    out[idx[first]] = patch_fit.preview[first]
+    return out

@@ -1,8 +1,8 @@
 """Blender operators (thin): the unwrap, marking / managing constraints, enforcing them on
-the current layout, and ARAP handles."""
-from . import constraints, enforce, handles, unwrap
+the current layout, ARAP handles, and fitting a trimmed surface to a patch."""
+from . import constraints, enforce, handles, surface, unwrap
 
-_modules = [unwrap, constraints, enforce, handles]
+_modules = [unwrap, constraints, enforce, handles, surface]
 
 
 def register():

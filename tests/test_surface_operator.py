@@ -1,0 +1,83 @@
+"""UV > Fit Trimmed Surface end to end (bpy, background): the objects it adds, its report,
+and an error that leaves the mesh and its UVs untouched."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+pytestmark = pytest.mark.blender
+
+import constrained_unwrap  # noqa: E402
+from constrained_unwrap.bridge import constraint_storage as storage  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from meshgen import trimmed_patch  # noqa: E402
+
+
+@pytest.fixture
+def scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    constrained_unwrap.register()
+    yield bpy.context.scene
+    if bpy.context.mode != 'OBJECT':
+        bpy.ops.object.mode_set(mode='OBJECT')
+    constrained_unwrap.unregister()
+
+
+def _patch_object(with_rectangle=True):
+    V, F, _, sides = trimmed_patch(16, 10, trim=9.0, notch=0.0)    # four sides, one chain each
+    me = bpy.data.meshes.new("patch")
+    me.from_pydata([tuple(p) for p in V], [], [tuple(map(int, f)) for f in F])
+    me.update()
+    me.uv_layers.new(name="UVMap")
+    ob = bpy.data.objects.new("patch", me)
+    bpy.context.scene.collection.objects.link(ob)
+    if with_rectangle:
+        ev = {tuple(sorted(e)): k for k, e in enumerate(storage.edge_vertices(me).tolist())}
+        masks = []
+        for (chain,) in sides:
+            mask = np.zeros(len(me.edges), dtype=bool)
+            mask[[ev[tuple(sorted(p))] for p in zip(chain[:-1].tolist(), chain[1:].tolist())]] = True
+            masks.append(mask)
+        storage.add_constraint(me, "rectangle", "Sides", sides=masks)
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+    return ob, V
+
+
+def _state(me):
+    co = np.zeros(3 * len(me.vertices))
+    me.vertices.foreach_get("co", co)
+    uv = np.zeros(2 * len(me.loops))
+    me.uv_layers.active.uv.foreach_get("vector", uv)
+    return co, uv
+
+
+def test_fit_adds_the_surface_objects_and_leaves_the_mesh(scene):
+    ob, V = _patch_object()
+    bpy.ops.object.mode_set(mode='OBJECT')
+    before = _state(ob.data)
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.ops.uv.cu_fit_trimmed_surface(tolerance=1e-3) == {'FINISHED'}
+    assert bpy.context.mode == 'EDIT_MESH' and bpy.context.active_object == ob
+    names = {o.name for o in bpy.data.objects}
+    assert {"patch surface", "patch trimmed", "patch trim", "patch trim (parameters)"} <= names
+    surf = bpy.data.objects["patch surface"]
+    assert surf.type == 'SURFACE' and surf.data.splines[0].order_u == 4
+    prev = bpy.data.objects["patch trimmed"].data
+    assert len(prev.vertices) == len(V) and "deviation" in prev.attributes
+    bpy.ops.object.mode_set(mode='OBJECT')
+    after = _state(ob.data)
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+
+
+def test_fit_without_a_rectangle_is_an_error_and_adds_nothing(scene):
+    ob, _ = _patch_object(with_rectangle=False)
+    n = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="0 rectangle constraints"):
+        bpy.ops.uv.cu_fit_trimmed_surface()
+    assert len(bpy.data.objects) == n and bpy.context.mode == 'EDIT_MESH'
