@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
                         ".blend's UV map) instead of unwrapping (paper ch. 7)")
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="with --enforce: gradual steps (default 1)")
+    from .surface import add_arguments
+    add_arguments(p)
     return p
 
 
@@ -75,6 +77,8 @@ def parse_arguments(argv: list[str]) -> tuple[argparse.Namespace, list[Path]]:
     args.steps = 1 if args.steps is None else args.steps
     if args.steps < 1:
         parser.error(f"--steps must be at least 1, got {args.steps}")
+    from .surface import check_arguments
+    check_arguments(args, parser)
     args.constraints_doc = _read_constraints_file(args, parser)
     out_dir = Path(args.out)
     try:

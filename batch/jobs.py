@@ -13,6 +13,7 @@ from ..solvers.errors import ConstraintInputError, UnwrapError
 from . import files
 from .baselines import xatlas_baseline
 from .report import ObjectReport, fail, fill
+from .surface import fit_input, write_outputs
 
 BASELINE_UV_NAME = "xatlas_baseline"
 
@@ -38,6 +39,7 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
         constraints = file_constraints(len(poly.V), len(poly.face_sizes), args)
         arrays = _file_arrays(name, poly, uv, args.seams == "auto")
         solution = _solve(arrays, settings, args, constraints, None)
+        fitted = fit_input(arrays, constraints, None, args)
     except UnwrapError as exc:
         fail(report, exc)
         return report
@@ -46,6 +48,8 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
     corner_uv = written_uv(solution, arrays.uv)
     report.time_s = time.perf_counter() - t0 - baseline_s
     files.write_mesh_outputs(out_dir, name, poly, settings.method, corner_uv, baseline_uv)
+    if fitted is not None:
+        write_outputs(out_dir, name, poly.V, poly.face_sizes, poly.corner_verts, fitted, report)
     return report
 
 
@@ -169,11 +173,15 @@ def unwrap_object(obj, settings, args, report: ObjectReport) -> None:
         arrays = mesh_data.read_mesh(mesh)
         # constraints=None: the ones stored on the mesh
         solution = _solve(arrays, settings, args, constraints, mesh)
+        fitted = fit_input(arrays, constraints, mesh, args)
     except UnwrapError as exc:
         fail(report, exc)
         return
     baseline_uv, baseline_s = _fill(report, solution, arrays, args)
     write_solution(mesh, solution)
+    if fitted is not None:
+        write_outputs(Path(args.out), obj.name, arrays.positions, arrays.face_sizes,
+                      arrays.corner_verts, fitted, report)
     report.time_s = time.perf_counter() - t0 - baseline_s
     if baseline_uv is not None:
         write_named_uv_map(mesh, BASELINE_UV_NAME, baseline_uv)

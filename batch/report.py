@@ -36,6 +36,9 @@ class ObjectReport:
     before: dict | None = None
     # sparse factorization backends that ran ('cholmod', 'superlu', 'cholmod+superlu')
     backend: str | None = None
+    # --fit-surface: {degree, control_grid, smoothing, rms_deviation, max_deviation, diagonal,
+    # trimmed_area, ...} (`surface.PatchFit.summary`)
+    surface: dict | None = None
 
     def to_json(self, with_baseline: bool) -> dict:
         out = {"name": self.name, "status": self.status, "problems": list(self.problems),
@@ -47,6 +50,8 @@ class ObjectReport:
             out["baseline"] = self.baseline
         if self.before is not None:
             out["before"] = self.before
+        if self.surface is not None:
+            out["surface"] = self.surface
         return out
 
 
