@@ -78,6 +78,29 @@ def into_frame(V, uv, rect: Constraint) -> tuple[np.ndarray, tuple]:
     return np.column_stack([out.real, out.imag]), (W, H)
 
 
+# Free boundary vertices may leave the rectangle a little (the side estimates of ch. 8.4 are
+# heuristics): up to this share of the rectangle's longer side they are moved onto it (the
+# fit's deviation then includes the move), beyond it the rectangle is too small.
+MAX_EXCURSION = 0.05
+
+
+def _inside(uv, domain, name: str) -> tuple[np.ndarray, list[str]]:
+    """The layout with vertices slightly outside the rectangle moved onto it, and a note."""
+    W, H = domain
+    over = np.maximum(np.maximum(-uv, uv - [W, H]), 0.0).max(axis=1)
+    if not (over > 0).any():
+        return uv, []
+    worst = float(over.max() / max(W, H))
+    if worst > MAX_EXCURSION:
+        raise SurfaceFitError(
+            f"rectangle '{name}': the free boundary leaves the rectangle by {100 * worst:.3g} % "
+            f"of its size (at most {100 * MAX_EXCURSION:g} % is moved onto it): label more of "
+            "the boundary as sides or give a larger size")
+    return np.clip(uv, 0.0, [W, H]), [
+        f"{int((over > 0).sum())} free boundary vertices were up to {100 * worst:.2g} % of the "
+        "rectangle outside it and were moved onto it"]
+
+
 def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
               degree: int = DEFAULT_DEGREE, grid=None, smoothing: float = DEFAULT_SMOOTHING,
               tolerance: float = DEFAULT_TOLERANCE, corrections: int = 0) -> PatchFit:
@@ -107,9 +130,10 @@ def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
             "loops are not supported: fill the holes or split the patch around them")
     UV, info = solve_island(method, V, F, constraints=[rect, *others])
     uv, domain = into_frame(V, UV, rect)
+    uv, clamped = _inside(uv, domain, rect.name)
     fit = fit_surface(V, uv, domain, degree, grid, smoothing, tolerance, corrections)
     preview = fit.surface.evaluate(fit.st[:, 0], fit.st[:, 1])
-    warnings = list(info.warnings) + list(fit.notes)
+    warnings = list(info.warnings) + clamped + list(fit.notes)
     return PatchFit(fit, uv, domain, preview, F, triangle_area(preview, F), loops[0],
                     warnings)
 

@@ -350,7 +350,32 @@ def side_chain_pins(V, F, c: Constraint) -> list[FixedVertex]:
                         f"along the boundary (edge {a} -> {b}); give every chain "
                         "counter-clockwise, the patch on its left", [c.name])
     verts, uv, _ = rectangle_frame(V, c.sides, c.size)
+    _check_frame_triangles(F, c.name, verts, uv)
     return [FixedVertex(int(v), (float(p[0]), float(p[1])), c.name) for v, p in zip(verts, uv)]
+
+
+def _check_frame_triangles(F, name: str, verts, uv) -> None:
+    """ConstraintError for a triangle with all three corners fixed by the frame that it
+    collapses or turns over (an "ear": two boundary edges of one triangle on one side)."""
+    F = np.asarray(F, dtype=np.int64)
+    slot = np.full(max(int(F.max()), int(verts.max())) + 1, -1, dtype=np.int64)
+    slot[verts] = np.arange(len(verts))
+    loc = slot[F]
+    on = np.flatnonzero((loc >= 0).all(axis=1))
+    if len(on) == 0:
+        return
+    W = uv[loc[on]]
+    e1, e2 = W[:, 1] - W[:, 0], W[:, 2] - W[:, 0]
+    double = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    longest = np.max([np.sum((W[:, t] - W[:, t - 1]) ** 2, axis=1) for t in range(3)], axis=0)
+    bad = np.flatnonzero(double <= FOLD_TOLERANCE * longest)
+    if len(bad):
+        f = int(on[bad[0]])
+        tri = ", ".join(str(int(v)) for v in F[f])
+        raise ConstraintError(
+            f"rectangle '{name}': triangle {f} (vertices {tri}) has all three corners on the "
+            "rectangle's sides, which collapses or turns it over; leave one of its vertices "
+            "out of the chains (end one chain before it and start the next after it)", [name])
 
 
 def chain_target(path, closed: bool, relations) -> np.ndarray:

@@ -124,3 +124,13 @@ def test_resolve_maps_chains_into_the_island_and_verify_reports_the_frame():
     UV, _ = solve_island("ARAP", V, F, constraints=per[0])
     checks = {r.name: r for r in constraint_checks(V, F, UV, per[0])}
     assert checks["R"].satisfied and checks["R"].residual <= TOL
+
+
+def test_a_chain_around_a_corner_triangle_is_refused():
+    """A bottom chain that turns up the right side by one edge puts all three corners of the
+    corner triangle on the bottom line: named, with the way out."""
+    V, F, _, sides = trimmed_patch(notch=0.0)         # the trimmed corner: several chains
+    (b,), (r,), (t,), (l,) = sides
+    bad = [[np.r_[b, r[1]]], [r[1:]], [t], [l]]
+    with pytest.raises(ConstraintError, match="collapses or turns it over; leave one of its"):
+        solve_island("ARAP", V, F, constraints=[C("rectangle", "R", sides=bad)])
