@@ -412,10 +412,7 @@ def read_item(mesh, it, ev: np.ndarray | None = None, by_attr: dict | None = Non
     if it.type == "line":
         c.direction, c.direction_degrees = it.direction, float(it.direction_degrees)
     elif it.type == "rectangle":
-        paths = [order_path(ev[_members(mesh, it, getattr(it, p), "EDGE")],
-                            f"{it.name} ({side} side)")
-                 for p, side in zip(SIDE_PROPERTIES, RECTANGLE_SIDES)]
-        c.sides = orient_sides(paths, it.name)
+        c.sides = _rectangle_sides(mesh, it, ev)
         c.axis_aligned = bool(it.axis_aligned)
         if it.use_size:
             c.size = (float(it.size[0]), float(it.size[1]))
@@ -428,6 +425,32 @@ def read_item(mesh, it, ev: np.ndarray | None = None, by_attr: dict | None = Non
                                   "longer exists")
         c.a, c.b, c.degrees = lines[0].name, lines[1].name, float(it.degrees)
     return c
+
+
+def _rectangle_sides(mesh, it, ev: np.ndarray) -> list:
+    """Four ordered sides of a stored rectangle: one chain each, meeting at the corners (as
+    marked from a loop), or (ch. 8.4) each one or more boundary chains."""
+    masks = [read_mask(mesh, getattr(it, p), "EDGE") for p in SIDE_PROPERTIES]
+    for mask in masks:
+        if mask is None:
+            _members(mesh, it, "", "EDGE")             # the missing-attribute error
+    edges = [ev[m] for m in masks]
+    from ..constraints.rectangle import boundary_halfedges, edge_components, order_side_chains
+    if all(len(e) and len(edge_components(e)) == 1 for e in edges):
+        paths = [order_path(e, f"{it.name} ({side} side)")
+                 for e, side in zip(edges, RECTANGLE_SIDES)]
+        try:
+            return orient_sides(paths, it.name)
+        except ConstraintError:
+            pass                                       # sides that do not meet: chains
+    n = len(mesh.polygons)
+    sizes, start = np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    mesh.polygons.foreach_get("loop_start", start)
+    corner = np.zeros(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corner)
+    return order_side_chains(edges, boundary_halfedges(sizes, corner, start), it.name,
+                             order_chain)
 
 
 def _members(mesh, item, attr_name: str, domain: str) -> np.ndarray:
@@ -558,6 +581,13 @@ def vertex_uvs(mesh) -> np.ndarray | None:
     np.add.at(total, corner_verts, uv.astype(np.float64))
     count = np.bincount(corner_verts, minlength=nv)[:, None]
     return total / np.maximum(count, 1)
+
+
+def boundary_edges(mesh) -> np.ndarray:
+    """(E,) bool the edges of exactly one polygon (Object-Mode data)."""
+    corner_edges = np.zeros(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("edge_index", corner_edges)
+    return np.bincount(corner_edges, minlength=len(mesh.edges)) == 1
 
 
 def path_mask(mesh, path: np.ndarray) -> np.ndarray:

@@ -147,3 +147,85 @@ def rectangle_frame(V, sides, size=()) -> tuple[np.ndarray, np.ndarray, tuple]:
                 target.setdefault(int(v), uv)
     verts = np.array(list(target), dtype=np.int64)
     return verts, np.array([target[int(v)] for v in verts]).reshape(-1, 2), (W, H)
+
+
+def boundary_halfedges(face_sizes, corner_verts, loop_start=None) -> np.ndarray:
+    """(h,2) directed boundary edges (tail, head) in polygon orientation: the polygon edges
+    whose undirected edge belongs to one polygon only. loop_start : (P,) first corner of
+    each polygon (default: corners stored polygon after polygon)."""
+    face_sizes = np.asarray(face_sizes, dtype=np.int64)
+    cv = np.asarray(corner_verts, dtype=np.int64)
+    start = (np.cumsum(face_sizes) - face_sizes if loop_start is None
+             else np.asarray(loop_start, dtype=np.int64))
+    tail = np.concatenate([cv[a:a + n] for a, n in zip(start, face_sizes)])
+    head = np.concatenate([np.roll(cv[a:a + n], -1) for a, n in zip(start, face_sizes)])
+    he = np.column_stack([tail, head])
+    _, inverse, counts = np.unique(np.sort(he, axis=1), axis=0, return_inverse=True,
+                                   return_counts=True)
+    return he[counts[inverse.ravel()] == 1]
+
+
+def edge_components(edges: np.ndarray) -> list[np.ndarray]:
+    """The connected components of an edge set, as (k_i,2) edge arrays."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    verts, local = np.unique(edges, return_inverse=True)
+    local = local.reshape(-1, 2)
+    n = len(verts)
+    _, label = connected_components(coo_matrix(
+        (np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(n, n)), directed=False)
+    return [edges[label[local[:, 0]] == k] for k in np.unique(label[local[:, 0]])]
+
+
+def order_side_chains(side_edges, halfedges, name: str, order_chain) -> list:
+    """Four sides from four edge sets (bottom, right, top, left), each one or more chains.
+
+    Each connected piece of a side's edges is one chain, oriented counter-clockwise along the
+    boundary (`halfedges`, from `boundary_halfedges`); the chains are ordered along the
+    boundary loop, which must visit the sides in the order bottom, right, top, left.
+    order_chain : `constraints.chains.order_chain` (edges -> (path, closed)).
+
+    Returns four lists of (k,) int chains. Raises ConstraintError naming the rectangle for an
+    empty side, a closed or branching piece, a piece not on the boundary, chains on two
+    boundary loops or sides out of order.
+    """
+    from .model import RECTANGLE_SIDES
+    nxt = dict(zip(halfedges[:, 0].tolist(), halfedges[:, 1].tolist()))
+    loop_of, pos = {}, {}
+    for s in halfedges[:, 0].tolist():
+        if s in loop_of:
+            continue
+        v, k = s, 0
+        while v not in loop_of:
+            loop_of[v], pos[v] = s, k
+            v, k = nxt[v], k + 1
+    chains = []                  # (loop, position of the first vertex, side, path)
+    for k, (label, edges) in enumerate(zip(RECTANGLE_SIDES, side_edges)):
+        if len(edges) == 0:
+            raise ConstraintError(f"rectangle '{name}': side {label} has no edges: label all "
+                                  "four sides (bottom, right, top, left)", [name])
+        for piece in edge_components(np.asarray(edges, dtype=np.int64)):
+            path, closed = order_chain(piece, f"{name} ({label} side)")
+            if closed:
+                raise ConstraintError(f"rectangle '{name}': a chain of side {label} is a "
+                                      "closed loop", [name])
+            a, b = int(path[0]), int(path[1])
+            if nxt.get(b) == a:
+                path = path[::-1]
+            elif nxt.get(a) != b:
+                raise ConstraintError(f"rectangle '{name}': side {label} has edge ({a}, {b}) "
+                                      "off the boundary; label boundary chains only", [name])
+            first = int(path[0])
+            chains.append((loop_of[first], pos[first], k, np.asarray(path, dtype=np.int64)))
+    if len({c[0] for c in chains}) != 1:
+        raise ConstraintError(f"rectangle '{name}': its chains lie on more than one boundary "
+                              "loop", [name])
+    chains.sort(key=lambda c: c[1])
+    labels = [c[2] for c in chains]
+    for r in range(len(chains)):
+        seq = labels[r:] + labels[:r]
+        if seq[0] == 0 and all(x <= y for x, y in zip(seq, seq[1:])):
+            ordered = chains[r:] + chains[:r]
+            return [[c[3] for c in ordered if c[2] == k] for k in range(4)]
+    raise ConstraintError(f"rectangle '{name}': going round the boundary the sides do not "
+                          "come in the order bottom, right, top, left", [name])

@@ -221,6 +221,63 @@ RECTANGLE_SOURCES = [
 ]
 
 
+SIDE_ITEMS = [(s.upper(), s.capitalize(), f"Add the selected boundary chains to the "
+                f"rectangle's {s} side") for s in ("bottom", "right", "top", "left")]
+
+
+class UV_OT_cu_mark_rectangle_side(_EditMeshOperator, bpy.types.Operator):
+    """Add the selected boundary chains to one side of a rectangle (paper ch. 8.4): a side may
+    be several chains, the boundary between them stays free inside the rectangle"""
+    bl_idname = "uv.cu_mark_rectangle_side"
+    bl_label = "Mark Rectangle Side"
+
+    side: EnumProperty(name="Side", items=SIDE_ITEMS, default="BOTTOM")
+    constraint_name: StringProperty(
+        name="Rectangle", default="",
+        description="The rectangle to add to (default: the active list entry when it is a "
+                    "rectangle, else a new one)")
+
+    def run(self, context, mesh):
+        mask = _chain_edges(mesh, self.uv_sel)
+        store = mesh.constrained_unwrap
+        item = None
+        if self.constraint_name:
+            item = next((it for it in store.constraints if it.name == self.constraint_name),
+                        None)
+        elif 0 <= store.active_index < len(store.constraints) and \
+                store.constraints[store.active_index].type == "rectangle":
+            item = store.constraints[store.active_index]
+        if item is not None and item.type != "rectangle":
+            raise UnwrapError(f"'{item.name}' is a {storage.TYPE_LABELS[item.type]}, not a "
+                              "rectangle")
+        boundary = storage.boundary_edges(mesh)
+        if (mask & ~boundary).any():
+            k = int(np.flatnonzero(mask & ~boundary)[0])
+            raise UnwrapError(f"edge {k} is not on the mesh boundary: a rectangle's side "
+                              "chains are boundary chains")
+        k_side = [s[0] for s in SIDE_ITEMS].index(self.side)
+        if item is None:
+            empty = np.zeros(len(mesh.edges), dtype=bool)
+            sides = [mask if k == k_side else empty for k in range(4)]
+            item = storage.add_constraint(mesh, "rectangle",
+                                          self.constraint_name or "Rectangle", sides=sides)
+        else:
+            prop = storage.SIDE_PROPERTIES[k_side]
+            taken = np.zeros(len(mesh.edges), dtype=bool)
+            for p in storage.SIDE_PROPERTIES:
+                if p != prop:
+                    taken |= storage.read_mask(mesh, getattr(item, p), "EDGE")
+            if (mask & taken).any():
+                raise UnwrapError(f"edge {int(np.flatnonzero(mask & taken)[0])} is already on "
+                                  f"another side of '{item.name}'")
+            current = storage.read_mask(mesh, getattr(item, prop), "EDGE")
+            storage.write_mask(mesh, getattr(item, prop), "EDGE", current | mask)
+        store.active_index = next(k for k, it in enumerate(store.constraints)
+                                  if it.name == item.name)
+        label = self.side.lower()
+        return (f"Rectangle '{item.name}': {int(mask.sum())} edges added to the {label} side")
+
+
 class UV_OT_cu_mark_rectangle(_EditMeshOperator, bpy.types.Operator):
     """Mark four chains as the sides of a rectangle (bottom, right, top, left)"""
     bl_idname = "uv.cu_mark_rectangle"
@@ -369,8 +426,9 @@ class UV_OT_cu_clear_all(_EditMeshOperator, bpy.types.Operator):
 
 classes = (UV_OT_cu_mark_straight, UV_OT_cu_mark_circle, UV_OT_cu_mark_keep_shape,
            UV_OT_cu_mark_keep_region, UV_OT_cu_relate, UV_OT_cu_mark_rectangle,
+           UV_OT_cu_mark_rectangle_side,
            UV_OT_cu_select_members, UV_OT_cu_remove, UV_OT_cu_clear_all)
-MARK_OPERATORS = classes[:6]
+MARK_OPERATORS = classes[:7]
 
 
 class UV_MT_cu_constraints(bpy.types.Menu):

@@ -78,6 +78,7 @@ class _ConstraintsPanel:
                 box.prop(item, "use_size")
                 if item.use_size:
                     box.prop(item, "size")
+                box.operator("uv.cu_fit_trimmed_surface")
             elif item.type == "pin":
                 box.prop(item, "uv")
         if settings is not None and len(settings.last_residuals):
