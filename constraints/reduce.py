@@ -350,6 +350,8 @@ def side_chain_pins(V, F, c: Constraint) -> list[FixedVertex]:
                         f"along the boundary (edge {a} -> {b}); give every chain "
                         "counter-clockwise, the patch on its left", [c.name])
     verts, uv, _ = rectangle_frame(V, c.sides, c.size)
+    if c.mode == "exact":
+        uv = uv * c.scale                  # lengths are the 3D lengths times `scale`
     _check_frame_triangles(F, c.name, verts, uv)
     return [FixedVertex(int(v), (float(p[0]), float(p[1])), c.name) for v, p in zip(verts, uv)]
 

@@ -134,3 +134,11 @@ def test_a_chain_around_a_corner_triangle_is_refused():
     bad = [[np.r_[b, r[1]]], [r[1:]], [t], [l]]
     with pytest.raises(ConstraintError, match="collapses or turns it over; leave one of its"):
         solve_island("ARAP", V, F, constraints=[C("rectangle", "R", sides=bad)])
+
+
+def test_mode_exact_scales_the_frame():
+    V, F, _, sides = trimmed_patch()
+    UV, _ = solve_island("ARAP", V, F, constraints=[
+        C("rectangle", "R", sides=sides, mode="exact", scale=2.0)])
+    verts, uv, (W, H) = rectangle_frame(V, sides)
+    assert np.abs(UV[verts] - 2.0 * uv).max() <= TOL * max(W, H)
