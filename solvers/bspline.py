@@ -161,9 +161,9 @@ def _design(s, t, ku, kv, degree) -> sp.csr_matrix:
 def thin_plate(ku, kv, degree) -> sp.csr_matrix:
     """(nu nv, nu nv) matrix E with P^T E P = int |S_ss|^2 + 2|S_st|^2 + |S_tt|^2 on [0,1]^2
     (per coordinate), from the 1D Gram matrices G_d = int N^(d) N^(d)."""
-    G = [gram(ku, degree, d) for d in range(3)]
-    H = [gram(kv, degree, d) for d in range(3)]
-    return sp.csr_matrix(np.kron(G[2], H[0]) + 2 * np.kron(G[1], H[1]) + np.kron(G[0], H[2]))
+    G = [sp.csr_matrix(gram(ku, degree, d)) for d in range(3)]      # banded: sparse kron
+    H = [sp.csr_matrix(gram(kv, degree, d)) for d in range(3)]
+    return sp.csr_matrix(sp.kron(G[2], H[0]) + 2 * sp.kron(G[1], H[1]) + sp.kron(G[0], H[2]))
 
 
 def max_grid(st: np.ndarray) -> tuple[int, int, int]:
