@@ -6,7 +6,8 @@
       -> the layout turned into [0, W] x [0, H]   (rectangle_frame: a similarity)
       -> solvers.bspline.fit_surface              least squares + thin plate, grid by tolerance
       -> preview (the patch's vertices moved onto the surface at their parameters),
-         deviation per vertex, trimmed area, trim loop in parameter space and in 3D.
+         deviation per vertex, trimmed area, trim loops (outer, and one per hole) in
+         parameter space and in 3D.
 
 Blender cannot trim a surface, so the preview mesh is the trimmed result inside Blender
 (`bridge.surface_object`); IGES (`bridge.iges`) carries the real trimmed surface.
@@ -33,8 +34,9 @@ class PatchFit:
     uv : (n,2) the layout in the rectangle [0, W] x [0, H]; domain : (W, H)
     preview : (n,3) the vertices moved onto the surface at their parameters; F : (m,3)
     trimmed_area : area of the preview mesh
-    trim : (k,) int the patch's boundary loop (counter-clockwise), whose parameters
+    trim : (k,) int the patch's outer boundary loop (counter-clockwise), whose parameters
         fit.st[trim] are the trim curve in parameter space and preview[trim] on the surface
+    holes : list of (k_i,) int inner boundary loops (clockwise): the inner trim loops
     warnings : of the parameterization and the fit
     """
     fit: SurfaceFit
@@ -45,6 +47,11 @@ class PatchFit:
     trimmed_area: float
     trim: np.ndarray
     warnings: list = field(default_factory=list)
+    holes: list = field(default_factory=list)
+
+    def loops(self) -> list[np.ndarray]:
+        """The outer trim loop, then the inner ones."""
+        return [self.trim, *self.holes]
 
     @property
     def status(self) -> str:
@@ -113,8 +120,8 @@ def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
     method : the parameterization (`solvers.methods.METHODS`; ARAP is the paper's)
     degree, grid, smoothing, tolerance, corrections : `solvers.bspline.fit_surface`
 
-    Raises SurfaceFitError for a patch with holes (inner boundary loops: inner trim loops
-    are not supported), a layout leaving the rectangle and everything `fit_surface` refuses;
+    Holes (inner boundary loops) become inner trim loops. Raises SurfaceFitError for a
+    layout leaving the rectangle and everything `fit_surface` refuses;
     ConstraintError / MeshError from the parameterization.
     """
     V, F = as_mesh(V, F)
@@ -124,18 +131,19 @@ def fit_patch(V, F, rect: Constraint, others=(), method: str = "ARAP",
         raise SurfaceFitError(f"'{rect.name}' is a {rect.type}, not a rectangle: a surface fit "
                               "needs the patch's four sides")
     loops = MeshGeometry(V, F).boundary_loops
-    if len(loops) != 1:
-        raise SurfaceFitError(
-            f"the patch has {len(loops) - 1} hole(s) (inner boundary loops); inner trim "
-            "loops are not supported: fill the holes or split the patch around them")
+    first = int(side_chains(rect)[0][0][0])
+    outer = [k for k, loop in enumerate(loops) if first in set(loop.tolist())]
+    if not outer:
+        raise SurfaceFitError(f"rectangle '{rect.name}' is not on the patch's boundary")
     UV, info = solve_island(method, V, F, constraints=[rect, *others])
     uv, domain = into_frame(V, UV, rect)
     uv, clamped = _inside(uv, domain, rect.name)
     fit = fit_surface(V, uv, domain, degree, grid, smoothing, tolerance, corrections)
     preview = fit.surface.evaluate(fit.st[:, 0], fit.st[:, 1])
     warnings = list(info.warnings) + clamped + list(fit.notes)
-    return PatchFit(fit, uv, domain, preview, F, triangle_area(preview, F), loops[0],
-                    warnings)
+    holes = [loop for k, loop in enumerate(loops) if k != outer[0]]
+    return PatchFit(fit, uv, domain, preview, F, triangle_area(preview, F), loops[outer[0]],
+                    warnings, holes)
 
 
 @dataclass

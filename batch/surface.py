@@ -95,7 +95,8 @@ def write_outputs(out_dir, name: str, positions, face_sizes, corner_verts, fitte
                      st[np.asarray(corner_verts)],
                      header=f"{name}: trimmed surface preview (vertices on the fitted "
                             "surface; UVs its parameters)")
-    write_iges(out_dir / f"{name}.igs", f.surface, f.st[pf.trim], pf.preview[pf.trim], name)
+    write_iges(out_dir / f"{name}.igs", f.surface, f.st[pf.trim], pf.preview[pf.trim], name,
+               [(f.st[h], pf.preview[h]) for h in pf.holes])
     if occ_available():
         write_step_from_iges(out_dir / f"{name}.igs", out_dir / f"{name}.step")
     report.surface = pf.summary()

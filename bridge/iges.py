@@ -8,7 +8,8 @@ Entities (IGES 5.3 specification, section 4):
   (z = 0) and once in model space (the loop's points on the surface);
 - 142 curve on a parametric surface: ties both curves to the surface (preferred: the
   parameter-space curve);
-- 144 trimmed surface: the surface cut by that outer boundary, no inner loops.
+- 144 trimmed surface: the surface cut by that outer boundary and one inner boundary (126,
+  126, 142 again) per hole of the patch.
 
 The file has the five fixed-format sections (Start, Global, Directory Entry, Parameter Data,
 Terminate) of 80-column records.
@@ -117,7 +118,7 @@ def _global(name: str, max_coord: float, resolution: float) -> list[str]:
 
 
 def write_iges(path, surface, trim_st: np.ndarray, trim_xyz: np.ndarray,
-               name: str = "patch") -> None:
+               name: str = "patch", holes=()) -> None:
     """Write the trimmed surface as IGES.
 
     Parameters
@@ -127,16 +128,21 @@ def write_iges(path, surface, trim_st: np.ndarray, trim_xyz: np.ndarray,
     trim_st : (k, 2) the trim loop in parameter space, counter-clockwise
     trim_xyz : (k, 3) the same loop on the surface
     name : product name in the Global section
+    holes : (st (k_i, 2), xyz (k_i, 3)) per inner trim loop (clockwise in parameter space)
     """
     control = np.asarray(surface.control, dtype=np.float64)
-    entities = [  # (type, tokens, status, form); DE numbers 1, 3, 5, 7, 9
+    entities = [  # (type, tokens, status, form); entity k has DE number 2 k + 1
         (128, surface_tokens(control, surface.knots_u, surface.knots_v, surface.degree),
-         "00010000", 0),
-        (126, polyline_tokens(np.asarray(trim_st), True), "00010500", 0),
-        (126, polyline_tokens(np.asarray(trim_xyz), False), "00010000", 0),
-        (142, ["142", "0", "1", "3", "5", "1"], "00010000", 0),
-        (144, ["144", "1", "1", "0", "7"], "00000000", 0),
-    ]
+         "00010000", 0)]
+    boundaries = []           # DE numbers of the 142 entities, outer first
+    for st, xyz in [(trim_st, trim_xyz), *holes]:
+        de = 2 * len(entities) + 1
+        entities += [(126, polyline_tokens(np.asarray(st), True), "00010500", 0),
+                     (126, polyline_tokens(np.asarray(xyz), False), "00010000", 0),
+                     (142, ["142", "0", "1", str(de), str(de + 2), "1"], "00010000", 0)]
+        boundaries.append(str(de + 4))
+    entities.append((144, ["144", "1", "1", str(len(boundaries) - 1), *boundaries],
+                     "00000000", 0))
     d_lines, p_lines = [], []
     for k, (etype, tok, status, form) in enumerate(entities):
         de = 2 * k + 1

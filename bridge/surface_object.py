@@ -8,8 +8,8 @@ Blender's surfaces cannot be trimmed, so three objects together show the result:
   parameter, with a float point attribute ``deviation`` (distance of the original vertex to
   the surface point) shown by a colour-ramp material (blue 0 .. red the max deviation);
   this is the trimmed result inside Blender;
-- the trim curve: a 2D poly curve in parameter space (the rectangle [0, W] x [0, H]) and a 3D
-  poly curve on the surface.
+- the trim curves (the outer loop, one more per hole): 2D poly splines in parameter space
+  (the rectangle [0, W] x [0, H]) and 3D poly splines on the surface.
 
 Blender's NURBS Python API has no call that sets the V point count of a surface spline, so
 the surface is built as one row of control points per spline and joined into one surface by
@@ -148,17 +148,18 @@ def preview_mesh(name: str, P: np.ndarray, F: np.ndarray, deviation: np.ndarray,
     return _link(bpy.data.objects.new(name, me), collection)
 
 
-def poly_curve(name: str, points: np.ndarray, dimensions: str = "3D", collection=None):
-    """A closed poly curve through (k, 2 or 3) points."""
+def poly_curve(name: str, loops, dimensions: str = "3D", collection=None):
+    """A curve of closed poly splines, one through each (k, 2 or 3) point array."""
     cu = bpy.data.curves.new(name, "CURVE")
     cu.dimensions = dimensions
-    sp = cu.splines.new("POLY")
-    sp.points.add(len(points) - 1)
-    P = np.zeros((len(points), 4))
-    P[:, :points.shape[1]] = points
-    P[:, 3] = 1.0
-    sp.points.foreach_set("co", P.astype(np.float32).ravel())
-    sp.use_cyclic_u = True
+    for points in loops:
+        sp = cu.splines.new("POLY")
+        sp.points.add(len(points) - 1)
+        P = np.zeros((len(points), 4))
+        P[:, :points.shape[1]] = points
+        P[:, 3] = 1.0
+        sp.points.foreach_set("co", P.astype(np.float32).ravel())
+        sp.use_cyclic_u = True
     return _link(bpy.data.objects.new(name, cu), collection)
 
 
@@ -173,9 +174,11 @@ def add_surface_objects(name: str, patch_fit, matrix_world=None, collection=None
                                     collection=collection),
            "preview": preview_mesh(f"{name} trimmed", patch_fit.preview, patch_fit.F,
                                    f.deviation, collection),
-           "trim_2d": poly_curve(f"{name} trim (parameters)", f.st[patch_fit.trim] * [W, H],
-                                 "2D", collection),
-           "trim_3d": poly_curve(f"{name} trim", patch_fit.preview[patch_fit.trim],
+           "trim_2d": poly_curve(f"{name} trim (parameters)",
+                                 [f.st[lp] * [W, H] for lp in patch_fit.loops()], "2D",
+                                 collection),
+           "trim_3d": poly_curve(f"{name} trim", [patch_fit.preview[lp]
+                                                  for lp in patch_fit.loops()],
                                  collection=collection)}
     if matrix_world is not None:
         for key in ("surface", "preview", "trim_3d"):

@@ -231,11 +231,12 @@ def stored_uv(ob):
 
 
 def trimmed_patch(nx: int = 12, ny: int = 8, trim: float = 1.55, notch: float = 0.1,
-                  height=None):
+                  height=None, hole: float = 0.0):
     """A doubly curved grid patch over [0,3] x [0,2] (z = 0.3 sin x + 0.2 y^2 unless `height`
     (x, y) -> z is given) with its top-right corner trimmed away (faces whose centroid has
-    x/3 + y/2 > trim; whole grid cells) and, when notch > 0, a notch cut into the middle of the bottom side
-    (|x/3 - 1/2| < notch, y/2 < 1.5/ny).
+    x/3 + y/2 > trim; whole grid cells), when notch > 0 a notch cut into the middle of the
+    bottom side (|x/3 - 1/2| < notch, y/2 < 1.5/ny) and when hole > 0 a hole of the cells
+    with |x/3 - 0.35| < hole and |y/2 - 0.5| < hole.
 
     Returns V (n,3), F (m,3) (unused vertices dropped), xy (n,2) the grid coordinates and
     sides: four lists of boundary chains bottom, right, top, left, each chain
@@ -249,6 +250,8 @@ def trimmed_patch(nx: int = 12, ny: int = 8, trim: float = 1.55, notch: float = 
     cut = c[:, 0] + c[:, 1] > trim
     if notch > 0:
         cut |= (np.abs(c[:, 0] - 0.5) < notch) & (c[:, 1] < 1.5 / ny)
+    if hole > 0:
+        cut |= (np.abs(c[:, 0] - 0.35) < hole) & (np.abs(c[:, 1] - 0.5) < hole)
     F = F[~cut]
     half = {(int(f[t]), int(f[(t + 1) % 3])) for f in F for t in range(3)}
     ordered = [idx[0, :], idx[:, -1], idx[-1, ::-1], idx[::-1, 0]]

@@ -130,13 +130,21 @@ def test_patch_fit_recovers_the_surface_of_a_trimmed_patch():
     assert (pf.uv >= -1e-9).all() and (pf.uv <= [W + 1e-9, H + 1e-9]).all()
 
 
-def test_patch_with_a_hole_is_refused_and_a_folded_patch_reports_finite_deviation():
-    V, F, xy, sides = trimmed_patch(24, 16)
+def test_a_hole_becomes_an_inner_trim_loop():
+    """The hole's boundary is the inner trim loop (clockwise in parameter space, as the
+    patch's faces leave it); the fit and the area as without the hole."""
+    V, F, _, sides = trimmed_patch(24, 16, hole=0.1)
+    pf = fit_patch(V, F, C("rectangle", "R", sides=sides), tolerance=1e-3)
+    assert len(pf.holes) == 1 and pf.fit.status == "ok"
+    st = pf.fit.st[pf.holes[0]]
+    signed = 0.5 * np.sum(st[:, 0] * np.roll(st[:, 1], -1) - np.roll(st[:, 0], -1) * st[:, 1])
+    assert signed < 0
+    assert abs(pf.trimmed_area / triangle_area(V, F) - 1) <= 0.01
+
+
+def test_a_folded_patch_reports_finite_deviation():
+    V, F, _, sides = trimmed_patch(24, 16)
     rect = C("rectangle", "R", sides=sides)
-    centre = xy[F].mean(axis=1)
-    hole = (np.abs(centre[:, 0] - 1.0) < 0.12) & (np.abs(centre[:, 1] - 1.0) < 0.12)
-    with pytest.raises(SurfaceFitError, match=re.escape("the patch has 1 hole(s)")):
-        fit_patch(V, F[~hole], rect)
     folded = V.copy()          # folded back over itself along x = 1.5, 0.05 above
     back = folded[:, 0] > 1.5
     folded[back, 0] = 3.0 - folded[back, 0]

@@ -32,6 +32,17 @@ def fitted(tmp_path_factory):
     return V, F, pf, path
 
 
+@pytest.fixture(scope="module")
+def holed(tmp_path_factory):
+    V, F, _, sides = trimmed_patch(24, 16, hole=0.1)
+    pf = fit_patch(V, F, C("rectangle", "R", sides=sides))
+    path = tmp_path_factory.mktemp("iges") / "holed.igs"
+    f = pf.fit
+    write_iges(path, f.surface, f.st[pf.trim], pf.preview[pf.trim],
+               holes=[(f.st[h], pf.preview[h]) for h in pf.holes])
+    return V, F, pf, path
+
+
 def test_iges_records(fitted):
     """80-column records, sections in order, the terminate record's counts, five entities
     of types 128, 126, 126, 142, 144."""
@@ -76,6 +87,36 @@ def test_opencascade_reads_the_trimmed_face(fitted, tmp_path):
             BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex(), shape)
         worst = max(worst, dist.Value())
     assert worst <= pf.fit.max + 1e-7
+
+
+def test_a_hole_is_an_inner_boundary_of_the_trimmed_surface(holed):
+    *_, path = holed
+    lines = path.read_text(encoding="ascii").splitlines()
+    d = [line for line in lines if line[72] == "D"]
+    assert [int(d[k][:8]) for k in range(0, len(d), 2)] == [128] + [126, 126, 142] * 2 + [144]
+    p = "".join(line[:64] for line in lines if line[72] == "P" and int(line[64:72]) == 15)
+    assert p.replace(" ", "").startswith("144,1,1,1,7,13;")
+
+
+@pytest.mark.cad
+@pytest.mark.skipif(not occ_available(), reason="OpenCascade (pip install cadquery-ocp) is "
+                    "not installed: the IGES read-back test needs it")
+def test_opencascade_reads_the_holed_face(holed):
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_WIRE
+    from OCP.TopExp import TopExp_Explorer
+    from constrained_unwrap.bridge.step import read_iges_shape
+    V, F, pf, path = holed
+    shape = read_iges_shape(path)
+    wires = TopExp_Explorer(shape, TopAbs_WIRE)
+    n = 0
+    while wires.More():
+        n, _ = n + 1, wires.Next()
+    assert n == 2
+    props = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(shape, props)
+    assert abs(props.Mass() / triangle_area(V, F) - 1) <= 0.01
 
 
 @pytest.mark.cad
