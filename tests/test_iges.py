@@ -2,8 +2,9 @@
 (`cadquery-ocp`, marker `cad`), the face read back against the patch.
 
 Bounds: the read-back face is the surface cut by the trim polygon in parameter space, the
-preview mesh the same surface at the patch's vertices, so their areas differ by the chords
-of the trim polygon and the preview's flat triangles: 0.02 % measured; the issue allows 1 %.
+mesh's area that of flat triangles near it, so the areas differ by the fit's deviation, the
+chords of the trim polygon and the triangles' flatness: 0.03 % measured (5.86904 against
+the mesh's 5.87096); the issue allows 1 %.
 Distances of the patch's vertices to the face: at most the fit's max deviation (the face
 contains each vertex's surface point), plus OpenCascade's 1e-7 tolerance.
 """
