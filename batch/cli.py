@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="with --enforce: gradual steps (default 1)")
     _add_run_options(p)
+    from .surface import add_arguments
+    add_arguments(p)
     return p
 
 
@@ -131,6 +133,8 @@ def parse_arguments(argv: list[str]) -> tuple[argparse.Namespace, list[Path]]:
     args.steps = 1 if args.steps is None else args.steps
     if args.steps < 1:
         parser.error(f"--steps must be at least 1, got {args.steps}")
+    from .surface import check_arguments
+    check_arguments(args, parser)
     args.constraints_doc = _read_constraints_file(args, parser)
     out_dir = Path(args.out)
     try:
