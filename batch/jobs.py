@@ -150,7 +150,7 @@ def _process_blend(path: Path, out_dir: Path, settings, args) -> list[ObjectRepo
             reports.append(dataclasses.replace(first, name=obj.name, layout=None))
             continue
         done_meshes[obj.data.name] = obj.name
-        unwrap_object(obj, settings, args, report)
+        unwrap_object(obj, settings, args, report, out_dir, path.stem)
         reports.append(report)
     if any(r.error is None for r in reports):
         bpy.ops.wm.save_as_mainfile(filepath=str((out_dir / f"{path.stem}.blend").resolve()),
@@ -158,10 +158,20 @@ def _process_blend(path: Path, out_dir: Path, settings, args) -> list[ObjectRepo
     return reports
 
 
-def unwrap_object(obj, settings, args, report: ObjectReport) -> None:
+def _file_name(name: str) -> str:
+    """An object's name as one plain file name: separators, drive colons and leading dots
+    replaced, so a name from a .blend cannot leave the output folder."""
+    import re
+    plain = re.sub(r"[\\/:\x00-\x1f]", "_", name).lstrip(".")
+    return plain or "_"
+
+
+def unwrap_object(obj, settings, args, report: ObjectReport, out_dir: Path,
+                  stem: str) -> None:
     """Solve and write the UVs of one mesh object of a .blend (all faces), the baseline's
     into the UV map ``xatlas_baseline``; fills ``report``. Nothing is written to the mesh
-    when the object failed."""
+    when the object failed. Surface outputs (--fit-surface) go into ``out_dir`` (the
+    input's staging folder) as STEM.OBJECT.*, the object's name made a plain file name."""
     from ..bridge import mesh_data
     from ..pipeline import write_solution
     from .blender import auto_seams, write_named_uv_map
@@ -183,7 +193,8 @@ def unwrap_object(obj, settings, args, report: ObjectReport) -> None:
     baseline_uv, baseline_s = _fill(report, solution, arrays, args)
     write_solution(mesh, solution)
     if fitted is not None:
-        write_outputs(Path(args.out), obj.name, arrays.positions, arrays.face_sizes,
+        write_outputs(out_dir, f"{stem}.{_file_name(obj.name)}", arrays.positions,
+                      arrays.face_sizes,
                       arrays.corner_verts, fitted, report)
     report.time_s = time.perf_counter() - t0 - baseline_s
     if baseline_uv is not None:

@@ -11,9 +11,6 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-# What each input writes, by suffix after its output name; the JSON report goes last, so an
-# input whose report is in place has all its other files in place too (``--resume``).
-OUTPUT_SUFFIXES = (".obj", ".xatlas.obj", ".blend", ".png", ".json")
 STAGING_PREFIX = ".partial-"
 
 
@@ -94,15 +91,20 @@ def _bad_constraints_report(path: Path, task: Task):
 
 
 def publish(stage: Path, stem: str, out: Path, output: str) -> list[str]:
-    """Rename the staged files ``STEM<suffix>`` to ``OUT/OUTPUT<suffix>`` (the report last);
-    returns the published paths."""
+    """Rename every staged file ``STEM<suffix>`` (``.obj``, ``.xatlas.obj``, ``.blend``,
+    ``.png``, ``.json``; with --fit-surface ``.surface.obj``, ``.igs``, ``.step``, per object
+    of a .blend ``.OBJECT.surface.obj``...) to ``OUT/OUTPUT<suffix>``, returning the
+    published paths. The JSON report goes last, so an input whose report is in place has
+    all its other files in place too (``--resume``)."""
+    report = f"{stem}.json"
+    staged = sorted((f.name for f in stage.iterdir()
+                     if f.is_file() and f.name.startswith(f"{stem}.")),
+                    key=lambda n: (n == report, n))
     published = []
-    for suffix in OUTPUT_SUFFIXES:
-        src = stage / f"{stem}{suffix}"
-        if src.exists():
-            dst = out / f"{output}{suffix}"
-            os.replace(src, dst)
-            published.append(str(dst))
+    for name in staged:
+        dst = out / f"{output}{name[len(stem):]}"
+        os.replace(stage / name, dst)
+        published.append(str(dst))
     return published
 
 

@@ -72,3 +72,14 @@ def test_a_grid_the_data_cannot_support_fails_and_writes_nothing(tmp_path, patch
     assert entry["status"] == "failed" and "382 control points in all" in entry["error"]
     assert not (out / "patch.igs").exists() and not (out / "patch.surface.obj").exists()
     assert not (out / "patch.obj").exists()
+
+
+def test_object_names_become_plain_file_names():
+    """A .blend object's name is part of its surface outputs' names: whatever it holds, the
+    result is one file name inside the output folder."""
+    from constrained_unwrap.batch.jobs import _file_name
+    for name in ["../../etc/passwd", "..", "/abs/path", "C:\\evil", "a\x00b", ".hidden"]:
+        plain = _file_name(name)
+        assert plain and "/" not in plain and "\\" not in plain and ":" not in plain
+        assert not plain.startswith(".") and "\x00" not in plain
+    assert _file_name("Patch.001") == "Patch.001"
