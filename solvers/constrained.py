@@ -11,7 +11,15 @@ the same matrix,
                 z_b = zc         (pinned vertices)
 
 with H Hermitian positive definite on the free vertices (a cotangent Laplacian, maybe with
-soft-constraint penalties). Stationarity gives H z = r + C^H lam + W mu, so
+soft-constraint penalties).
+
+By default every hard row is eliminated by a change of variables on the real unknowns
+x = [u; v] (`substitution`): x = T y + t with T sparse, one Cholesky factorization of the
+positive definite T^T H_r T, and each solve one back-substitution (a line vertex keeps its
+position along the line, a rigid group two pivots; dependent rows dropped). Rows whose
+direction the caller still chooses (`turning`: LSCM's free lines) cannot be eliminated
+before it is known; they use the multipliers instead. Stationarity gives
+H z = r + C^H lam + W mu, so
 
 - few rows: the Schur complement (ch. 8.2). Complex rows become two real rows each
   (Re and Im of c z), all rows one real matrix Wa; Y = H^-1 Wa is computed once (one
@@ -72,11 +80,19 @@ class ConstrainedQuadratic:
         a `linalg.Factor` of it to reuse, or a callable (H_ff, free indices) -> Factor
         (`ordered`: a given elimination order; `refactored`: an earlier factor of the same
         pattern)
-    schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
+    schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row);
+        for the Schur path only
+    turning : the real rows' directions are chosen later through `line_rows` (free lines):
+        every row then stays on the Schur complement (or the KKT matrix). Otherwise (the
+        default) the rows are eliminated by substitution (`substitution.eliminate`): one
+        factorization of the reduced system, none of H_ff unless `unconstrained` is called
+
+    Attributes callers read: substituted (the rows eliminated), use_kkt (the complex rows
+    in a KKT matrix, not among `line_rows`' columns), k, kr, fi, bi, free, factor.
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None):
+                 schur_max_rows=None, turning=False):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -97,11 +113,47 @@ class ConstrainedQuadratic:
         self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
-        if factor is None:
-            factor = factor_positive_definite(self.Hff)
-        elif callable(factor):
-            factor = factor(self.Hff, self.fi)
-        self.factor = factor
+        self._factor_arg, self._factor = factor, None
+        self.use_kkt = False
+        nf = len(self.fi)
+        self.Wa = np.zeros((nf, 0), dtype=np.complex128)
+        self.Y = np.zeros((nf, 0), dtype=np.complex128)
+        self.substituted = (self.k + self.kr > 0 and not turning and self._substitute())
+        if not self.substituted:
+            self._schur_setup(schur_max_rows)
+
+    @property
+    def factor(self):
+        """The factor of H on the free vertices (`linalg.Factor`): the Schur path's, or on
+        the substituted path the one `unconstrained` uses, made at its first use (unless
+        given)."""
+        if self._factor is None:
+            factor = self._factor_arg
+            if factor is None:
+                factor = factor_positive_definite(self.Hff)
+            elif callable(factor):
+                factor = factor(self.Hff, self.fi)
+            self._factor = factor
+        return self._factor
+
+    def _substitute(self) -> bool:
+        """Eliminate every hard row by x = T y + t on the real unknowns x = [u_f; v_f]
+        (`substitution.eliminate`) and factor T^T H_r T once; False when a row component is
+        too big for the dense elimination (the Schur/KKT path then)."""
+        from .substitution import eliminate, real_matrix, real_rows
+        el = eliminate(real_rows(self.Cf, self.Wf))
+        if el is None:
+            return False
+        Hr = real_matrix(self.Hff)
+        T = el.T.tocsc()
+        K = (T.T @ (Hr @ T)).tocsc()
+        self._el, self._Hr, self._T, self._Tt = el, Hr, el.T, T.T.tocsr()
+        self._reduced = factor_positive_definite(((K + K.T) * 0.5).tocsc())
+        return True
+
+    def _schur_setup(self, schur_max_rows):
+        """The pinned-only factor plus the rows by a dense Schur complement, or the complex
+        rows by a regularised KKT matrix (many rows) with the real ones on top."""
         K = 2 * self.k + self.kr
         nf = len(self.fi)
         limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
@@ -115,6 +167,7 @@ class ConstrainedQuadratic:
                 f"the constraints {quoted(names)} of this island give {dense_cols} dense rows "
                 f"on {nf} vertices (about {need:.1f} GiB): mark fewer or shorter lines, or "
                 "split the island with seams", names)
+        factor = self.factor
         if self.use_kkt:
             self._kkt_setup()
             Wa = self.Wf
@@ -122,12 +175,10 @@ class ConstrainedQuadratic:
         else:
             Cd = np.asarray(self.Cf.conj().T.toarray())
             Wa = np.hstack([Cd, 1j * Cd, self.Wf])
-            inner = self.factor.solve
+            inner = factor.solve
         self.Wa = Wa
         if Wa.shape[1]:
             self.Y = np.asarray(inner(Wa)).reshape(nf, -1)
-        else:
-            self.Y = np.zeros((nf, 0), dtype=np.complex128)
 
     @cached_property
     def S_pinv(self) -> np.ndarray:
@@ -165,12 +216,31 @@ class ConstrainedQuadratic:
         problem (a step that keeps every constraint and pin).
         """
         zc = self._pins(zc)
+        if self.substituted:
+            return self.full(self._solve_substituted(r, zc, d, e), zc)
         z0, ea = self._base(r, zc, d, e)
         zf = z0
         if self.Wa.shape[1]:
             mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
             zf = z0 + self.Y @ mu
         return self.full(zf, zc)
+
+    def _solve_substituted(self, r, zc, d, e) -> np.ndarray:
+        """(nf,) complex free vertices: the pins and the rows' right-hand sides give t
+        (`substitution.Elimination.offset`), then (T^T H_r T) y = T^T (b - H_r t) by the one
+        reduced factor and x = T y + t."""
+        nf = len(self.fi)
+        hz, cz, wz = self._pinned_terms(zc)
+        rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
+        rhs = rhs - hz
+        dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
+        dd = dd - cz
+        ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
+        ee = ee - wz
+        t = self._el.offset(np.concatenate([dd.real, dd.imag, ee]).astype(np.float64))
+        b = np.concatenate([rhs.real, rhs.imag]) - self._Hr @ t
+        x = self._T @ self._reduced.solve(self._Tt @ b) + t
+        return x[:nf] + 1j * x[nf:]
 
     def _pins(self, zc) -> np.ndarray:
         return np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
@@ -221,6 +291,9 @@ class ConstrainedQuadratic:
         the Schur path, never turning); its `solve(psi)` gives the free vertices.
         """
         from .line_rows import LineRows
+        if self.substituted:
+            raise ValueError("line_rows needs the rows on a Schur complement: construct "
+                             "the ConstrainedQuadratic with turning=True")
         zc = self._pins(zc)
         z0, ea = self._base(r, zc, None, None)
         p = self.Wb.conj().T @ zc

@@ -343,7 +343,8 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         mu = float(np.abs(H.diagonal()).mean())
         Hs, factor = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr(), None
     quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows)
+                                factor=factor, schur_max_rows=p.schur_max_rows,
+                                turning=True)
     zc = p.zc
     z = z_unc.copy()
     psi = {}

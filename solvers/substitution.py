@@ -1,0 +1,169 @@
+"""Hard equality rows eliminated by a change of variables (paper ch. 8.2).
+
+Chapter 8.2 solves the constrained quadratics of LSCM and ARAP as KKT systems, symmetric but
+indefinite, so no Cholesky factorization and no reuse of its symbolic analysis. Rows that
+pin, merge or slide vertices can instead be eliminated: every x with A x = c is
+
+    x = T y + t,    T (n,p) sparse, t = M c on the eliminated unknowns, 0 elsewhere,
+
+and the quadratic x^T H x - 2 x^T b over y is (T^T H T) y = T^T (b - H t), positive
+definite whenever H is on the unknowns (T has full column rank: it contains the identity on
+the kept unknowns), so one Cholesky factorization serves every right-hand side.
+
+The rows are split into the connected components of their shared unknowns (a line, a kept
+shape, a rectangle with its sides). Per component with rows A_c (m_c, n_c) a QR
+factorization with column pivoting A_c P = Q [R11 R12] of numerical rank r picks r unknowns
+to eliminate (the pivot columns) and keeps the other n_c - r:
+
+    x_dep = R11^-1 Q1^T c_c - R11^-1 R12 x_kept,
+
+the reduced row echelon form of the rows for that choice, which is unique and as sparse as
+the rows allow: a line vertex keeps one unknown, its position along the line, and depends
+otherwise only on the line's offset; the vertices of a rigid group (a kept region or shape)
+become z_v = a_v z_p + b_v z_q of two pivots. Dependent rows (a closed loop's last relation)
+give no pivot and are dropped; for inconsistent rows x_dep is their least-squares solution,
+so the rows' own residuals still show the contradiction.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# A pivot of R smaller than this fraction of the component's largest one is a dependent row
+# (exact dependencies leave 1e-16 relative; the rows have unit norm).
+RANK_TOL = 1e-10
+# Entries of R11^-1 R12 below this fraction of the component's largest are rounding of a
+# structural zero (a line's vertices do not depend on each other) and are dropped.
+DROP_TOL = 1e-14
+# Dense work (m_c * n_c * min(m_c, n_c)) a component may take; beyond it `eliminate`
+# returns None (a big kept region: the caller keeps its Schur/KKT path).
+MAX_COMPONENT_WORK = 2e10
+
+
+class Elimination:
+    """x = T y + M_full c: the result of `eliminate`.
+
+    Attributes
+    ----------
+    T : (n,p) scipy.sparse csr real, the kept unknowns' identity plus the eliminated ones'
+        dependence on them
+    M : (n_dep,m) scipy.sparse csr, the eliminated unknowns' particular part per row value
+    dep : (n_dep,) int the eliminated unknowns, kept : (p,) int the kept ones
+    n : unknowns in all
+    """
+
+    def __init__(self, T, M, dep, kept, n):
+        self.T, self.M, self.dep, self.kept, self.n = T, M, dep, kept, n
+
+    def offset(self, c) -> np.ndarray:
+        """(n,) t for the right-hand sides c (m,): zero on the kept unknowns."""
+        t = np.zeros(self.n, dtype=np.result_type(self.M.dtype, np.asarray(c).dtype))
+        t[self.dep] = self.M @ c
+        return t
+
+
+def _components(A):
+    """(row label (m,), column label (n,)) of the connected components of the rows through
+    their shared columns; columns no row touches get -1."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    m, n = A.shape
+    P = sp.csr_matrix((np.ones(len(A.indices)), A.indices, A.indptr), shape=(m, n))
+    G = sp.bmat([[None, P], [P.T, None]], format="csr")
+    _, label = connected_components(G, directed=False)
+    col = label[m:].copy()
+    col[np.diff(sp.csc_matrix(P).indptr) == 0] = -1
+    return label[:m], col
+
+
+def eliminate(A, max_work: float = MAX_COMPONENT_WORK):
+    """Eliminate the rows A x = c (module docstring).
+
+    Parameters
+    ----------
+    A : (m,n) scipy.sparse, real or complex rows of about unit norm
+    max_work : dense work limit per component (`MAX_COMPONENT_WORK`)
+
+    Returns
+    -------
+    `Elimination` with T (n,p) and M (n_dep,m) of A's dtype, or None when a component is
+    beyond `max_work`.
+    """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    A = sp.csr_matrix(A)
+    m, n = A.shape
+    rlab, clab = _components(A)
+    order_r, order_c = np.argsort(rlab, kind="stable"), np.argsort(clab, kind="stable")
+    labels = np.unique(rlab)
+    rsplit = np.searchsorted(rlab[order_r], labels)
+    dep_parts, x_parts, m_parts = [], [], []
+    for s, lab in enumerate(labels):
+        rows = order_r[rsplit[s]:(rsplit[s + 1] if s + 1 < len(labels) else m)]
+        lo, hi = np.searchsorted(clab[order_c], [lab, lab + 1])
+        cols = order_c[lo:hi]
+        mc, nc = len(rows), len(cols)
+        if nc == 0:
+            continue                      # a row on no unknown (all its vertices pinned)
+        if mc * nc * min(mc, nc) > max_work:
+            return None
+        block = A[rows][:, cols].toarray()
+        Q, R, piv = sla.qr(block, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(R))
+        r = int(np.count_nonzero(diag > RANK_TOL * diag[0])) if len(diag) else 0
+        if r == 0:
+            continue
+        R11 = R[:r, :r]
+        X = sla.solve_triangular(R11, R[:r, r:])
+        X[np.abs(X) <= DROP_TOL * max(np.abs(X).max(initial=0.0), 1.0)] = 0.0
+        Mc = sla.solve_triangular(R11, Q[:, :r].conj().T)
+        dep_parts.append(cols[piv[:r]])
+        x_parts.append((cols[piv[r:]], X))
+        m_parts.append((rows, Mc))
+    dtype = A.dtype
+    dep = np.concatenate(dep_parts) if dep_parts else np.zeros(0, dtype=np.int64)
+    is_dep = np.zeros(n, dtype=bool)
+    is_dep[dep] = True
+    kept = np.flatnonzero(~is_dep)
+    index = np.full(n, -1, dtype=np.int64)
+    index[kept] = np.arange(len(kept))
+    ri, ci, vals = [kept], [np.arange(len(kept))], [np.ones(len(kept), dtype=dtype)]
+    mi, mj, mv = [], [], []
+    start = 0
+    for d_cols, (k_cols, X), (rows, Mc) in zip(dep_parts, x_parts, m_parts):
+        rr, cc = np.nonzero(X)
+        ri.append(d_cols[rr])
+        ci.append(index[k_cols[cc]])
+        vals.append(-X[rr, cc])
+        rr, cc = np.nonzero(Mc)
+        mi.append(start + rr)
+        mj.append(rows[cc])
+        mv.append(Mc[rr, cc])
+        start += len(d_cols)
+    T = sp.csr_matrix((np.concatenate(vals).astype(dtype),
+                       (np.concatenate(ri), np.concatenate(ci))), shape=(n, len(kept)))
+    cat = (lambda parts, dt: np.concatenate(parts).astype(dt) if parts else
+           np.zeros(0, dtype=dt))
+    M = sp.csr_matrix((cat(mv, dtype), (cat(mi, np.int64), cat(mj, np.int64))),
+                      shape=(len(dep), m))
+    return Elimination(T, M, dep, kept, n)
+
+
+def real_rows(Cf, Wf):
+    """(2k + kr, 2nf) real rows on x = [u; v] of the complex rows Cf (k,nf) (Re and Im of
+    c z: [Re c, -Im c] and [Im c, Re c]) and of the real rows Re(w^H z) of the columns
+    Wf (nf,kr) ([Re w, Im w])."""
+    import scipy.sparse as sp
+    Cf = sp.csr_matrix(Cf)
+    W = sp.csr_matrix(np.asarray(Wf).T)
+    return sp.vstack([sp.hstack([Cf.real, -Cf.imag]), sp.hstack([Cf.imag, Cf.real]),
+                      sp.hstack([W.real, W.imag])], format="csr")
+
+
+def real_matrix(H):
+    """(2n,2n) real symmetric [[Re H, -Im H], [Im H, Re H]] of Hermitian H (n,n): x^T Hr x =
+    z^H H z for x = [u; v]; block diagonal for real H."""
+    import scipy.sparse as sp
+    H = sp.csr_matrix(H)
+    if not np.iscomplexobj(H.data):
+        return sp.block_diag([H, H], format="csr")
+    return sp.bmat([[H.real, -H.imag], [H.imag, H.real]], format="csr")
