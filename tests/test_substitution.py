@@ -1,0 +1,242 @@
+"""Hard rows eliminated by substitution (`solvers.substitution`, `ConstrainedQuadratic`).
+
+The substituted solve is compared with two references on small grids: a dense null-space
+solve with numpy (x = x_p + N y over every row and pin, N from the SVD) and the Schur path
+that `turning=True` keeps. Tolerance: both are backward-stable solves of a positive definite
+system whose condition number is below 1e5 on these grids (cotangent Laplacian of ~140
+vertices), so they agree to about 1e-16 * 1e5; 1e-9 relative leaves room for the rank cut.
+"""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from constrained_unwrap.constraints.compile import compile_island
+from constrained_unwrap.constraints.model import Constraint
+from constrained_unwrap.solvers import constrained as cq
+from constrained_unwrap.solvers.assemble import collinear_rows, constraint_rows
+from constrained_unwrap.solvers.constrained import (CONSISTENCY_TOL, ConstrainedQuadratic,
+                                                    check_solution)
+from constrained_unwrap.solvers.errors import ConstraintError
+from constrained_unwrap.solvers.lscm import conformal_energy_matrix
+from constrained_unwrap.solvers.mesh import MeshGeometry
+from constrained_unwrap.solvers.substitution import eliminate, real_matrix, real_rows
+
+from meshgen import grid, real_mesh
+
+REL_TOL = 1e-9
+NX, NY = 12, 10
+
+
+def idx(i, j):
+    """Vertex of grid column i, row j."""
+    return j * (NX + 1) + i
+
+
+def ring(i0, j0, i1, j1):
+    """Counter-clockwise boundary loop of the grid block [i0, i1] x [j0, j1] as four sides
+    (bottom, right, top, left), each starting at the previous one's last vertex."""
+    bottom = [idx(i, j0) for i in range(i0, i1 + 1)]
+    right = [idx(i1, j) for j in range(j0, j1 + 1)]
+    top = [idx(i, j1) for i in range(i1, i0 - 1, -1)]
+    left = [idx(i0, j) for j in range(j1, j0 - 1, -1)]
+    return [np.array(s) for s in (bottom, right, top, left)]
+
+
+def block_faces(i0, j0, i1, j1):
+    """Triangles of the grid block (two per cell, `meshgen.grid`'s order)."""
+    cells = [j * NX + i for j in range(j0, j1) for i in range(i0, i1)]
+    return np.array(cells + [NX * NY + c for c in cells])
+
+
+def constraint_case(name):
+    """(constraints, pins, extra (row, rhs) anchors, lock edges) of one case."""
+    line = Constraint("line", "line", vertices=np.array([idx(i, 5) for i in range(1, 11)]))
+    kept = Constraint("keep_region", "kept", faces=block_faces(3, 3, 7, 8))
+    sides = ring(2, 2, 6, 6)
+    loop = np.concatenate([s[:-1] for s in sides])
+    circle = Constraint("circle", "circle", vertices=loop)
+    rect = Constraint("rectangle", "rect", sides=sides)
+    pins = [idx(0, 0), idx(NX, NY)]
+    cons, anchors, locks = [], [], []
+    if name == "line":
+        cons = [line]
+    elif name == "lock":
+        locks = [(idx(4, 4), idx(5, 4), 0.7), (idx(8, 7), idx(8, 8), -0.2)]
+    elif name == "kept region":
+        cons = [kept]
+    elif name == "circle":
+        cons = [circle]
+    elif name == "rectangle":
+        cons = [rect]
+    elif name == "line crossing kept region":
+        cons = [line, kept]
+    elif name == "pinned vertex on a line":
+        cons = [line]
+        pins = [idx(0, 0), idx(4, 5)]
+    elif name == "exact anchors":
+        cons = [kept, Constraint("keep_shape", "shape", vertices=sides[0])]
+        anchors = [((idx(3, 3), idx(4, 3)), 0.05 + 0.02j), ((sides[0][0], sides[0][1]), 0.08j)]
+    return cons, pins, anchors, locks
+
+
+CASES = ["pins only", "line", "lock", "kept region", "circle", "rectangle",
+         "line crossing kept region", "pinned vertex on a line", "exact anchors"]
+
+
+def problem(name, complex_energy=False, seed=0):
+    """(H, pins, zc, C, d, W, sources, r) of one case: the rows compiled on the regular grid
+    (straight rows, exact targets), the energy from a jittered copy (irregular weights)."""
+    import scipy.sparse as sp
+    V0, F = grid(NX, NY)
+    Vj, _ = grid(NX, NY, jitter=0.3, seed=seed)
+    n = len(V0)
+    geom = MeshGeometry(Vj, F)
+    if complex_energy:
+        H = conformal_energy_matrix(geom)
+    else:
+        H = geom.edge_matrix(geom.cotangent_edge_weights())
+    cons, pins, anchors, locks = constraint_case(name)
+    rows = compile_island(V0, F, cons)
+    C, src, hard, _ = constraint_rows(rows, n, F)
+    C, src = C[hard], list(src[hard])
+    d = np.zeros(C.shape[0], dtype=np.complex128)
+    extra = []
+    for (i, j), rhs in anchors:
+        row = np.zeros(n, dtype=np.complex128)
+        row[j], row[i] = 1 / np.sqrt(2), -1 / np.sqrt(2)
+        extra.append(row)
+        d = np.r_[d, rhs / np.sqrt(2)]
+        src.append("anchor")
+    if extra:
+        C = sp.vstack([C, sp.csr_matrix(np.array(extra))]).tocsr()
+    directions = {nm: 0.3 + 0.4 * k for k, (nm, _, _) in enumerate(rows.collinear)}
+    W = collinear_rows(rows, directions, n)
+    src += [nm for nm, p, _ in rows.collinear for _ in p[1:]]
+    for i, j, theta in locks:
+        col = np.zeros(n, dtype=np.complex128)
+        col[j], col[i] = 1j * np.exp(1j * theta) / np.sqrt(2), -1j * np.exp(1j * theta) / np.sqrt(2)
+        W = np.column_stack([W, col])
+        src.append("lock")
+    rng = np.random.default_rng(seed)
+    r = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    zc = np.array([0.0, 1.0 + 0.8j])
+    return H, np.array(pins), zc, C, d, W, src, r
+
+
+def dense_reference(H, pins, zc, C, d, W, r):
+    """Dense null-space solve over x = [u; v] with every row and pin as an equality."""
+    n = H.shape[0]
+    Hr = real_matrix(H).toarray()
+    Cd = C.toarray()
+    P = np.zeros((len(pins), n))
+    P[np.arange(len(pins)), pins] = 1.0
+    Z = np.zeros_like(P)
+    A = np.vstack([np.hstack([Cd.real, -Cd.imag]), np.hstack([Cd.imag, Cd.real]),
+                   np.hstack([W.real.T, W.imag.T]), np.hstack([P, Z]), np.hstack([Z, P])])
+    c = np.concatenate([d.real, d.imag, np.zeros(W.shape[1]), zc.real, zc.imag])
+    xp = np.linalg.lstsq(A, c, rcond=None)[0]
+    N = sla.null_space(A, rcond=1e-10)
+    b = np.concatenate([r.real, r.imag])
+    y = np.linalg.solve(N.T @ Hr @ N, N.T @ (b - Hr @ xp))
+    x = xp + N @ y
+    return x[:n] + 1j * x[n:]
+
+
+@pytest.mark.parametrize("complex_energy", [False, True], ids=["laplacian", "conformal"])
+@pytest.mark.parametrize("name", CASES)
+def test_substituted_solve_equals_dense_and_schur(name, complex_energy):
+    H, pins, zc, C, d, W, src, r = problem(name, complex_energy)
+    quad = ConstrainedQuadratic(H, pins, C, W, src)
+    assert quad.substituted == (C.shape[0] + W.shape[1] > 0)
+    z = quad.solve(r, zc, d)
+    ref = dense_reference(H, pins, zc, C, d, W, r)
+    assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
+    schur = ConstrainedQuadratic(H, pins, C, W, src, turning=True).solve(r, zc, d)
+    assert np.linalg.norm(z - schur) <= REL_TOL * np.linalg.norm(ref)
+    diam = np.abs(z - z.mean()).max()
+    assert quad.row_residuals(z, d).max(initial=0.0) <= CONSISTENCY_TOL * diam
+
+
+def test_line_vertices_keep_one_unknown_each():
+    """A line of k vertices on free vertices removes k - 1 real unknowns, and T stays
+    sparse: each eliminated unknown depends on at most three kept ones (its own position
+    along the line and the line's offset)."""
+    H, pins, zc, C, d, W, src, r = problem("line")
+    quad = ConstrainedQuadratic(H, pins, C, W, src)
+    el = quad._el
+    k = W.shape[1]
+    assert len(el.dep) == k
+    assert el.T.shape == (2 * len(quad.fi), 2 * len(quad.fi) - k)
+    per_row = np.diff(el.T.tocsr().indptr)[el.dep]
+    assert per_row.max() <= 3
+
+
+def test_closed_loop_drops_its_dependent_rows():
+    """A circle's relations around a closed loop are dependent: fewer unknowns are
+    eliminated than there are real rows, and every row still holds."""
+    H, pins, zc, C, d, W, src, r = problem("circle")
+    A = real_rows(C[:, :], W)
+    el = eliminate(A)
+    assert len(el.dep) < A.shape[0]
+    assert len(el.dep) == np.linalg.matrix_rank(A.toarray())
+
+
+def test_reduced_system_is_factored_once(monkeypatch):
+    calls = []
+    real = cq.factor_positive_definite
+
+    def counting(A, *args, **kwargs):
+        calls.append(A.shape)
+        return real(A, *args, **kwargs)
+
+    monkeypatch.setattr(cq, "factor_positive_definite", counting)
+    H, pins, zc, C, d, W, src, r = problem("line crossing kept region")
+    quad = ConstrainedQuadratic(H, pins, C, W, src)
+    for s in range(3):
+        quad.solve(r * (s + 1), zc, d)
+    quad.solve(zc=zc)
+    assert len(calls) == 1
+
+
+def test_inconsistent_pins_on_a_line_are_reported():
+    """Two pins on one line off its direction: the row through both pins cannot hold, the
+    solve returns without raising and check_solution names the line."""
+    H, pins, zc, C, d, W, src, r = problem("line")
+    line = [idx(i, 5) for i in range(1, 11)]
+    pins = np.array([line[0], line[-1]])
+    zc = np.array([0.0, 1.0 + 1.0j])       # direction 45 degrees, the rows say 0.3 rad
+    quad = ConstrainedQuadratic(H, pins, C, W, src)
+    z = quad.solve(r, zc)
+    res = quad.row_residuals(z)
+    assert res.max() > 1e-3
+    rows = compile_island(grid(NX, NY)[0], grid(NX, NY)[1],
+                          [Constraint("line", "line", vertices=np.array(line))])
+    with pytest.raises(ConstraintError, match="line"):
+        check_solution(z, quad.unconstrained(r, zc), res, quad.sources, rows, len(z), 2)
+
+
+def test_rows_hold_on_a_real_mesh():
+    """camelhead: a long interior line and a kept boundary part, substituted; the rows hold
+    to CONSISTENCY_TOL of the UV diameter."""
+    from constrained_unwrap.solvers.mesh import MeshGeometry as MG
+    V, F = real_mesh("camelhead.off")
+    geom = MG(V, F)
+    loop = geom.boundary_loops[0]
+    path = loop[: len(loop) // 5]
+    cons = [Constraint("keep_shape", "kept", vertices=np.asarray(path))]
+    rows = compile_island(V, F, cons)
+    n = len(V)
+    C, src, hard, _ = constraint_rows(rows, n, F)
+    L = geom.edge_matrix(geom.cotangent_edge_weights())
+    # a straight line through the kept part's first three vertices' neighbours is not
+    # needed: a lock on an interior edge and the kept part already couple u and v
+    e = geom.F[len(geom.F) // 2]
+    col = np.zeros(n, dtype=np.complex128)
+    col[e[1]], col[e[0]] = 1j / np.sqrt(2), -1j / np.sqrt(2)
+    W = col[:, None]
+    quad = ConstrainedQuadratic(L, [int(e[2])], C[hard], W, list(src[hard]) + ["lock"])
+    rng = np.random.default_rng(1)
+    z = quad.solve(rng.standard_normal(n) + 1j * rng.standard_normal(n), np.array([0j]))
+    diam = np.abs(z - z.mean()).max()
+    assert quad.substituted
+    assert quad.row_residuals(z).max() <= CONSISTENCY_TOL * diam
