@@ -154,7 +154,12 @@ def real_rows(Cf, Wf):
     Wf (nf,kr) ([Re w, Im w])."""
     import scipy.sparse as sp
     Cf = sp.csr_matrix(Cf)
-    W = sp.csr_matrix(np.asarray(Wf).T)
+    Wf = np.asarray(Wf)
+    # the columns touch few vertices: find those rows first (one vectorised pass over the
+    # dense block; np.nonzero over all of it took 0.8 s for 183 columns at 200k vertices)
+    touched = np.flatnonzero((Wf != 0).any(axis=1))
+    part = sp.coo_matrix(Wf[touched].T)
+    W = sp.csr_matrix((part.data, (part.row, touched[part.col])), shape=(Wf.shape[1], len(Wf)))
     return sp.vstack([sp.hstack([Cf.real, -Cf.imag]), sp.hstack([Cf.imag, Cf.real]),
                       sp.hstack([W.real, W.imag])], format="csr")
 
