@@ -45,6 +45,7 @@ from functools import cached_property
 import numpy as np
 
 from .errors import ConstraintError
+from .line_rows import LineRows
 from .linalg import factor_general, factor_positive_definite
 from .rows import MAX_SOFT_WEIGHT  # noqa: F401
 
@@ -118,9 +119,20 @@ class ConstrainedQuadratic:
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
         self.Y = np.zeros((nf, 0), dtype=np.complex128)
-        self.substituted = (self.k + self.kr > 0 and not turning and self._substitute())
-        if not self.substituted:
+        # real split: every row eliminated; complex: the complex rows eliminated, the
+        # turning real rows on a Schur complement of the reduced system; else none
+        self.real_split = False
+        self.substituted = (self.k + self.kr > 0 and not turning and self._substitute(True))
+        self.real_split = self.substituted
+        if turning and self.k:
+            self.substituted = self._substitute(False)
+        if self.substituted and not self.real_split and self.kr:
+            self.Wa = np.asarray(self._Th @ self.Wf)
+            self.Y = np.asarray(self._reduced.solve(self.Wa)).reshape(self.Wa.shape)
+        elif not self.substituted:
             self._schur_setup(schur_max_rows)
+        # leading columns of `line_rows` that never turn (the complex rows on the Schur path)
+        self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
 
     @property
     def factor(self):
@@ -136,19 +148,23 @@ class ConstrainedQuadratic:
             self._factor = factor
         return self._factor
 
-    def _substitute(self) -> bool:
-        """Eliminate every hard row by x = T y + t on the real unknowns x = [u_f; v_f]
-        (`substitution.eliminate`) and factor T^T H_r T once; False when a row component is
-        too big for the dense elimination (the Schur/KKT path then)."""
+    def _substitute(self, real: bool) -> bool:
+        """Eliminate the hard rows by a change of variables (`substitution.eliminate`) and
+        factor T^H H T once: real=True every row on the real unknowns x = [u_f; v_f] (real
+        rows are real-linear), else the complex rows on z_f (complex-linear). False when a
+        row component is too big for the dense elimination (the Schur/KKT path then)."""
+        import scipy.sparse as sp
         from .substitution import eliminate, real_matrix, real_rows
-        el = eliminate(real_rows(self.Cf, self.Wf))
+        A = real_rows(self.Cf, self.Wf) if real else sp.csr_matrix(self.Cf)
+        el = eliminate(A)
         if el is None:
             return False
-        Hr = real_matrix(self.Hff)
+        Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
         T = el.T.tocsc()
-        K = (T.T @ (Hr @ T)).tocsc()
-        self._el, self._Hr, self._T, self._Tt = el, Hr, el.T, T.T.tocsr()
-        self._reduced = factor_positive_definite(((K + K.T) * 0.5).tocsc())
+        Th = T.conj().T.tocsr()
+        K = (Th @ (Hs @ T)).tocsc()
+        self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
+        self._reduced = factor_positive_definite(((K + K.conj().T) * 0.5).tocsc())
         return True
 
     def _schur_setup(self, schur_max_rows):
@@ -216,39 +232,43 @@ class ConstrainedQuadratic:
         problem (a step that keeps every constraint and pin).
         """
         zc = self._pins(zc)
-        if self.substituted:
-            return self.full(self._solve_substituted(r, zc, d, e), zc)
-        z0, ea = self._base(r, zc, d, e)
+        z0, ea, t = self._base(r, zc, d, e)
         zf = z0
         if self.Wa.shape[1]:
             mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
             zf = z0 + self.Y @ mu
-        return self.full(zf, zc)
+        return self.full(self._free_values(zf, t), zc)
 
-    def _solve_substituted(self, r, zc, d, e) -> np.ndarray:
-        """(nf,) complex free vertices: the pins and the rows' right-hand sides give t
-        (`substitution.Elimination.offset`), then (T^T H_r T) y = T^T (b - H_r t) by the one
-        reduced factor and x = T y + t."""
-        nf = len(self.fi)
-        hz, cz, wz = self._pinned_terms(zc)
-        rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
-        rhs = rhs - hz
-        dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
-        dd = dd - cz
-        ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
-        ee = ee - wz
-        t = self._el.offset(np.concatenate([dd.real, dd.imag, ee]).astype(np.float64))
-        b = np.concatenate([rhs.real, rhs.imag]) - self._Hr @ t
-        x = self._T @ self._reduced.solve(self._Tt @ b) + t
-        return x[:nf] + 1j * x[nf:]
+    def _free_values(self, y, t) -> np.ndarray:
+        """(nf,) complex free vertices from the reduced unknowns y and the offset t (the
+        identity without substitution, t None)."""
+        if t is None:
+            return y
+        x = self._T @ y + t
+        if self.real_split:
+            nf = len(self.fi)
+            return x[:nf] + 1j * x[nf:]
+        return x
+
+    def _reduced_base(self, rhs, dd, ee):
+        """(y0, ea, t) on the substituted path: the pins and the eliminated rows' right-hand
+        sides give t (`substitution.Elimination.offset`), then (T^H H T) y0 = T^H (b - H t)
+        by the one reduced factor; ea the Schur rows' right-hand sides (real split: none)."""
+        if self.real_split:
+            t = self._el.offset(np.concatenate([dd.real, dd.imag, ee]))
+            b = np.concatenate([rhs.real, rhs.imag]) - self._Hs @ t
+            return self._reduced.solve(self._Th @ b), np.zeros(0), t
+        t = self._el.offset(dd)
+        y0 = self._reduced.solve(self._Th @ (rhs - self._Hs @ t))
+        return y0, ee - np.real(self.Wf.conj().T @ t), t
 
     def _pins(self, zc) -> np.ndarray:
         return np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
 
     def _base(self, r, zc, d, e):
-        """(z0 (nf,), ea (K,)): the minimiser on the free vertices without the Schur rows
-        (the KKT rows included on that path) and the Schur rows' right-hand sides with the
-        pins moved over."""
+        """(z0, ea (K,), t): the minimiser without the Schur rows (the KKT rows included on
+        that path) on the free vertices (t None) or in the reduced unknowns (t the offset of
+        the substitution), and the Schur rows' right-hand sides with the pins moved over."""
         nf = len(self.fi)
         hz, cz, wz = self._pinned_terms(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
@@ -257,9 +277,11 @@ class ConstrainedQuadratic:
         dd = dd - cz
         ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
         ee = ee - wz
+        if self.substituted:
+            return self._reduced_base(rhs, dd, ee)
         if self.use_kkt:
-            return self._kkt_solve(rhs, dd), ee
-        return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee])
+            return self._kkt_solve(rhs, dd), ee, None
+        return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee]), None
 
     def _pinned_terms(self, zc):
         """(H_fb zc, C_b zc, Re(W_b^H zc)): what the pins add to the right-hand sides, kept
@@ -290,18 +312,21 @@ class ConstrainedQuadratic:
         Returns LineRows over the Schur columns `Wa` (the complex rows' real parts first on
         the Schur path, never turning); its `solve(psi)` gives the free vertices.
         """
-        from .line_rows import LineRows
-        if self.substituted:
-            raise ValueError("line_rows needs the rows on a Schur complement: construct "
-                             "the ConstrainedQuadratic with turning=True")
+        if self.real_split:
+            raise ValueError("line_rows needs the real rows on a Schur complement: "
+                             "construct the ConstrainedQuadratic with turning=True")
         zc = self._pins(zc)
-        z0, ea = self._base(r, zc, None, None)
+        z0, ea, t = self._base(r, zc, None, None)
         p = self.Wb.conj().T @ zc
+        if t is not None:
+            p = p + self.Wf.conj().T @ t
         group = np.asarray(group, dtype=np.int64)
-        if not self.use_kkt:
-            group = np.concatenate([np.full(2 * self.k, -1), group])
-            p = np.concatenate([np.zeros(2 * self.k, dtype=np.complex128), p])
-        return LineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
+        if self.fixed_columns:
+            group = np.concatenate([np.full(self.fixed_columns, -1), group])
+            p = np.concatenate([np.zeros(self.fixed_columns, dtype=np.complex128), p])
+        rows = _FreeLineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
+        rows.to_free = lambda y: self._free_values(y, t)
+        return rows
 
     def unconstrained(self, r=None, zc=None) -> np.ndarray:
         """(N,) complex minimiser with the pins only (no rows), from the same factor."""
@@ -322,6 +347,16 @@ class ConstrainedQuadratic:
         rc = np.abs(self.C @ z - dd)
         rw = np.abs(np.real(W.conj().T @ z) - ee)
         return np.concatenate([rc, rw])
+
+
+class _FreeLineRows(LineRows):
+    """`LineRows` in the reduced unknowns of a substitution whose `solve` gives the free
+    vertices (`to_free`: the identity without substitution)."""
+
+    to_free = staticmethod(lambda y: y)
+
+    def solve(self, psi: dict) -> np.ndarray:
+        return self.to_free(super().solve(psi))
 
 
 def ordered(ordering):

@@ -350,8 +350,7 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     psi = {}
     if Wl.shape[1]:
         line_rows = quad.line_rows(lines.wgroup, zc)
-        is_lock = lines.is_lock if quad.use_kkt else \
-            np.r_[np.zeros(2 * quad.k, dtype=bool), lines.is_lock]
+        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
         zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
                                  lines.lock_edges, z, quad.fi)
         z = quad.full(zf, zc)

@@ -75,13 +75,13 @@ def _components(A):
     return label[:m], col
 
 
-def eliminate(A, max_work: float = MAX_COMPONENT_WORK):
+def eliminate(A, max_work: float | None = None):
     """Eliminate the rows A x = c (module docstring).
 
     Parameters
     ----------
     A : (m,n) scipy.sparse, real or complex rows of about unit norm
-    max_work : dense work limit per component (`MAX_COMPONENT_WORK`)
+    max_work : dense work limit per component (default `MAX_COMPONENT_WORK`)
 
     Returns
     -------
@@ -91,6 +91,7 @@ def eliminate(A, max_work: float = MAX_COMPONENT_WORK):
     import scipy.linalg as sla
     import scipy.sparse as sp
     A = sp.csr_matrix(A)
+    max_work = MAX_COMPONENT_WORK if max_work is None else max_work
     m, n = A.shape
     rlab, clab = _components(A)
     order_r, order_c = np.argsort(rlab, kind="stable"), np.argsort(clab, kind="stable")

@@ -13,6 +13,7 @@ import scipy.linalg as sla
 from constrained_unwrap.constraints.compile import compile_island
 from constrained_unwrap.constraints.model import Constraint
 from constrained_unwrap.solvers import constrained as cq
+from constrained_unwrap.solvers import substitution
 from constrained_unwrap.solvers.assemble import collinear_rows, constraint_rows
 from constrained_unwrap.solvers.constrained import (CONSISTENCY_TOL, ConstrainedQuadratic,
                                                     check_solution)
@@ -142,19 +143,58 @@ def dense_reference(H, pins, zc, C, d, W, r):
     return x[:n] + 1j * x[n:]
 
 
+def schur_reference(monkeypatch, *args, **kwargs):
+    """The multiplier path (Schur complement, KKT for many complex rows): substitution
+    refused for every component."""
+    with monkeypatch.context() as m:
+        m.setattr(substitution, "MAX_COMPONENT_WORK", -1)
+        quad = ConstrainedQuadratic(*args, **kwargs)
+    assert not quad.substituted
+    return quad
+
+
 @pytest.mark.parametrize("complex_energy", [False, True], ids=["laplacian", "conformal"])
+@pytest.mark.parametrize("turning", [False, True], ids=["real split", "complex rows"])
 @pytest.mark.parametrize("name", CASES)
-def test_substituted_solve_equals_dense_and_schur(name, complex_energy):
+def test_substituted_solve_equals_dense_and_schur(name, turning, complex_energy, monkeypatch):
+    """Default: every row eliminated on [u; v]; turning=True: the complex rows eliminated
+    on z, the real rows by the Schur complement of the reduced system."""
     H, pins, zc, C, d, W, src, r = problem(name, complex_energy)
-    quad = ConstrainedQuadratic(H, pins, C, W, src)
-    assert quad.substituted == (C.shape[0] + W.shape[1] > 0)
+    quad = ConstrainedQuadratic(H, pins, C, W, src, turning=turning)
+    assert quad.substituted == (C.shape[0] > 0 or (W.shape[1] > 0 and not turning))
+    assert quad.real_split == (quad.substituted and not turning)
     z = quad.solve(r, zc, d)
     ref = dense_reference(H, pins, zc, C, d, W, r)
     assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
-    schur = ConstrainedQuadratic(H, pins, C, W, src, turning=True).solve(r, zc, d)
+    schur = schur_reference(monkeypatch, H, pins, C, W, src).solve(r, zc, d)
     assert np.linalg.norm(z - schur) <= REL_TOL * np.linalg.norm(ref)
     diam = np.abs(z - z.mean()).max()
     assert quad.row_residuals(z, d).max(initial=0.0) <= CONSISTENCY_TOL * diam
+
+
+@pytest.mark.parametrize("name", ["line crossing kept region", "pinned vertex on a line"])
+def test_turning_lines_on_the_reduced_system(name, monkeypatch):
+    """`line_rows` over the reduced system of a substitution gives the same energy rise
+    between directions and the same free vertices at any direction as over the Schur path (LSCM's free
+    lines, `line_rows.LineRows`), and its rows hold turned."""
+    H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
+    group = np.zeros(W.shape[1], dtype=np.int64)
+    quad = ConstrainedQuadratic(H, pins, C, W, src, turning=True)
+    plain = schur_reference(monkeypatch, H, pins, C, W, src, turning=True)
+    assert quad.substituted == (C.shape[0] > 0) and quad.fixed_columns == 0
+    a, b = quad.line_rows(group, zc), plain.line_rows(group, zc)
+    # the rise is measured from the minimiser without the Schur rows, which includes the
+    # complex rows on the reduced system and not on the Schur path: the two differ by the
+    # complex rows' own (constant) rise, so compare the rises between directions
+    a0, b0 = a.evaluate({0: 0.0})[2], b.evaluate({0: 0.0})[2]
+    for psi in (0.0, 0.4, 2.1):
+        Fa, Fb = a.evaluate({0: psi})[2] - a0, b.evaluate({0: psi})[2] - b0
+        assert abs(Fa - Fb) <= REL_TOL * b0
+        za, zb = a.solve({0: psi}), b.solve({0: psi})
+        assert np.linalg.norm(za - zb) <= REL_TOL * np.linalg.norm(zb)
+        z = quad.full(za, zc)
+        res = quad.row_residuals(z, phases=np.full(W.shape[1], np.exp(1j * psi)))
+        assert res.max() <= CONSISTENCY_TOL * np.abs(z - z.mean()).max()
 
 
 def test_line_vertices_keep_one_unknown_each():
