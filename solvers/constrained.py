@@ -115,6 +115,7 @@ class ConstrainedQuadratic:
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
+        self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
         self.use_kkt = False
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
@@ -122,9 +123,11 @@ class ConstrainedQuadratic:
         # real split: every row eliminated; complex: the complex rows eliminated, the
         # turning real rows on a Schur complement of the reduced system; else none
         self.real_split = False
-        self.substituted = (self.k + self.kr > 0 and not turning and self._substitute(True))
+        allowed = not getattr(self, "_multipliers_only", False)
+        self.substituted = (allowed and self.k + self.kr > 0 and not turning
+                            and self._substitute(True))
         self.real_split = self.substituted
-        if turning and self.k:
+        if allowed and turning and self.k:
             self.substituted = self._substitute(False)
         if self.substituted and not self.real_split and self.kr:
             self.Wa = np.asarray(self._Th @ self.Wf)
@@ -237,7 +240,37 @@ class ConstrainedQuadratic:
         if self.Wa.shape[1]:
             mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
             zf = z0 + self.Y @ mu
-        return self.full(self._free_values(zf, t), zc)
+        zf = self._free_values(zf, t)
+        if t is not None and self.kr and not self.real_split and \
+                not self._real_rows_hold(zf, zc, np.ones(self.kr), e):
+            return self._multiplier_path().solve(r, zc, d, e)
+        return self.full(zf, zc)
+
+    def _real_rows_hold(self, zf, zc, phases, e=None) -> bool:
+        """Whether the Schur rows (turned by `phases`) hold to a tenth of CONSISTENCY_TOL
+        of the UV diameter: on the complex rows' substitution, contradictory rows would
+        leave their whole misfit on the real rows (the complex ones are exact by
+        construction), so the caller's check would name only them."""
+        z = np.empty(self.N, dtype=np.complex128)
+        z[self.fi], z[self.bi] = zf, zc
+        ee = np.zeros(self.kr) if e is None else np.asarray(e)
+        res = np.abs(np.real(np.conj(phases) * (self.W.conj().T @ z)) - ee)
+        diam = float(np.abs(z - z.mean()).max()) if len(z) else 0.0
+        return bool(np.isfinite(res).all() and res.max(initial=0.0) <= 0.1 * CONSISTENCY_TOL *
+                    max(diam, 1e-300))
+
+    def _multiplier_path(self) -> "ConstrainedQuadratic":
+        """The same problem with every row on the Schur complement (or KKT matrix), made
+        once when needed: its least-squares compromise spreads a contradiction over all
+        the rows involved, so `check_solution` names every constraint taking part."""
+        if self._plain is None:
+            plain = ConstrainedQuadratic.__new__(ConstrainedQuadratic)
+            plain._multipliers_only = True
+            factor = self._factor if self._factor is not None else self._factor_arg
+            plain.__init__(self._H, self.bi, self.C, self.W, self.sources, factor,
+                           self._schur_max_rows, turning=True)
+            self._plain = plain
+        return self._plain
 
     def _free_values(self, y, t) -> np.ndarray:
         """(nf,) complex free vertices from the reduced unknowns y and the offset t (the
@@ -325,8 +358,26 @@ class ConstrainedQuadratic:
             group = np.concatenate([np.full(self.fixed_columns, -1), group])
             p = np.concatenate([np.zeros(self.fixed_columns, dtype=np.complex128), p])
         rows = _FreeLineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
-        rows.to_free = lambda y: self._free_values(y, t)
+        if t is not None:
+            rows.to_free = lambda y: self._free_values(y, t)
+            rows.fallback = lambda zf, psi: None if self._real_rows_hold(
+                zf, zc, rows.phases(psi)) else self._multiplier_path()._line_rows_at(
+                    group, zc, r, psi, rows.active)
         return rows
+
+    def _line_rows_at(self, group, zc, r, psi, active):
+        """(nf,) the free vertices of `line_rows` at the directions psi with the columns
+        `active` taking part (built once per zc and r)."""
+        key = (np.array(zc, copy=True), None if r is None else np.array(r, copy=True))
+        cached = getattr(self, "_lines_cached", None)
+        if cached is None or not all(
+                (a is None and b is None) or (a is not None and b is not None
+                                              and np.array_equal(a, b))
+                for a, b in zip(cached[0], key)):
+            self._lines_cached = (key, self.line_rows(group, zc, r))
+        rows = self._lines_cached[1]
+        rows.active = np.r_[np.ones(self.fixed_columns, dtype=bool), np.asarray(active)]
+        return rows.solve(psi)
 
     def unconstrained(self, r=None, zc=None) -> np.ndarray:
         """(N,) complex minimiser with the pins only (no rows), from the same factor."""
@@ -354,9 +405,14 @@ class _FreeLineRows(LineRows):
     vertices (`to_free`: the identity without substitution)."""
 
     to_free = staticmethod(lambda y: y)
+    # (free vertices, psi) -> None, or the free vertices of the multiplier path when the
+    # rows did not hold (`ConstrainedQuadratic._real_rows_hold`)
+    fallback = staticmethod(lambda zf, psi: None)
 
     def solve(self, psi: dict) -> np.ndarray:
-        return self.to_free(super().solve(psi))
+        zf = self.to_free(super().solve(psi))
+        other = self.fallback(zf, psi)
+        return zf if other is None else other
 
 
 def ordered(ordering):

@@ -280,3 +280,26 @@ def test_rows_hold_on_a_real_mesh():
     diam = np.abs(z - z.mean()).max()
     assert quad.substituted
     assert quad.row_residuals(z).max() <= CONSISTENCY_TOL * diam
+
+
+def test_contradiction_spreads_as_on_the_schur_path(monkeypatch):
+    """turning=True with rows that cannot all hold (two pins on a line through a kept
+    region, 45 degrees apart from the line's rows): the complex rows' substitution would
+    leave the whole misfit on the line's rows, so the solve and `line_rows` give the
+    multiplier path's least-squares compromise instead, and `check_solution` names the same
+    constraints as before."""
+    H, pins, zc, C, d, W, src, r = problem("line crossing kept region", complex_energy=True)
+    line = [idx(i, 5) for i in range(1, 11)]
+    pins, zc = np.array([line[0], line[-1]]), np.array([0.0, 1.0 + 1.0j])
+    quad = ConstrainedQuadratic(H, pins, C, W, src, turning=True)
+    plain = schur_reference(monkeypatch, H, pins, C, W, src, turning=True)
+    assert quad.substituted
+    z, ref = quad.solve(r, zc), plain.solve(r, zc)
+    assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
+    res, res_ref = quad.row_residuals(z), plain.row_residuals(ref)
+    assert res.max() > 1e-3
+    assert np.abs(res - res_ref).max() <= REL_TOL * res_ref.max()
+    group = np.zeros(W.shape[1], dtype=np.int64)
+    za = quad.line_rows(group, zc).solve({0: 0.3})
+    zb = plain.line_rows(group, zc).solve({0: 0.3})
+    assert np.linalg.norm(za - zb) <= REL_TOL * np.linalg.norm(zb)
