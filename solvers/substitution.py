@@ -34,9 +34,10 @@ RANK_TOL = 1e-10
 # Entries of R11^-1 R12 below this fraction of the component's largest are rounding of a
 # structural zero (a line's vertices do not depend on each other) and are dropped.
 DROP_TOL = 1e-14
-# Dense work (m_c * n_c * min(m_c, n_c)) a component may take; beyond it `eliminate`
-# returns None (a big kept region: the caller keeps its Schur/KKT path).
-MAX_COMPONENT_WORK = 2e10
+# Dense work (m_c * n_c * min(m_c, n_c), times 3 for complex rows) a component may take;
+# beyond it `eliminate` returns None (a big kept region: the caller keeps its Schur/KKT
+# path). Measured: QR with pivoting of a real 2000 x 1000 block (2e9) 0.34 s, complex 0.96 s.
+MAX_COMPONENT_WORK = 2e9
 
 
 class Elimination:
@@ -105,7 +106,7 @@ def eliminate(A, max_work: float | None = None):
         mc, nc = len(rows), len(cols)
         if nc == 0:
             continue                      # a row on no unknown (all its vertices pinned)
-        if mc * nc * min(mc, nc) > max_work:
+        if mc * nc * min(mc, nc) * (3 if np.iscomplexobj(A.data) else 1) > max_work:
             return None
         block = A[rows][:, cols].toarray()
         Q, R, piv = sla.qr(block, mode="economic", pivoting=True)
