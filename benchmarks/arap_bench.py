@@ -29,9 +29,9 @@ faster); ``SD / SLIM`` is the row's symmetric Dirichlet mean divided by SLIM's o
 of our time over the face ladder (log-log least squares), and a profile per size from
 `ARAPInfo.timings` ("setup": the solver's construction, the rest of the wall time).
 
-Quick mode runs SLIM only up to 50k vertices and ours with constraints only up to 100k (at
-200k the line and the kept part give 256 constraint rows and the global phase takes its
-slow KKT path), so it stays under about 10 minutes; `--full` runs every row at every size
+Quick mode runs SLIM only up to 50k vertices (ours with constraints at every size: the
+line's and the kept part's rows are eliminated by substitution, no KKT path), so it stays
+under about 10 minutes; `--full` runs every row at every size
 and adds an 800k rung, measured in a subprocess that reports its peak memory, without SLIM
 (its time grows like n^1.8: about two hours at 800k).
 
@@ -65,7 +65,7 @@ REAL = ["camelhead.off", "face.obj"]
 SIZES = [10_000, 25_000, 50_000, 100_000, 200_000]
 FULL_EXTRA = 800_000
 SLIM_QUICK_LIMIT = 51_000          # face-50k has 50 044 vertices
-CONSTRAINED_QUICK_LIMIT = 110_000  # face-100k has 103 521
+CONSTRAINED_QUICK_LIMIT = 210_000  # face-200k has 200 093
 ITERATIONS = 10
 KEPT_FRACTION = 0.2
 SD_TARGET = 1.10
