@@ -130,6 +130,7 @@ class ConstrainedQuadratic:
         if allowed and turning and self.k:
             self.substituted = self._substitute(False)
         if self.substituted and not self.real_split and self.kr:
+            self._check_dense(self.kr)
             self.Wa = np.asarray(self._Th @ self.Wf)
             self.Y = np.asarray(self._reduced.solve(self.Wa)).reshape(self.Wa.shape)
         elif not self.substituted:
@@ -170,14 +171,10 @@ class ConstrainedQuadratic:
         self._reduced = factor_positive_definite(((K + K.conj().T) * 0.5).tocsc())
         return True
 
-    def _schur_setup(self, schur_max_rows):
-        """The pinned-only factor plus the rows by a dense Schur complement, or the complex
-        rows by a regularised KKT matrix (many rows) with the real ones on top."""
-        K = 2 * self.k + self.kr
+    def _check_dense(self, dense_cols: int) -> None:
+        """ConstraintError when the dense Schur blocks (Wa, Y and a product, complex, one
+        column per row) would take more than SCHUR_MAX_GIB."""
         nf = len(self.fi)
-        limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
-        self.use_kkt = 2 * self.k > limit
-        dense_cols = self.kr if self.use_kkt else K
         need = 3 * 16 * nf * dense_cols / 2 ** 30
         if need > SCHUR_MAX_GIB:
             from .errors import quoted
@@ -186,6 +183,15 @@ class ConstrainedQuadratic:
                 f"the constraints {quoted(names)} of this island give {dense_cols} dense rows "
                 f"on {nf} vertices (about {need:.1f} GiB): mark fewer or shorter lines, or "
                 "split the island with seams", names)
+
+    def _schur_setup(self, schur_max_rows):
+        """The pinned-only factor plus the rows by a dense Schur complement, or the complex
+        rows by a regularised KKT matrix (many rows) with the real ones on top."""
+        K = 2 * self.k + self.kr
+        nf = len(self.fi)
+        limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
+        self.use_kkt = 2 * self.k > limit
+        self._check_dense(self.kr if self.use_kkt else K)
         factor = self.factor
         if self.use_kkt:
             self._kkt_setup()
