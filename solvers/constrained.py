@@ -11,28 +11,27 @@ the same matrix,
                 z_b = zc         (pinned vertices)
 
 with H Hermitian positive definite on the free vertices (a cotangent Laplacian, maybe with
-soft-constraint penalties).
+soft-constraint penalties). Pins are split off (H_ff on the free vertices). The rows:
 
-By default every hard row is eliminated by a change of variables on the real unknowns
-x = [u; v] (`substitution`): x = T y + t with T sparse, one Cholesky factorization of the
-positive definite T^T H_r T, and each solve one back-substitution (a line vertex keeps its
-position along the line, a rigid group two pivots; dependent rows dropped). Rows whose
-direction the caller still chooses (`turning`: LSCM's free lines) cannot be eliminated
-before it is known; they use the multipliers instead. Stationarity gives
-H z = r + C^H lam + W mu, so
+- substitution (the default; `substitution`): every hard row eliminated by a change of
+  variables on the real unknowns x = [u_f; v_f], x = T y + t with T sparse (a line vertex
+  keeps its position along the line, a rigid group two pivots, dependent rows dropped), one
+  Cholesky factorization of the positive definite T^T H_r T, each solve one
+  back-substitution;
+- rows whose direction the caller still chooses (`turning`: LSCM's free lines, ch. 4.2)
+  cannot be eliminated before it is known: the complex rows are eliminated on z
+  (complex-linear, T^H H T stays complex Hermitian) and the real rows go to a Schur
+  complement of that reduced system. Stationarity gives K y = b + W'^H mu with
+  W' = T^H W_f, so Y = K^-1 W' is computed once (one back-substitution per row),
+  S = Re(W'^H Y) once (positive semidefinite; dependent rows cut by rank), and each solve is
+  y = y0 + Y S^+ (e_a - Re(W'^H y0)) with y0 = K^-1 b;
+- a row component too big for the dense elimination (`substitution.MAX_COMPONENT_WORK`,
+  a big kept region): the multiplier path on H_ff itself, the complex rows by the same Schur
+  complement (two real rows each) or, beyond `SCHUR_MAX_ROWS`, in a regularised KKT matrix
+  factored once by SuperLU and refined against the unregularised one.
 
-- few rows: the Schur complement (ch. 8.2). Complex rows become two real rows each
-  (Re and Im of c z), all rows one real matrix Wa; Y = H^-1 Wa is computed once (one
-  back-substitution per row), S = Re(Wa^H Y) once, and each solve is z = z0 + Y S^+ (e_a -
-  Re(Wa^H z0)) with z0 = H^-1 r: one back-substitution plus dense products. S is positive
-  semidefinite; dependent rows (a closed loop's last relations) are cut by rank.
-- many rows (big kept regions): the complex rows go into a regularised KKT matrix factored
-  once by SuperLU, refined against the unregularised one; real rows on top by the same
-  Schur complement, applied with the KKT solver.
-
-Real rows may turn by a direction the caller chooses (a free straight line, ch. 4.2):
-`line_rows` gives the reduced problem in those directions (`line_rows.LineRows`) from the
-same factor and the same dense blocks.
+`line_rows` gives the reduced problem of the turning rows in any directions
+(`line_rows.LineRows`) from the same factor and the same dense blocks.
 
 A solve never raises on inconsistent rows: it returns the least-squares compromise and
 `row_residuals` tells how far each row is from holding; `check_solution` then names the
