@@ -129,9 +129,13 @@ class ConstrainedQuadratic:
         if allowed and turning and self.k:
             self.substituted = self._substitute(False)
         if self.substituted and not self.real_split and self.kr:
+            from .substitution import sparse_columns
             self._check_dense(self.kr)
-            self.Wa = np.asarray(self._Th @ self.Wf)
-            self.Y = np.asarray(self._reduced.solve(self.Wa)).reshape(self.Wa.shape)
+            # W' = T^H W_f stays sparse (each line row touches two vertices and their
+            # pivots): the products W'^H Y, W'^H y0 cost its non-zeros, not p x kr
+            self.Wa = (self._Th @ sparse_columns(self.Wf)).tocsc()
+            self.Y = np.asarray(self._reduced.solve(self.Wa.toarray())).reshape(
+                self.Wa.shape)
         elif not self.substituted:
             self._schur_setup(schur_max_rows)
         # leading columns of `line_rows` that never turn (the complex rows on the Schur path)

@@ -150,18 +150,24 @@ def eliminate(A, max_work: float | None = None):
     return Elimination(T, M, dep, kept, n)
 
 
+def sparse_columns(W):
+    """(n,k) scipy.sparse csc of the dense columns W (n,k) that touch few rows (lines,
+    locks): the rows are found first by one vectorised pass over the block (np.nonzero over
+    all of it took 0.8 s for 183 columns at 200k vertices)."""
+    import scipy.sparse as sp
+    W = np.asarray(W)
+    touched = np.flatnonzero((W != 0).any(axis=1))
+    part = sp.coo_matrix(W[touched])
+    return sp.csc_matrix((part.data, (touched[part.row], part.col)), shape=W.shape)
+
+
 def real_rows(Cf, Wf):
     """(2k + kr, 2nf) real rows on x = [u; v] of the complex rows Cf (k,nf) (Re and Im of
     c z: [Re c, -Im c] and [Im c, Re c]) and of the real rows Re(w^H z) of the columns
     Wf (nf,kr) ([Re w, Im w])."""
     import scipy.sparse as sp
     Cf = sp.csr_matrix(Cf)
-    Wf = np.asarray(Wf)
-    # the columns touch few vertices: find those rows first (one vectorised pass over the
-    # dense block; np.nonzero over all of it took 0.8 s for 183 columns at 200k vertices)
-    touched = np.flatnonzero((Wf != 0).any(axis=1))
-    part = sp.coo_matrix(Wf[touched].T)
-    W = sp.csr_matrix((part.data, (part.row, touched[part.col])), shape=(Wf.shape[1], len(Wf)))
+    W = sparse_columns(Wf).T.tocsr()
     return sp.vstack([sp.hstack([Cf.real, -Cf.imag]), sp.hstack([Cf.imag, Cf.real]),
                       sp.hstack([W.real, W.imag])], format="csr")
 
