@@ -159,13 +159,14 @@ class ConstrainedQuadratic:
         """Eliminate the hard rows by a change of variables (`substitution.eliminate`) and
         factor T^H H T once: real=True every row on the real unknowns x = [u_f; v_f] (real
         rows are real-linear), else the complex rows on z_f (complex-linear). False when a
-        row component is too big for the dense elimination (the Schur/KKT path then)."""
+        row component is too big for the dense elimination or the rows leave no unknown (the
+        Schur/KKT path then)."""
         import scipy.sparse as sp
         from .substitution import eliminate, real_matrix, real_rows
         A = real_rows(self.Cf, self.Wf) if real else sp.csr_matrix(self.Cf)
         el = eliminate(A)
-        if el is None:
-            return False
+        if el is None or el.T.shape[1] == 0:
+            return False           # too big, or nothing left to solve for (multipliers)
         Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
         T = el.T.tocsc()
         Th = T.conj().T.tocsr()

@@ -303,3 +303,27 @@ def test_contradiction_spreads_as_on_the_schur_path(monkeypatch):
     za = quad.line_rows(group, zc).solve({0: 0.3})
     zb = plain.line_rows(group, zc).solve({0: 0.3})
     assert np.linalg.norm(za - zb) <= REL_TOL * np.linalg.norm(zb)
+
+
+@pytest.mark.parametrize("turning", [False, True])
+def test_rows_that_leave_no_unknown_use_the_multipliers(turning):
+    """A kept region over the whole grid with two pins fixes every vertex: the substitution
+    would leave a 0 x 0 system, so the multiplier path solves it (same layout as the dense
+    reference)."""
+    import scipy.sparse as sp
+    V0, F = grid(NX, NY)
+    Vj, _ = grid(NX, NY, jitter=0.3)
+    geom = MeshGeometry(Vj, F)
+    H = conformal_energy_matrix(geom) if turning else geom.edge_matrix(
+        geom.cotangent_edge_weights())
+    rows = compile_island(V0, F, [Constraint("keep_region", "all", faces=np.arange(len(F)))])
+    C, src, hard, _ = constraint_rows(rows, len(V0), F)
+    pins, zc = np.array([idx(0, 0), idx(NX, 0)]), np.array([0.0, 2.0 + 0.5j])
+    W = np.zeros((len(V0), 0), dtype=np.complex128)
+    quad = ConstrainedQuadratic(H, pins, C[hard], W, list(src[hard]), turning=turning)
+    assert not quad.substituted
+    r = np.random.default_rng(2).standard_normal(len(V0)) * (1 + 1j)
+    z = quad.solve(r, zc)
+    ref = dense_reference(H, pins, zc, sp.csr_matrix(C[hard]),
+                          np.zeros(C[hard].shape[0], dtype=np.complex128), W, r)
+    assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
