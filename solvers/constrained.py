@@ -11,20 +11,27 @@ the same matrix,
                 z_b = zc         (pinned vertices)
 
 with H Hermitian positive definite on the free vertices (a cotangent Laplacian, maybe with
-soft-constraint penalties). Stationarity gives H z = r + C^H lam + W mu, so
+soft-constraint penalties). Pins are split off (H_ff on the free vertices). The rows:
 
-- few rows: the Schur complement (ch. 8.2). Complex rows become two real rows each
-  (Re and Im of c z), all rows one real matrix Wa; Y = H^-1 Wa is computed once (one
-  back-substitution per row), S = Re(Wa^H Y) once, and each solve is z = z0 + Y S^+ (e_a -
-  Re(Wa^H z0)) with z0 = H^-1 r: one back-substitution plus dense products. S is positive
-  semidefinite; dependent rows (a closed loop's last relations) are cut by rank.
-- many rows (big kept regions): the complex rows go into a regularised KKT matrix factored
-  once by SuperLU, refined against the unregularised one; real rows on top by the same
-  Schur complement, applied with the KKT solver.
+- substitution (the default; `substitution`): every hard row eliminated by a change of
+  variables on the real unknowns x = [u_f; v_f], x = T y + t with T sparse (a line vertex
+  keeps its position along the line, a rigid group two pivots, dependent rows dropped), one
+  Cholesky factorization of the positive definite T^T H_r T, each solve one
+  back-substitution;
+- rows whose direction the caller still chooses (`turning`: LSCM's free lines, ch. 4.2)
+  cannot be eliminated before it is known: the complex rows are eliminated on z
+  (complex-linear, T^H H T stays complex Hermitian) and the real rows go to a Schur
+  complement of that reduced system. Stationarity gives K y = b + W'^H mu with
+  W' = T^H W_f, so Y = K^-1 W' is computed once (one back-substitution per row),
+  S = Re(W'^H Y) once (positive semidefinite; dependent rows cut by rank), and each solve is
+  y = y0 + Y S^+ (e_a - Re(W'^H y0)) with y0 = K^-1 b;
+- a row component too big for the dense elimination (`substitution.MAX_COMPONENT_WORK`,
+  a big kept region): the multiplier path on H_ff itself, the complex rows by the same Schur
+  complement (two real rows each) or, beyond `SCHUR_MAX_ROWS`, in a regularised KKT matrix
+  factored once by SuperLU and refined against the unregularised one.
 
-Real rows may turn by a direction the caller chooses (a free straight line, ch. 4.2):
-`line_rows` gives the reduced problem in those directions (`line_rows.LineRows`) from the
-same factor and the same dense blocks.
+`line_rows` gives the reduced problem of the turning rows in any directions
+(`line_rows.LineRows`) from the same factor and the same dense blocks.
 
 A solve never raises on inconsistent rows: it returns the least-squares compromise and
 `row_residuals` tells how far each row is from holding; `check_solution` then names the
@@ -37,6 +44,7 @@ from functools import cached_property
 import numpy as np
 
 from .errors import ConstraintError
+from .line_rows import LineRows
 from .linalg import factor_general, factor_positive_definite
 from .rows import MAX_SOFT_WEIGHT  # noqa: F401
 
@@ -72,11 +80,19 @@ class ConstrainedQuadratic:
         a `linalg.Factor` of it to reuse, or a callable (H_ff, free indices) -> Factor
         (`ordered`: a given elimination order; `refactored`: an earlier factor of the same
         pattern)
-    schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row)
+    schur_max_rows : `SCHUR_MAX_ROWS` unless given (0: the KKT path for any complex row);
+        for the Schur path only
+    turning : the real rows' directions are chosen later through `line_rows` (free lines):
+        every row then stays on the Schur complement (or the KKT matrix). Otherwise (the
+        default) the rows are eliminated by substitution (`substitution.eliminate`): one
+        factorization of the reduced system, none of H_ff unless `unconstrained` is called
+
+    Attributes callers read: substituted (the rows eliminated), use_kkt (the complex rows
+    in a KKT matrix, not among `line_rows`' columns), k, kr, fi, bi, free, factor.
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None):
+                 schur_max_rows=None, turning=False):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -97,16 +113,72 @@ class ConstrainedQuadratic:
         self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
-        if factor is None:
-            factor = factor_positive_definite(self.Hff)
-        elif callable(factor):
-            factor = factor(self.Hff, self.fi)
-        self.factor = factor
-        K = 2 * self.k + self.kr
+        self._factor_arg, self._factor = factor, None
+        self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
+        self.use_kkt = False
         nf = len(self.fi)
-        limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
-        self.use_kkt = 2 * self.k > limit
-        dense_cols = self.kr if self.use_kkt else K
+        self.Wa = np.zeros((nf, 0), dtype=np.complex128)
+        self.Y = np.zeros((nf, 0), dtype=np.complex128)
+        # real split: every row eliminated; complex: the complex rows eliminated, the
+        # turning real rows on a Schur complement of the reduced system; else none
+        self.real_split = False
+        allowed = not getattr(self, "_multipliers_only", False)
+        self.substituted = (allowed and self.k + self.kr > 0 and not turning
+                            and self._substitute(True))
+        self.real_split = self.substituted
+        if allowed and turning and self.k:
+            self.substituted = self._substitute(False)
+        if self.substituted and not self.real_split and self.kr:
+            from .substitution import sparse_columns
+            self._check_dense(self.kr)
+            # W' = T^H W_f stays sparse (each line row touches two vertices and their
+            # pivots): the products W'^H Y, W'^H y0 cost its non-zeros, not p x kr
+            self.Wa = (self._Th @ sparse_columns(self.Wf)).tocsc()
+            self.Y = np.asarray(self._reduced.solve(self.Wa.toarray())).reshape(
+                self.Wa.shape)
+        elif not self.substituted:
+            self._schur_setup(schur_max_rows)
+        # leading columns of `line_rows` that never turn (the complex rows on the Schur path)
+        self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
+
+    @property
+    def factor(self):
+        """The factor of H on the free vertices (`linalg.Factor`): the Schur path's, or on
+        the substituted path the one `unconstrained` uses, made at its first use (unless
+        given)."""
+        if self._factor is None:
+            factor = self._factor_arg
+            if factor is None:
+                factor = factor_positive_definite(self.Hff)
+            elif callable(factor):
+                factor = factor(self.Hff, self.fi)
+            self._factor = factor
+        return self._factor
+
+    def _substitute(self, real: bool) -> bool:
+        """Eliminate the hard rows by a change of variables (`substitution.eliminate`) and
+        factor T^H H T once: real=True every row on the real unknowns x = [u_f; v_f] (real
+        rows are real-linear), else the complex rows on z_f (complex-linear). False when a
+        row component is too big for the dense elimination or the rows leave no unknown (the
+        Schur/KKT path then)."""
+        import scipy.sparse as sp
+        from .substitution import eliminate, real_matrix, real_rows
+        A = real_rows(self.Cf, self.Wf) if real else sp.csr_matrix(self.Cf)
+        el = eliminate(A)
+        if el is None or el.T.shape[1] == 0:
+            return False           # too big, or nothing left to solve for (multipliers)
+        Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
+        T = el.T.tocsc()
+        Th = T.conj().T.tocsr()
+        K = (Th @ (Hs @ T)).tocsc()
+        self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
+        self._reduced = factor_positive_definite(((K + K.conj().T) * 0.5).tocsc())
+        return True
+
+    def _check_dense(self, dense_cols: int) -> None:
+        """ConstraintError when the dense Schur blocks (Wa, Y and a product, complex, one
+        column per row) would take more than SCHUR_MAX_GIB."""
+        nf = len(self.fi)
         need = 3 * 16 * nf * dense_cols / 2 ** 30
         if need > SCHUR_MAX_GIB:
             from .errors import quoted
@@ -115,6 +187,16 @@ class ConstrainedQuadratic:
                 f"the constraints {quoted(names)} of this island give {dense_cols} dense rows "
                 f"on {nf} vertices (about {need:.1f} GiB): mark fewer or shorter lines, or "
                 "split the island with seams", names)
+
+    def _schur_setup(self, schur_max_rows):
+        """The pinned-only factor plus the rows by a dense Schur complement, or the complex
+        rows by a regularised KKT matrix (many rows) with the real ones on top."""
+        K = 2 * self.k + self.kr
+        nf = len(self.fi)
+        limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
+        self.use_kkt = 2 * self.k > limit
+        self._check_dense(self.kr if self.use_kkt else K)
+        factor = self.factor
         if self.use_kkt:
             self._kkt_setup()
             Wa = self.Wf
@@ -122,12 +204,10 @@ class ConstrainedQuadratic:
         else:
             Cd = np.asarray(self.Cf.conj().T.toarray())
             Wa = np.hstack([Cd, 1j * Cd, self.Wf])
-            inner = self.factor.solve
+            inner = factor.solve
         self.Wa = Wa
         if Wa.shape[1]:
             self.Y = np.asarray(inner(Wa)).reshape(nf, -1)
-        else:
-            self.Y = np.zeros((nf, 0), dtype=np.complex128)
 
     @cached_property
     def S_pinv(self) -> np.ndarray:
@@ -165,20 +245,73 @@ class ConstrainedQuadratic:
         problem (a step that keeps every constraint and pin).
         """
         zc = self._pins(zc)
-        z0, ea = self._base(r, zc, d, e)
+        z0, ea, t = self._base(r, zc, d, e)
         zf = z0
         if self.Wa.shape[1]:
             mu = self.S_pinv @ (ea - np.real(self.Wa.conj().T @ z0))
             zf = z0 + self.Y @ mu
+        zf = self._free_values(zf, t)
+        if t is not None and self.kr and not self.real_split and \
+                not self._real_rows_hold(zf, zc, np.ones(self.kr), e):
+            return self._multiplier_path().solve(r, zc, d, e)
         return self.full(zf, zc)
+
+    def _real_rows_hold(self, zf, zc, phases, e=None) -> bool:
+        """Whether the Schur rows (turned by `phases`) hold to a tenth of CONSISTENCY_TOL
+        of the UV diameter: on the complex rows' substitution, contradictory rows would
+        leave their whole misfit on the real rows (the complex ones are exact by
+        construction), so the caller's check would name only them."""
+        z = np.empty(self.N, dtype=np.complex128)
+        z[self.fi], z[self.bi] = zf, zc
+        ee = np.zeros(self.kr) if e is None else np.asarray(e)
+        res = np.abs(np.real(np.conj(phases) * (self.W.conj().T @ z)) - ee)
+        diam = float(np.abs(z - z.mean()).max()) if len(z) else 0.0
+        return bool(np.isfinite(res).all() and res.max(initial=0.0) <= 0.1 * CONSISTENCY_TOL *
+                    max(diam, 1e-300))
+
+    def _multiplier_path(self) -> "ConstrainedQuadratic":
+        """The same problem with every row on the Schur complement (or KKT matrix), made
+        once when needed: its least-squares compromise spreads a contradiction over all
+        the rows involved, so `check_solution` names every constraint taking part."""
+        if self._plain is None:
+            plain = ConstrainedQuadratic.__new__(ConstrainedQuadratic)
+            plain._multipliers_only = True
+            factor = self._factor if self._factor is not None else self._factor_arg
+            plain.__init__(self._H, self.bi, self.C, self.W, self.sources, factor,
+                           self._schur_max_rows, turning=True)
+            self._plain = plain
+        return self._plain
+
+    def _free_values(self, y, t) -> np.ndarray:
+        """(nf,) complex free vertices from the reduced unknowns y and the offset t (the
+        identity without substitution, t None)."""
+        if t is None:
+            return y
+        x = self._T @ y + t
+        if self.real_split:
+            nf = len(self.fi)
+            return x[:nf] + 1j * x[nf:]
+        return x
+
+    def _reduced_base(self, rhs, dd, ee):
+        """(y0, ea, t) on the substituted path: the pins and the eliminated rows' right-hand
+        sides give t (`substitution.Elimination.offset`), then (T^H H T) y0 = T^H (b - H t)
+        by the one reduced factor; ea the Schur rows' right-hand sides (real split: none)."""
+        if self.real_split:
+            t = self._el.offset(np.concatenate([dd.real, dd.imag, ee]))
+            b = np.concatenate([rhs.real, rhs.imag]) - self._Hs @ t
+            return self._reduced.solve(self._Th @ b), np.zeros(0), t
+        t = self._el.offset(dd)
+        y0 = self._reduced.solve(self._Th @ (rhs - self._Hs @ t))
+        return y0, ee - np.real(self.Wf.conj().T @ t), t
 
     def _pins(self, zc) -> np.ndarray:
         return np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
 
     def _base(self, r, zc, d, e):
-        """(z0 (nf,), ea (K,)): the minimiser on the free vertices without the Schur rows
-        (the KKT rows included on that path) and the Schur rows' right-hand sides with the
-        pins moved over."""
+        """(z0, ea (K,), t): the minimiser without the Schur rows (the KKT rows included on
+        that path) on the free vertices (t None) or in the reduced unknowns (t the offset of
+        the substitution), and the Schur rows' right-hand sides with the pins moved over."""
         nf = len(self.fi)
         hz, cz, wz = self._pinned_terms(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
@@ -187,9 +320,11 @@ class ConstrainedQuadratic:
         dd = dd - cz
         ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
         ee = ee - wz
+        if self.substituted:
+            return self._reduced_base(rhs, dd, ee)
         if self.use_kkt:
-            return self._kkt_solve(rhs, dd), ee
-        return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee])
+            return self._kkt_solve(rhs, dd), ee, None
+        return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee]), None
 
     def _pinned_terms(self, zc):
         """(H_fb zc, C_b zc, Re(W_b^H zc)): what the pins add to the right-hand sides, kept
@@ -220,15 +355,39 @@ class ConstrainedQuadratic:
         Returns LineRows over the Schur columns `Wa` (the complex rows' real parts first on
         the Schur path, never turning); its `solve(psi)` gives the free vertices.
         """
-        from .line_rows import LineRows
+        if self.real_split:
+            raise ValueError("line_rows needs the real rows on a Schur complement: "
+                             "construct the ConstrainedQuadratic with turning=True")
         zc = self._pins(zc)
-        z0, ea = self._base(r, zc, None, None)
+        z0, ea, t = self._base(r, zc, None, None)
         p = self.Wb.conj().T @ zc
+        if t is not None:
+            p = p + self.Wf.conj().T @ t
         group = np.asarray(group, dtype=np.int64)
-        if not self.use_kkt:
-            group = np.concatenate([np.full(2 * self.k, -1), group])
-            p = np.concatenate([np.zeros(2 * self.k, dtype=np.complex128), p])
-        return LineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
+        if self.fixed_columns:
+            group = np.concatenate([np.full(self.fixed_columns, -1), group])
+            p = np.concatenate([np.zeros(self.fixed_columns, dtype=np.complex128), p])
+        rows = _FreeLineRows(None, self.Wa, z0, ea, group, p, Y=self.Y)
+        if t is not None:
+            rows.to_free = lambda y: self._free_values(y, t)
+            rows.fallback = lambda zf, psi: None if self._real_rows_hold(
+                zf, zc, rows.phases(psi)) else self._multiplier_path()._line_rows_at(
+                    group, zc, r, psi, rows.active)
+        return rows
+
+    def _line_rows_at(self, group, zc, r, psi, active):
+        """(nf,) the free vertices of `line_rows` at the directions psi with the columns
+        `active` taking part (built once per zc and r)."""
+        key = (np.array(zc, copy=True), None if r is None else np.array(r, copy=True))
+        cached = getattr(self, "_lines_cached", None)
+        if cached is None or not all(
+                (a is None and b is None) or (a is not None and b is not None
+                                              and np.array_equal(a, b))
+                for a, b in zip(cached[0], key)):
+            self._lines_cached = (key, self.line_rows(group, zc, r))
+        rows = self._lines_cached[1]
+        rows.active = np.r_[np.ones(self.fixed_columns, dtype=bool), np.asarray(active)]
+        return rows.solve(psi)
 
     def unconstrained(self, r=None, zc=None) -> np.ndarray:
         """(N,) complex minimiser with the pins only (no rows), from the same factor."""
@@ -249,6 +408,21 @@ class ConstrainedQuadratic:
         rc = np.abs(self.C @ z - dd)
         rw = np.abs(np.real(W.conj().T @ z) - ee)
         return np.concatenate([rc, rw])
+
+
+class _FreeLineRows(LineRows):
+    """`LineRows` in the reduced unknowns of a substitution whose `solve` gives the free
+    vertices (`to_free`: the identity without substitution)."""
+
+    to_free = staticmethod(lambda y: y)
+    # (free vertices, psi) -> None, or the free vertices of the multiplier path when the
+    # rows did not hold (`ConstrainedQuadratic._real_rows_hold`)
+    fallback = staticmethod(lambda zf, psi: None)
+
+    def solve(self, psi: dict) -> np.ndarray:
+        zf = self.to_free(super().solve(psi))
+        other = self.fallback(zf, psi)
+        return zf if other is None else other
 
 
 def ordered(ordering):

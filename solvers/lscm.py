@@ -367,16 +367,18 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         Hs = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr()
         factor = None if p.soft_factor is None else refactored(p.soft_factor)
     quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows)
-    if soft:
+                                factor=factor, schur_max_rows=p.schur_max_rows,
+                                turning=True)
+    if soft and not quad.substituted:
+        # the soft matrix's factor (made by the Schur path) is refactored next round; the
+        # substituted path factors its reduced matrix instead and never makes this one
         p.soft_factor = quad.factor
     zc = p.zc
     z = z_unc.copy()
     psi = {}
     if Wl.shape[1]:
         line_rows = quad.line_rows(lines.wgroup, zc)
-        is_lock = lines.is_lock if quad.use_kkt else \
-            np.r_[np.zeros(2 * quad.k, dtype=bool), lines.is_lock]
+        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
         zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
                                  lines.lock_edges, z, quad.fi)
         z = quad.full(zf, zc)
