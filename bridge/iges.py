@@ -33,22 +33,9 @@ def _hollerith(text: str) -> str:
     return f"{len(text)}H{text}"
 
 
-def _records(tokens: list[str], de: int, start: int) -> list[str]:
-    """Parameter-data records of one entity: tokens joined by ',' ending in ';', never split
-    across records, columns 65-72 the entity's DE pointer, 73-80 'P' and the sequence."""
-    lines, cur = [], ""
-    for k, tok in enumerate(tokens):
-        piece = tok + (";" if k == len(tokens) - 1 else ",")
-        if len(cur) + len(piece) > _PARAM_WIDTH:
-            lines.append(cur)
-            cur = ""
-        cur += piece
-    lines.append(cur)
-    return [f"{line:<64}{de:>8}P{start + i:>7}" for i, line in enumerate(lines)]
-
-
-def _wrap(tokens: list[str], width: int, letter: str) -> list[str]:
-    """Global-section records: tokens joined by ',' ending in ';', none split."""
+def _pack(tokens: list[str], width: int) -> list[str]:
+    """Tokens joined by ',' ending in ';', as lines of at most `width` characters, no token
+    split across lines."""
     lines, cur = [], ""
     for k, tok in enumerate(tokens):
         piece = tok + (";" if k == len(tokens) - 1 else ",")
@@ -57,7 +44,19 @@ def _wrap(tokens: list[str], width: int, letter: str) -> list[str]:
             cur = ""
         cur += piece
     lines.append(cur)
-    return [f"{line:<{width}}{letter}{i + 1:>7}" for i, line in enumerate(lines)]
+    return lines
+
+
+def _records(tokens: list[str], de: int, start: int) -> list[str]:
+    """Parameter-data records of one entity: columns 65-72 the entity's DE pointer, 73-80
+    'P' and the sequence."""
+    return [f"{line:<64}{de:>8}P{start + i:>7}"
+            for i, line in enumerate(_pack(tokens, _PARAM_WIDTH))]
+
+
+def _wrap(tokens: list[str], width: int, letter: str) -> list[str]:
+    """Global-section records."""
+    return [f"{line:<{width}}{letter}{i + 1:>7}" for i, line in enumerate(_pack(tokens, width))]
 
 
 def _directory(entity: int, pointer: int, count: int, seq: int, status: str,

@@ -246,23 +246,14 @@ def test_reweighting_stops_after_the_round_that_stops_falling(monkeypatch, camel
     assert abs(q - min(objectives)) <= 1e-9 * min(objectives), (q, objectives)
 
 
-def test_a_constrained_solve_analyses_each_pattern_once(monkeypatch, camel):
+def test_a_constrained_solve_analyses_each_pattern_once(cholmod_calls, camel):
     """CHOLMOD calls of one constrained LSCM solve with a hard and a soft line: the pins
     factor nothing (shortest paths), H_ff and H_ff + soft penalties are each analysed once
     (two symbolic analyses), and every solve factors both numerically once: the plain
     constrained solve and each reweighting round run."""
-    import cvxopt.cholmod as cm
     from constrained_unwrap.solvers import linalg
     V, F, w = camel
-    calls = {"symbolic": 0, "numeric": 0}
-
-    def counted(name, function):
-        def wrapper(*args, **kwargs):
-            calls[name] += 1
-            return function(*args, **kwargs)
-        return wrapper
-    monkeypatch.setattr(cm, "symbolic", counted("symbolic", cm.symbolic))
-    monkeypatch.setattr(cm, "numeric", counted("numeric", cm.numeric))
+    calls = cholmod_calls
     cons = [Constraint("line", "hard", vertices=w.chord(10)),
             Constraint("line", "soft", vertices=w.chord(8, 0.3), hard=False, weight=1.0)]
     with linalg.use_backend("cholmod"):

@@ -271,26 +271,17 @@ def test_a_given_ordering_is_used():
 
 
 @pytest.mark.slow
-def test_reweighting_rounds_reuse_the_symbolic_analysis(monkeypatch):
+def test_reweighting_rounds_reuse_the_symbolic_analysis(cholmod_calls):
     """Constrained LSCM's reweighting rounds factor matrices of one pattern: more rounds add
     CHOLMOD numeric steps only, one per round run, no symbolic analysis (cvxopt's calls
     counted). The rounds stop once the objective stops falling (`lscm._reweighted`), so the
     rounds run, not the rounds allowed, set the count."""
-    import cvxopt.cholmod as cm
     from meshgen import Walker
     from constrained_unwrap.constraints.model import Constraint
     from constrained_unwrap.solve import solve_island
     V, F = real_mesh("camelhead.off")
     line = [Constraint("line", "spine", vertices=Walker(V, F).chord(18))]
-    calls = {"symbolic": 0, "numeric": 0}
-
-    def counted(name, function):
-        def wrapper(*args, **kwargs):
-            calls[name] += 1
-            return function(*args, **kwargs)
-        return wrapper
-    monkeypatch.setattr(cm, "symbolic", counted("symbolic", cm.symbolic))
-    monkeypatch.setattr(cm, "numeric", counted("numeric", cm.numeric))
+    calls = cholmod_calls
     seen, run = [], []
     with linalg.use_backend("cholmod"):
         for rounds in (0, 6):
