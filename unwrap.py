@@ -18,6 +18,11 @@ measured by `constraints.verify` — flips, degenerate triangles, spill, torn ve
 constraint (Blender pins included) from its definition. ``MeshSolution.status`` is "ok" or
 "degraded" with ``problems`` naming each island's faults; a failure raises and writes nothing.
 
+Progress and cancel: ``progress(done, total, phase)`` is called before each island's solve
+(phase "solving island i of n"), before placement and before the check; it returning True
+raises ``UnwrapCancelled`` there, between islands, so a cancelled unwrap has written nothing
+(the operator shows these in Blender's progress and status bar, the batch on stderr).
+
 Constraints: the mesh's stored constraints (``bridge.constraint_storage``), or the list passed
 in, are resolved onto the islands (``constraints.chains.resolve``) and handed to each island's
 solve; their residuals come back in ``MeshSolution.residuals``. Placement never rotates an
@@ -46,6 +51,16 @@ MAX_MARGIN = 0.25
 # IN_PLACE falls back to PACK when the previous UVs of an island span no area: the smallest
 # principal variance below this fraction of the largest means collinear (float32 data).
 _DEGENERATE_SPREAD = 1e-10
+
+
+class UnwrapCancelled(UnwrapError):
+    """The ``progress`` callback asked to stop; nothing has been written."""
+
+
+def _report(progress, done: int, total: int, phase: str) -> None:
+    """Call ``progress``; raise UnwrapCancelled when it returns True."""
+    if progress is not None and progress(done, total, phase):
+        raise UnwrapCancelled(f"cancelled while {phase}: UVs left unchanged")
 
 
 @dataclass
@@ -122,7 +137,7 @@ def _fixes_orientation(constraints) -> bool:
 
 
 def solve_mesh(mesh, settings: UnwrapSettings, face_mask: np.ndarray | None = None,
-               constraints: list | None = None) -> MeshSolution:
+               constraints: list | None = None, progress=None) -> MeshSolution:
     """Unwrap the masked faces of an Object-Mode mesh. Writes NOTHING.
 
     Parameters
@@ -132,6 +147,7 @@ def solve_mesh(mesh, settings: UnwrapSettings, face_mask: np.ndarray | None = No
     face_mask : (n_polys,) bool faces to unwrap, default the polygon select flags
     constraints : mesh-level ``constraints.model.Constraint`` list used INSTEAD of the ones
         stored on the mesh (batch ``--constraints``); None reads the stored ones
+    progress : optional ``progress(done, total, phase) -> bool``; True cancels (module doc)
 
     Returns
     -------
@@ -143,24 +159,40 @@ def solve_mesh(mesh, settings: UnwrapSettings, face_mask: np.ndarray | None = No
     closed island, degenerate or duplicate faces, solver failures (naming the island);
     ConstraintError naming the constraint: a chain that is no longer one path or loop (edges
     deleted or dissolved), a vanished member attribute, contradictory constraints.
+    UnwrapCancelled when ``progress`` returned True.
     """
     t0 = time.perf_counter()
     _check_settings(settings)
     from .bridge import mesh_data
     arrays = mesh_data.read_mesh(mesh)
-    solution = solve_arrays(arrays, settings, face_mask, constraints, mesh)
+    solution = solve_arrays(arrays, settings, face_mask, constraints, mesh, progress)
     solution.time_s = time.perf_counter() - t0
     return solution
 
 
 def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None = None,
-                 constraints: list | None = None, mesh=None) -> MeshSolution:
+                 constraints: list | None = None, mesh=None, progress=None) -> MeshSolution:
     """``solve_mesh`` on ``bridge.mesh_data.MeshArrays`` (the batch's mesh files come this way,
     without a Blender mesh). Writes nothing.
 
     constraints : mesh-level constraints; None reads the ones stored on ``mesh`` (none when
     ``mesh`` is None). Raises what ``solve_mesh`` raises.
     """
+    steps = solve_steps(arrays, settings, face_mask, constraints, mesh)
+    while True:
+        try:
+            done, total, phase = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        _report(progress, done, total, phase)
+
+
+def solve_steps(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None = None,
+                constraints: list | None = None, mesh=None):
+    """``solve_arrays`` as a generator: yields ``(done, total, phase)`` before each island's
+    solve, before placement and before the check, and returns the MeshSolution
+    (``StopIteration.value``). Closing it between steps abandons the unwrap with nothing
+    written: the Blender operator runs it step by step so that Esc can stop it."""
     t0 = time.perf_counter()
     _check_settings(settings)
     if not np.array_equal(arrays.loop_start, np.cumsum(arrays.face_sizes) - arrays.face_sizes):
@@ -178,8 +210,10 @@ def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None 
     per_island = pipeline.island_constraints(islands.islands, constraints,
                                              len(arrays.positions), len(arrays.face_sizes),
                                              warnings, mesh)
-    solved = _solve_islands(settings.method, islands.islands, per_island, pins, old_uv,
-                            warnings)
+    solved = yield from _solve_islands(settings.method, islands.islands, per_island, pins,
+                                       old_uv, warnings)
+    total = len(islands.islands) + 2
+    yield total - 2, total, "placing islands"
     unplaced = [s.UV for s in solved]
     areas = [pipeline.area3d(isl) for isl in islands.islands]
     # islands with pins stay where their pins put them; the others are placed
@@ -196,6 +230,7 @@ def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None 
     checks = [(isl, list(per_island[i]) + solved[i].pin_checks,
                placement_scale(unplaced[i], placed[i]))
               for i, isl in enumerate(islands.islands)]
+    yield total - 1, total, "checking the result"
     status, problems, residuals = verify_islands(loop_uv, checks)
     return MeshSolution(loop_uv, islands.corner_island >= 0, results,
                         pipeline.metrics(results), time.perf_counter() - t0, warnings,
@@ -210,10 +245,13 @@ class _Solved:
     pin_checks: list              # its Blender pins as pin constraints, for the check
 
 
-def _solve_islands(method: str, islands, per_island, pins, old_uv, warnings) -> list[_Solved]:
-    """Solve every island with its Blender pins (fixed vertices) and constraints."""
+def _solve_islands(method: str, islands, per_island, pins, old_uv, warnings):
+    """Solve every island with its Blender pins (fixed vertices) and constraints; a
+    generator yielding ``(done, total, phase)`` before each, returning the list of _Solved."""
     out = []
     for i, isl in enumerate(islands):
+        yield (i, len(islands) + 2,
+               f"solving island {i + 1} of {len(islands)} ({len(isl.F)} triangles)")
         b, bc, pinned = pipeline.island_pins(isl, pins, old_uv, i, warnings)
         UV, info = _solve_island(method, i, isl, b, bc, per_island[i])
         warnings.extend(f"island {i}: {w}" for w in info.warnings)

@@ -95,19 +95,61 @@ def _store_report(context, text: str, residuals: list[dict] | None = None,
             item.residual, item.satisfied = r["residual"], r["satisfied"]
 
 
-def unwrap_objects(objects, settings):
+# Scripts (and tests) may watch a running unwrap: each listener is called as
+# ``listener(fraction, text)`` at every step (before each island's solve, placement and the
+# check); one returning True cancels it there, before anything is written.
+progress_listeners: list = []
+
+
+class Progress:
+    """Blender's progress for one unwrap: the window manager's progress indicator (0..1000)
+    and the status bar naming the object, island and phase; ``__call__`` also asks the
+    listeners whether to cancel."""
+
+    def __init__(self, context):
+        self.wm, self.workspace = context.window_manager, getattr(context, "workspace", None)
+        if self.wm is not None:
+            self.wm.progress_begin(0, 1000)
+
+    def __call__(self, fraction: float, text: str) -> bool:
+        if self.wm is not None:
+            self.wm.progress_update(int(1000 * min(max(fraction, 0.0), 1.0)))
+        if self.workspace is not None:
+            self.workspace.status_text_set(f"Constrained Unwrap {100 * fraction:.0f}%: {text}"
+                                           " (Esc to cancel)")
+        return any([listener(fraction, text) for listener in list(progress_listeners)])
+
+    def end(self) -> None:
+        if self.wm is not None:
+            self.wm.progress_end()
+        if self.workspace is not None:
+            self.workspace.status_text_set(None)
+
+
+def _object_progress(progress, k: int, n: int, ob):
+    """The per-island callback of object k of n for ``unwrap.solve_mesh``."""
+    if progress is None:
+        return None
+    return lambda done, total, phase: progress((k + done / total) / n, f"{ob.name}: {phase}")
+
+
+def unwrap_objects(objects, settings, progress=None):
     """Solve every object, return ``(solutions, errors)``; writes nothing.
 
     Objects without selected faces are skipped (as Blender's own unwrap does). ``errors`` is a
-    list of ``"object: message"`` strings.
+    list of ``"object: message"`` strings. ``progress(fraction, text) -> bool`` is called
+    between islands; True raises ``unwrap.UnwrapCancelled`` (nothing solved is kept).
     """
-    from ..unwrap import solve_mesh
+    from ..unwrap import UnwrapCancelled, solve_mesh
     solutions, errors = [], []
-    for ob in objects:
-        if not compat.selected_faces(ob.data).any():
-            continue
+    chosen = [ob for ob in objects if compat.selected_faces(ob.data).any()]
+    for k, ob in enumerate(chosen):
         try:
-            solutions.append((ob, solve_mesh(ob.data, settings)))
+            solutions.append((ob, solve_mesh(ob.data, settings,
+                                             progress=_object_progress(progress, k,
+                                                                       len(chosen), ob))))
+        except UnwrapCancelled:
+            raise
         except UnwrapError as err:
             errors.append(f"{ob.name}: {err}")
     return solutions, errors
@@ -147,25 +189,156 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
             layout.prop(self, "margin")
         layout.prop(self, "use_pins")
 
+    def _settings(self):
+        from ..unwrap import UnwrapSettings
+        return UnwrapSettings(method=self.method, placement=self.placement,
+                              margin=self.margin, use_pins=self.use_pins)
+
     def execute(self, context):
         import time
-        from ..unwrap import UnwrapSettings, write_solution
+        from ..unwrap import UnwrapCancelled, write_solution
         t0 = time.perf_counter()
-        settings = UnwrapSettings(method=self.method, placement=self.placement,
-                                  margin=self.margin, use_pins=self.use_pins)
-        solutions = solve_in_object_mode(
-            self, context, lambda objects: unwrap_objects(objects, settings), write_solution,
-            "no faces selected: select the faces to unwrap")
+        settings = self._settings()
+        progress = Progress(context)
+        try:
+            solutions = solve_in_object_mode(
+                self, context, lambda objects: unwrap_objects(objects, settings, progress),
+                write_solution, "no faces selected: select the faces to unwrap")
+        except UnwrapCancelled as err:
+            return self._cancelled(context, str(err))
+        finally:
+            progress.end()
         if solutions is None:
             return {'CANCELLED'}
+        return self._finish(context, solutions, time.perf_counter() - t0)
+
+    def invoke(self, context, event):
+        """Interactive runs go step by step from a timer so that Esc can stop them between
+        islands; without a window (background, scripts) the unwrap runs in one go."""
+        if context.window is None or bpy.app.background:
+            return self.execute(context)
+        import time
+        try:
+            self._job = ModalUnwrap(context, self._settings())
+        except UnwrapError as err:
+            self.report({'ERROR'}, str(err))
+            _store_report(context, f"Error: {err}")
+            return {'CANCELLED'}
+        self._t0 = time.perf_counter()
+        self._progress = Progress(context)
+        self._progress(*(self._job.upcoming() or (1.0, "writing")))
+        self._timer = context.window_manager.event_timer_add(0.01, window=context.window)
+        context.window_manager.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        import time
+        if event.type == 'ESC':
+            self._end_modal(context)
+            self._job.close()
+            return self._cancelled(context, "cancelled: UVs left unchanged")
+        if event.type != 'TIMER':
+            return {'RUNNING_MODAL'}
+        try:
+            step = self._job.step()
+            if step is not None:
+                self._progress(*step)
+                return {'RUNNING_MODAL'}
+            solutions = self._job.write(self, context)
+        except UnwrapError as err:
+            self._end_modal(context)
+            self._job.close()
+            self.report({'ERROR'}, str(err))
+            _store_report(context, f"Error: {err}")
+            return {'CANCELLED'}
+        self._end_modal(context)
+        if solutions is None:
+            return {'CANCELLED'}
+        return self._finish(context, solutions, time.perf_counter() - self._t0)
+
+    def _end_modal(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        self._progress.end()
+
+    def _cancelled(self, context, message: str):
+        self.report({'WARNING'}, message)
+        _store_report(context, message)
+        return {'CANCELLED'}
+
+    def _finish(self, context, solutions, time_s: float):
         n_islands = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         conformal = sum(w * s.metrics["conformal_mean"] for w, (_, s) in zip(weights, solutions))
         conformal /= sum(weights)
         flipped = sum(s.metrics["flipped"] for _, s in solutions)
         return finish_report(self, context, solutions,
-                             format_report(n_islands, time.perf_counter() - t0, conformal,
-                                           flipped))
+                             format_report(n_islands, time_s, conformal, flipped))
+
+
+class ModalUnwrap:
+    """The objects' unwraps as ``unwrap.solve_steps`` generators, advanced one step (one
+    island, placement or the check) at a time; nothing is written until ``write``, so closing
+    the job at any step leaves every UV map as it was."""
+
+    def __init__(self, context, settings):
+        from ..bridge import mesh_data
+        from ..unwrap import _check_settings, solve_steps
+        _check_settings(settings)
+        objects = compat.objects_in_edit_mode(context)
+        bpy.ops.object.mode_set(mode='OBJECT')
+        try:
+            chosen = [ob for ob in objects if compat.selected_faces(ob.data).any()]
+            if not chosen:
+                raise UnwrapError("no faces selected: select the faces to unwrap")
+            # read (and split into islands) in Object Mode, where the mesh data is current
+            self.steps = [(ob, solve_steps(mesh_data.read_mesh(ob.data), settings, None,
+                                           None, ob.data)) for ob in chosen]
+            self.pending = [self._advance(k) for k in range(len(self.steps))]
+        finally:
+            bpy.ops.object.mode_set(mode='EDIT')
+        self.k, self.solutions = 0, []
+
+    def _advance(self, k: int):
+        """The next (done, total, phase) of object k, or its MeshSolution when it is solved;
+        a solver error names the object."""
+        ob, gen = self.steps[k]
+        try:
+            return next(gen)
+        except StopIteration as stop:
+            return stop.value
+        except UnwrapError as err:
+            raise type(err)(f"{ob.name}: {err}") from err
+
+    def _collect(self) -> None:
+        """Move the objects whose generators have finished to ``solutions``."""
+        while self.k < len(self.steps) and not isinstance(self.pending[self.k], tuple):
+            self.solutions.append((self.steps[self.k][0], self.pending[self.k]))
+            self.k += 1
+
+    def upcoming(self):
+        """(fraction, text) of the step the next ``step`` runs; None when all are solved."""
+        self._collect()
+        if self.k == len(self.steps):
+            return None
+        done, total, phase = self.pending[self.k]
+        return ((self.k + done / total) / len(self.steps),
+                f"{self.steps[self.k][0].name}: {phase}")
+
+    def step(self):
+        """Run one step (an island's solve, a placement or a check); returns ``upcoming()``."""
+        self._collect()
+        if self.k < len(self.steps):
+            self.pending[self.k] = self._advance(self.k)
+        return self.upcoming()
+
+    def write(self, op, context):
+        from ..unwrap import write_solution
+        return solve_in_object_mode(op, context, lambda objects: (self.solutions, []),
+                                    write_solution, "no faces selected")
+
+    def close(self) -> None:
+        for _, gen in self.steps:
+            gen.close()
 
 
 def menu_func(self, context):
