@@ -51,8 +51,9 @@ regions by Procrustes fits, the rest of each island following by ARAP (``enforce
 Islands without constraints keep their UVs; ``--steps N`` takes N gradual steps. The JSON
 then also holds ``before``: the metrics and residuals of the input layout.
 
-One progress line per object (status, worst constraint residual, then its problems and
-warnings). Exit status: 0 every object ok; 1 any object failed (its JSON still written, with
+One result line per object on stdout (status, worst constraint residual, then its problems
+and warnings); while an unwrap runs, one line per island on stderr with the seconds elapsed
+for that object (``--quiet`` leaves these out). Exit status: 0 every object ok; 1 any object failed (its JSON still written, with
 ``error``; its UVs never written); 2 bad arguments, including a --constraints file that is
 missing, unreadable or malformed (nothing is run) or that does not fit an input (an index out
 of range, a chain that is not a path of mesh edges: that input fails, the others run); 3 all

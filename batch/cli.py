@@ -74,6 +74,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="send the inputs to a Dask scheduler, or start a local cluster of N "
                         "worker processes (needs dask.distributed: pip install "
                         "constrained_unwrap[dask]); DIR must be a folder every worker sees")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr (one per island while it is solved); "
+                        "the result line of each object is still printed")
     p.add_argument("--no-png", action="store_true",
                    help="do not draw DIR/NAME.png (for small assets the 1024-pixel picture "
                         "takes longer than the solve)")

@@ -38,7 +38,7 @@ def process_mesh_file(path: Path, out_dir: Path, settings, args) -> ObjectReport
     try:
         constraints = file_constraints(len(poly.V), len(poly.face_sizes), args)
         arrays = _file_arrays(name, poly, uv, args.seams == "auto")
-        solution = _solve(arrays, settings, args, constraints, None)
+        solution = _solve(arrays, settings, args, constraints, None, name)
         fitted = fit_input(arrays, constraints, None, args)
     except UnwrapError as exc:
         fail(report, exc)
@@ -63,16 +63,34 @@ def _file_arrays(name: str, poly: meshio.PolyMesh, uv, seams_auto: bool):
     return polygon_arrays(poly.V, poly.face_sizes, poly.corner_verts, uv)
 
 
-def _solve(arrays, settings, args, constraints, mesh):
+def progress_printer(name: str, quiet: bool = False, stream=None):
+    """The ``unwrap`` progress callback of the batch: one line per island on stderr, the
+    object's name, the island and the seconds since this object started; None when quiet."""
+    if quiet:
+        return None
+    import sys
+    t0 = time.perf_counter()
+
+    def show(done: int, total: int, phase: str) -> bool:
+        if phase.startswith("solving island"):
+            print(f"{name}: {phase}, {time.perf_counter() - t0:.2f} s elapsed",
+                  file=stream or sys.stderr, flush=True)
+        return False
+    return show
+
+
+def _solve(arrays, settings, args, constraints, mesh, name: str = ""):
     """``unwrap.solve_arrays`` or, with --enforce, ``enforce.enforce_arrays`` on all faces
-    (constraints None: the ones stored on ``mesh``)."""
+    (constraints None: the ones stored on ``mesh``); unwraps print their islands' progress
+    on stderr unless --quiet."""
     face_mask = np.ones(len(arrays.face_sizes), dtype=bool)
     if args.enforce:
         from ..enforce import EnforceSettings, enforce_arrays
         return enforce_arrays(arrays, EnforceSettings(steps=args.steps), face_mask,
                               constraints, mesh)
     from ..unwrap import solve_arrays
-    return solve_arrays(arrays, settings, face_mask, constraints, mesh)
+    return solve_arrays(arrays, settings, face_mask, constraints, mesh,
+                        progress_printer(name, getattr(args, "quiet", False)))
 
 
 def _fill(report: ObjectReport, solution, arrays, args):
@@ -185,7 +203,7 @@ def unwrap_object(obj, settings, args, report: ObjectReport, out_dir: Path,
             auto_seams(obj)
         arrays = mesh_data.read_mesh(mesh)
         # constraints=None: the ones stored on the mesh
-        solution = _solve(arrays, settings, args, constraints, mesh)
+        solution = _solve(arrays, settings, args, constraints, mesh, obj.name)
         fitted = fit_input(arrays, constraints, mesh, args)
     except UnwrapError as exc:
         fail(report, exc)
