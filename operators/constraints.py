@@ -445,12 +445,24 @@ def menu_func(self, context):
     self.layout.menu(UV_MT_cu_constraints.bl_idname)
 
 
+def context_menu_func(self, context):
+    """The mark operators in the UV editor's right-click menu, where Blender's own Mark
+    Seam and Pin are."""
+    layout = self.layout
+    layout.separator()
+    for cls in MARK_OPERATORS:
+        layout.operator(cls.bl_idname)
+
+
 _menus = ("VIEW3D_MT_uv_map", "IMAGE_MT_uvs")
+_context_menus = ("IMAGE_MT_uvs_context_menu",)
 
 
 def register():
     registration.register(classes + (UV_MT_cu_constraints,), _menus, menu_func)
+    registration.register((), _context_menus, context_menu_func)
 
 
 def unregister():
+    registration.unregister((), _context_menus, context_menu_func)
     registration.unregister(classes + (UV_MT_cu_constraints,), _menus, menu_func)

@@ -26,7 +26,7 @@ from operator import setitem
 import numpy as np
 
 import bpy
-from bpy.props import FloatProperty, FloatVectorProperty, IntProperty
+from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, IntProperty
 
 from . import registration
 from .unwrap import _store_report, format_residuals
@@ -43,9 +43,12 @@ class TransformState:
     """Transform input of the handles (module docstring); no bpy.
 
     pivot : (2,) the handles' centre (UV); mouse : (2,) the mouse position at the start (UV)
+    release_confirm : releasing the left button confirms (a drag started by the tool, as
+        Blender's transform does for its tools)
     """
 
-    def __init__(self, pivot, mouse, mode: str = "G"):
+    def __init__(self, pivot, mouse, mode: str = "G", release_confirm: bool = False):
+        self.release_confirm = release_confirm
         self.pivot = np.asarray(pivot, dtype=np.float64)
         self.mode = mode
         self.axis = None
@@ -63,6 +66,8 @@ class TransformState:
                 return None
             self.mouse = mouse
             return "UPDATE"
+        if type == "LEFTMOUSE" and value == "RELEASE" and self.release_confirm:
+            return "CONFIRM"
         if value != "PRESS":
             return None
         if type in ("RET", "NUMPAD_ENTER", "LEFTMOUSE"):
@@ -254,6 +259,10 @@ class UV_OT_cu_arap_handles(bpy.types.Operator):
                                description="Scale of the handles about their centre (U, V)")
     iterations: IntProperty(name="Rounds per Update", default=3, min=1, max=20,
                             description="ARAP local/global rounds per interactive update")
+    release_confirm: BoolProperty(name="Confirm on Release", default=False,
+                                  options={'HIDDEN', 'SKIP_SAVE'},
+                                  description="Releasing the mouse button confirms (the "
+                                              "ARAP Handles tool's drag)")
 
     @classmethod
     def poll(cls, context):
@@ -302,7 +311,8 @@ class UV_OT_cu_arap_handles(bpy.types.Operator):
             return {'CANCELLED'}
         mouse = self._mouse(context, event)
         self._state = TransformState(self._drag.pivot,
-                                     mouse if mouse is not None else self._drag.pivot)
+                                     mouse if mouse is not None else self._drag.pivot,
+                                     release_confirm=self.release_confirm)
         context.area.header_text_set(self._state.header())
         context.window_manager.modal_handler_add(self)
         return {'RUNNING_MODAL'}
@@ -333,13 +343,37 @@ def menu_func(self, context):
     self.layout.operator(UV_OT_cu_arap_handles.bl_idname)
 
 
+class UV_TL_cu_arap_handles(bpy.types.WorkSpaceTool):
+    """The handles as a tool of the UV editor's toolbar: click selects, dragging the
+    selection moves it as handles (confirmed on release); G / R / S, X / Y and typed values
+    work during the drag as with the operator."""
+    bl_space_type = 'IMAGE_EDITOR'
+    bl_context_mode = 'UV'
+    bl_idname = "constrained_unwrap.arap_handles"
+    bl_label = "ARAP Handles"
+    bl_description = ("Drag the selected UVs; the island follows by ARAP and keeps its "
+                      "constraints")
+    bl_icon = "ops.transform.translate"
+    bl_keymap = (
+        ("uv.cu_arap_handles", {"type": 'LEFTMOUSE', "value": 'CLICK_DRAG'},
+         {"properties": [("release_confirm", True)]}),
+        ("uv.select", {"type": 'LEFTMOUSE', "value": 'CLICK'},
+         {"properties": [("deselect_all", True)]}),
+        ("uv.select", {"type": 'LEFTMOUSE', "value": 'CLICK', "shift": True},
+         {"properties": [("extend", True)]}),
+    )
+
+
 classes = (UV_OT_cu_arap_handles,)
 _menus = ("IMAGE_MT_uvs",)
 
 
 def register():
     registration.register(classes, _menus, menu_func)
+    bpy.utils.register_tool(UV_TL_cu_arap_handles, after={"builtin.transform"},
+                            separator=True)
 
 
 def unregister():
+    bpy.utils.unregister_tool(UV_TL_cu_arap_handles)
     registration.unregister(classes, _menus, menu_func)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import bpy
+import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from . import registration
@@ -133,6 +134,55 @@ def _object_progress(progress, k: int, n: int, ob):
     return lambda done, total, phase: progress((k + done / total) / n, f"{ob.name}: {phase}")
 
 
+def _seams(mesh) -> np.ndarray:
+    flags = np.zeros(len(mesh.edges), dtype=bool)
+    mesh.edges.foreach_get("use_seam", flags)
+    return flags
+
+
+def add_auto_seams(objects) -> dict:
+    """Seams from Smart UV Project on the closed, seamless parts of the objects' meshes
+    (``batch.blender.auto_seams``, Object Mode); returns {object: its seams before} for the
+    objects that got seams, for ``restore_seams``."""
+    from ..batch.blender import auto_seams
+    saved = {}
+    for ob in objects:
+        before = _seams(ob.data)
+        if auto_seams(ob):
+            saved[ob] = before
+    return saved
+
+
+def restore_seams(saved: dict) -> None:
+    for ob, flags in saved.items():
+        ob.data.edges.foreach_set("use_seam", flags)
+
+
+def with_auto_seams(objects, enabled: bool, solve):
+    """``solve()`` -> (solutions, errors), after adding automatic seams when ``enabled``; the
+    seams are taken back when anything failed or was cancelled (nothing is written then), and
+    named in the solutions' warnings when kept."""
+    saved = add_auto_seams(objects) if enabled else {}
+    try:
+        solutions, errors = solve()
+    except BaseException:
+        restore_seams(saved)
+        raise
+    if errors or not solutions:
+        restore_seams(saved)
+    _note_seams(solutions, saved)
+    return solutions, errors
+
+
+def _note_seams(solutions, saved: dict) -> None:
+    """Name the kept automatic seams in the solutions' warnings."""
+    for ob, solution in solutions:
+        if ob in saved:
+            added = int((_seams(ob.data) & ~saved[ob]).sum())
+            solution.warnings.append(f"{ob.name}: automatic seams: {added} seam edges added "
+                                     "on closed parts (Smart UV Project)")
+
+
 def unwrap_objects(objects, settings, progress=None):
     """Solve every object, return ``(solutions, errors)``; writes nothing.
 
@@ -157,7 +207,7 @@ def unwrap_objects(objects, settings, progress=None):
 
 def unwrap_properties() -> dict:
     """The unwrap settings as Blender properties: the operator's options and the scene's
-    sidebar settings are the same four (one definition for both)."""
+    sidebar settings are the same (one definition for both)."""
     return {
         "method": EnumProperty(name="Method", items=method_items(),
                                description="Parameterization method"),
@@ -167,6 +217,11 @@ def unwrap_properties() -> dict:
                                 description="Space between packed islands, in UV units"),
         "use_pins": BoolProperty(name="Use Pins", default=True,
                                  description="Pinned UVs stay fixed and shape the unwrap"),
+        "auto_seams": BoolProperty(name="Automatic Seams", default=False,
+                                   description="Closed parts without any seam get seams from "
+                                               "Smart UV Project first (as the batch's --seams "
+                                               "auto); they are kept only when the unwrap "
+                                               "succeeds"),
     }
 
 
@@ -188,6 +243,7 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         if self.placement == 'PACK':
             layout.prop(self, "margin")
         layout.prop(self, "use_pins")
+        layout.prop(self, "auto_seams")
 
     def _settings(self):
         from ..unwrap import UnwrapSettings
@@ -202,7 +258,10 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         progress = Progress(context)
         try:
             solutions = solve_in_object_mode(
-                self, context, lambda objects: unwrap_objects(objects, settings, progress),
+                self, context,
+                lambda objects: with_auto_seams(objects, self.auto_seams,
+                                                lambda: unwrap_objects(objects, settings,
+                                                                       progress)),
                 write_solution, "no faces selected: select the faces to unwrap")
         except UnwrapCancelled as err:
             return self._cancelled(context, str(err))
@@ -219,7 +278,7 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
             return self.execute(context)
         import time
         try:
-            self._job = ModalUnwrap(context, self._settings())
+            self._job = ModalUnwrap(context, self._settings(), self.auto_seams)
         except UnwrapError as err:
             self.report({'ERROR'}, str(err))
             _store_report(context, f"Error: {err}")
@@ -280,20 +339,25 @@ class ModalUnwrap:
     island, placement or the check) at a time; nothing is written until ``write``, so closing
     the job at any step leaves every UV map as it was."""
 
-    def __init__(self, context, settings):
+    def __init__(self, context, settings, auto_seams: bool = False):
         from ..bridge import mesh_data
         from ..unwrap import _check_settings, solve_steps
         _check_settings(settings)
         objects = compat.objects_in_edit_mode(context)
         bpy.ops.object.mode_set(mode='OBJECT')
+        self.steps, self.saved_seams = [], {}
         try:
             chosen = [ob for ob in objects if compat.selected_faces(ob.data).any()]
             if not chosen:
                 raise UnwrapError("no faces selected: select the faces to unwrap")
+            self.saved_seams = add_auto_seams(chosen) if auto_seams else {}
             # read (and split into islands) in Object Mode, where the mesh data is current
             self.steps = [(ob, solve_steps(mesh_data.read_mesh(ob.data), settings, None,
                                            None, ob.data)) for ob in chosen]
             self.pending = [self._advance(k) for k in range(len(self.steps))]
+        except BaseException:
+            restore_seams(self.saved_seams)
+            raise
         finally:
             bpy.ops.object.mode_set(mode='EDIT')
         self.k, self.solutions = 0, []
@@ -332,13 +396,29 @@ class ModalUnwrap:
         return self.upcoming()
 
     def write(self, op, context):
+        """Write every solution (Object Mode, back to Edit Mode); the automatic seams, added
+        when the job started, are kept and named in the warnings."""
         from ..unwrap import write_solution
-        return solve_in_object_mode(op, context, lambda objects: (self.solutions, []),
+        saved, self.saved_seams = self.saved_seams, {}
+        return solve_in_object_mode(op, context, lambda objects: self._with_seam_notes(saved),
                                     write_solution, "no faces selected")
 
+    def _with_seam_notes(self, saved: dict):
+        _note_seams(self.solutions, saved)
+        return self.solutions, []
+
     def close(self) -> None:
+        """Abandon the job (Esc, an error): generators closed, automatic seams taken back
+        (the mesh is in Edit Mode: seams are restored through Object Mode)."""
         for _, gen in self.steps:
             gen.close()
+        if self.saved_seams:
+            bpy.ops.object.mode_set(mode='OBJECT')
+            try:
+                restore_seams(self.saved_seams)
+            finally:
+                bpy.ops.object.mode_set(mode='EDIT')
+            self.saved_seams = {}
 
 
 def menu_func(self, context):

@@ -49,11 +49,13 @@ class _UnwrapPanel:
         if settings.placement == 'PACK':
             col.prop(settings, "margin")
         col.prop(settings, "use_pins")
+        col.prop(settings, "auto_seams")
         op = col.operator(UV_OT_constrained_unwrap.bl_idname, text="Unwrap")
         op.method = settings.method
         op.placement = settings.placement
         op.margin = settings.margin
         op.use_pins = settings.use_pins
+        op.auto_seams = settings.auto_seams
         # keep the layout, change it (ch. 7): steps and pins in the redo panel
         row = col.row(align=True)
         row.operator("uv.cu_enforce", text="Enforce")
