@@ -8,6 +8,10 @@ Inputs go to ``demo_out/inputs/``, results (OBJ/blend with UVs, JSON, PNG) to ``
 - ``saddle.obj``: a subdivided grid bent into a saddle z = (x^2 - y^2)/2, a curved open patch;
 - ``sphere.blend``: a UV sphere cut open by a seam along one meridian, from pole to pole.
 
+Then ``tools/demo_constraints.py``: the camel head with a line, a circle and a rectangle,
+Blender's unwrap + Straighten against ours, written as pictures (``demo_out/
+demo_constraints_layout.png``, ``demo_out/demo_constraints_render.png``).
+
 Run as ``.venv/bin/python tools/demo.py`` from the repository root.
 """
 from __future__ import annotations
@@ -127,6 +131,13 @@ def main() -> int:
     print()
     print(table(out, inputs))
     print(f"\nUV layouts: {', '.join(str(out / (p.stem + '.png')) for p in inputs)}")
+    # the constraints demo: Blender's unwrap + Straighten against ours, as pictures
+    sys.path.insert(0, str(REPO / "tools"))
+    import demo_constraints
+    print("\n" + demo_constraints.markdown(demo_constraints.run(out)))
+    print(f"pictures: {out / 'demo_constraints_layout.png'}, "
+          f"{out / 'demo_constraints_render.png'} (tools/demo_constraints.py --docs "
+          "writes them to docs/)")
     # 3 = everything written, some object degraded (its problems are printed above): the demo
     # did its job and shows the honest status; failures (1) and usage errors (2) fail it
     return 0 if rc in (batch.EXIT_OK, batch.EXIT_DEGRADED) else rc
