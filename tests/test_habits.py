@@ -187,3 +187,28 @@ def test_automatic_seams_taken_back_when_another_object_fails(scene):
     bpy.ops.object.mode_set(mode='OBJECT')
     assert not _seams(ball).any()
     assert (stored_uv(ball).tobytes(), stored_uv(bad).tobytes()) == before
+
+
+def test_modal_job_takes_automatic_seams_back_on_esc(scene):
+    """The Esc path of the interactive unwrap (the job its timer steps): seams added when it
+    started are removed again when it is abandoned, and kept when it is written."""
+    from constrained_unwrap.operators.unwrap import ModalUnwrap
+    from constrained_unwrap.unwrap import UnwrapSettings
+    ob = _sphere("ball")
+    edit(ob)
+    job = ModalUnwrap(bpy.context, UnwrapSettings(), auto_seams=True)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert _seams(ob).any()                       # cut at the start, in Object Mode
+    bpy.ops.object.mode_set(mode='EDIT')
+    job.step()
+    job.close()
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert not _seams(ob).any()
+    edit(ob)
+    job = ModalUnwrap(bpy.context, UnwrapSettings(), auto_seams=True)
+    while job.step() is not None:
+        pass
+    solutions = job.write(None, bpy.context)
+    assert any("automatic seams" in w for w in solutions[0][1].warnings)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert _seams(ob).any()
