@@ -296,12 +296,18 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
             self._end_modal(context)
             self._job.close()
             return self._cancelled(context, "cancelled: UVs left unchanged")
+        if event.type in _NAVIGATION:
+            return {'PASS_THROUGH'}
         if event.type != 'TIMER':
             return {'RUNNING_MODAL'}
         try:
             step = self._job.step()
+            if step is not None and self._progress(*step):      # a listener cancelled
+                self._end_modal(context)
+                self._job.close()
+                return self._cancelled(context, f"cancelled before {step[1]}: UVs left "
+                                                "unchanged")
             if step is not None:
-                self._progress(*step)
                 return {'RUNNING_MODAL'}
             solutions = self._job.write(self, context)
         except UnwrapError as err:
@@ -332,6 +338,10 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         flipped = sum(s.metrics["flipped"] for _, s in solutions)
         return finish_report(self, context, solutions,
                              format_report(n_islands, time_s, conformal, flipped))
+
+
+# events the interactive unwrap lets through to the editor: looking around while it runs
+_NAVIGATION = {'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'TRACKPADPAN', 'TRACKPADZOOM'}
 
 
 class ModalUnwrap:

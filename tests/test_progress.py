@@ -100,3 +100,58 @@ def test_modal_job_closed_midway_writes_nothing_and_completed_writes_the_same(sc
     assert job.write(None, bpy.context) is not None
     bpy.ops.object.mode_set(mode='OBJECT')
     assert stored_uv(ob).tobytes() == reference
+
+
+class _FakeOperator:
+    """What ``modal`` uses of the operator instance (Blender creates real ones only for a
+    window): the job, the progress and the report, with the operator's own helpers."""
+
+    def __init__(self, job, context):
+        self._job, self._t0, self.reports = job, 0.0, []
+        self._progress = op_unwrap.Progress(context)
+        cls = op_unwrap.UV_OT_constrained_unwrap
+        self._cancelled = cls._cancelled.__get__(self)
+        self._finish = cls._finish.__get__(self)
+
+    def _end_modal(self, context):
+        self._progress.end()
+
+    def report(self, kind, text):
+        self.reports.append((set(kind), text))
+
+
+def _event(kind):
+    from types import SimpleNamespace
+    return SimpleNamespace(type=kind, value='PRESS')
+
+
+def test_modal_esc_and_timer_steps(scene):
+    """``modal`` itself: TIMER runs one step, navigation passes through, Esc cancels with
+    nothing written, a listener returning True cancels, and the last TIMER writes."""
+    from constrained_unwrap.unwrap import UnwrapSettings
+    modal = op_unwrap.UV_OT_constrained_unwrap.modal
+    ob = two_sheets()
+    edit(ob)
+    before = stored_uv(ob).tobytes()
+    fake = _FakeOperator(op_unwrap.ModalUnwrap(bpy.context, UnwrapSettings()), bpy.context)
+    assert modal(fake, bpy.context, _event('TIMER')) == {'RUNNING_MODAL'}
+    assert modal(fake, bpy.context, _event('WHEELUPMOUSE')) == {'PASS_THROUGH'}
+    assert modal(fake, bpy.context, _event('A')) == {'RUNNING_MODAL'}
+    assert modal(fake, bpy.context, _event('ESC')) == {'CANCELLED'}
+    assert fake.reports[-1] == ({'WARNING'}, "cancelled: UVs left unchanged")
+    assert stored_uv(ob).tobytes() == before
+
+    op_unwrap.progress_listeners.append(lambda f, text: "placing" in text)
+    fake = _FakeOperator(op_unwrap.ModalUnwrap(bpy.context, UnwrapSettings()), bpy.context)
+    results = [modal(fake, bpy.context, _event('TIMER')) for _ in range(2)]
+    assert results == [{'RUNNING_MODAL'}, {'CANCELLED'}]
+    assert "cancelled before sheets: placing islands" in fake.reports[-1][1]
+    assert stored_uv(ob).tobytes() == before
+    op_unwrap.progress_listeners.clear()
+
+    fake = _FakeOperator(op_unwrap.ModalUnwrap(bpy.context, UnwrapSettings()), bpy.context)
+    results = [modal(fake, bpy.context, _event('TIMER')) for _ in range(4)]
+    assert results == [{'RUNNING_MODAL'}] * 3 + [{'FINISHED'}]
+    assert bpy.context.mode == 'EDIT_MESH'
+    assert report().startswith("ok: 2 islands")
+    assert stored_uv(ob).tobytes() != before

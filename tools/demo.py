@@ -127,7 +127,7 @@ def main() -> int:
     inputs = make_inputs(out / "inputs")
     print(f"inputs written to {out / 'inputs'}")
     rc = batch.main([str(p) for p in inputs] + ["--out", str(out), "--baseline", "xatlas",
-                                                 "--seams", "auto"])
+                                                 "--seams", "auto", "--quiet"])
     print()
     print(table(out, inputs))
     print(f"\nUV layouts: {', '.join(str(out / (p.stem + '.png')) for p in inputs)}")
