@@ -10,8 +10,8 @@ from ..solvers.errors import ConstraintError
 _MIN_CORNER_TURN_DEGREES = 20.0
 
 
-def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarray,
-                    name: str) -> list[np.ndarray]:
+def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarray | None,
+                    name: str, corners=None) -> list[np.ndarray]:
     """Split a closed vertex loop into four sides at its corners, labelled by UV position.
 
     Parameters
@@ -19,8 +19,11 @@ def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarr
     loop : (k,) int mesh vertices of a closed loop (first not repeated)
     positions : (nv,3) float64 vertex positions; corners are the four vertices where the loop
         turns most sharply in 3D
-    vertex_uv : (nv,2) float64 current UV of every vertex (mean of its corners)
+    vertex_uv : (nv,2) float64 current UV of every vertex (mean of its corners), or None: the
+        loop is then taken as counter-clockwise (an island boundary in polygon orientation)
+        and bottom is the side that starts at the first corner along it
     name : the rectangle's name, for messages
+    corners : four mesh vertices of the loop to use as corners instead of the sharpest turns
 
     Returns
     -------
@@ -30,29 +33,45 @@ def split_rectangle(loop: np.ndarray, positions: np.ndarray, vertex_uv: np.ndarr
     loop = np.asarray(loop, dtype=np.int64)
     if len(loop) < 4:
         raise ConstraintError(f"rectangle '{name}' needs a loop of at least 4 edges")
-    uv = vertex_uv[loop]
-    signed = 0.5 * np.sum(uv[:, 0] * np.roll(uv[:, 1], -1) - np.roll(uv[:, 0], -1) * uv[:, 1])
-    if signed < 0:                  # walk counter-clockwise in UV
-        loop, uv = loop[::-1], uv[::-1]
-    p = positions[loop]
+    if vertex_uv is not None:
+        uv = vertex_uv[loop]
+        signed = 0.5 * np.sum(uv[:, 0] * np.roll(uv[:, 1], -1) - np.roll(uv[:, 0], -1) * uv[:, 1])
+        if signed < 0:                  # walk counter-clockwise in UV
+            loop = loop[::-1]
+    if corners is None:
+        turn = turning_angles(loop, positions)
+        at = np.sort(np.argsort(-turn, kind="stable")[:4])
+        if turn[at].min() < _MIN_CORNER_TURN_DEGREES:
+            raise ConstraintError(
+                f"rectangle '{name}': the selected loop has fewer than four corners (turns "
+                f"above {_MIN_CORNER_TURN_DEGREES:g}°): select a loop with four corners or "
+                "mark from four constraints")
+    else:
+        corners = np.unique(np.asarray(corners, dtype=np.int64))
+        at = np.sort(np.flatnonzero(np.isin(loop, corners)))
+        if len(corners) != 4 or len(at) != 4:
+            raise ConstraintError(
+                f"rectangle '{name}': {len(at)} of the {len(corners)} corner vertices are on "
+                "the loop; give exactly four vertices of the loop as corners")
+    closed = np.concatenate([loop, loop])
+    k = len(loop)
+    sides = [closed[at[s]: (at[(s + 1) % 4] + (k if s == 3 else 0)) + 1]
+             for s in range(4)]
+    if vertex_uv is None:
+        return sides
+    mean_v = [vertex_uv[side, 1].mean() for side in sides]
+    first = int(np.argmin(mean_v))
+    return sides[first:] + sides[:first]
+
+
+def turning_angles(loop: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(k,) float64 degrees the closed 3D polyline through `loop` turns at each vertex."""
+    p = np.asarray(positions, dtype=np.float64)[loop]
     d_in = p - np.roll(p, 1, axis=0)
     d_out = np.roll(p, -1, axis=0) - p
     cos = np.einsum("ij,ij->i", d_in, d_out) / (
         np.linalg.norm(d_in, axis=1) * np.linalg.norm(d_out, axis=1))
-    turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-    corners = np.sort(np.argsort(-turn, kind="stable")[:4])
-    if turn[corners].min() < _MIN_CORNER_TURN_DEGREES:
-        raise ConstraintError(
-            f"rectangle '{name}': the selected loop has fewer than four corners (turns above "
-            f"{_MIN_CORNER_TURN_DEGREES:g}°): select a loop with four corners or mark from "
-            "four constraints")
-    closed = np.concatenate([loop, loop])
-    k = len(loop)
-    sides = [closed[corners[s]: (corners[(s + 1) % 4] + (k if s == 3 else 0)) + 1]
-             for s in range(4)]
-    mean_v = [vertex_uv[side, 1].mean() for side in sides]
-    first = int(np.argmin(mean_v))
-    return sides[first:] + sides[:first]
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 # ---------------------------------------------------------------- sides of several chains

@@ -439,6 +439,10 @@ class UV_MT_cu_constraints(bpy.types.Menu):
         layout = self.layout
         for cls in classes:
             layout.operator(cls.bl_idname)
+        from . import gridify
+        layout.separator()
+        for idname in gridify.MENU_IDS:
+            layout.operator(idname)
 
 
 def menu_func(self, context):

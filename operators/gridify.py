@@ -1,0 +1,112 @@
+"""Gridify and Rectify operators (``uv.cu_gridify``, ``uv.cu_rectify``): an unwrap of the
+selected faces with a constraint set built from their topology (``presets``), next to the
+mesh's stored constraints. Nothing is written when any object fails."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty
+
+from . import registration
+from .unwrap import PLACEMENT_ITEMS, finish_report, solve_in_object_mode
+from .. import compat
+from ..solvers.errors import UnwrapError
+
+CORNER_ITEMS = [
+    ("AUTO", "Automatic", "The four boundary vertices where the boundary turns most in 3D"),
+    ("SELECTED", "Selected", "The four selected boundary vertices"),
+]
+
+
+def _selected_vertices(mesh) -> np.ndarray:
+    mask = np.zeros(len(mesh.vertices), dtype=bool)
+    mesh.vertices.foreach_get("select", mask)
+    return np.flatnonzero(mask)
+
+
+class _PresetUnwrap:
+    bl_options = {'REGISTER', 'UNDO'}
+
+    placement: EnumProperty(name="Placement", items=PLACEMENT_ITEMS, default="IN_PLACE",
+                            description="Where the result goes (In Place needs a UV map; "
+                                        "without one the islands are packed)")
+    margin: FloatProperty(name="Margin", default=0.001, min=0.0, max=0.2, precision=4)
+
+    @classmethod
+    def poll(cls, context):
+        return registration.poll_edit_mesh(cls, context)
+
+    # subclasses define solve(mesh, settings) -> MeshSolution and `what` for the report
+
+    def _settings(self, mesh):
+        from ..unwrap import UnwrapSettings
+        placement = self.placement
+        if placement == "IN_PLACE" and not mesh.uv_layers:
+            placement = "PACK"
+        return UnwrapSettings(method="ARAP", placement=placement, margin=self.margin)
+
+    def _solve_objects(self, objects):
+        solutions, errors = [], []
+        for ob in objects:
+            if not compat.selected_faces(ob.data).any():
+                continue
+            try:
+                solutions.append((ob, self.solve(ob.data, self._settings(ob.data))))
+            except UnwrapError as err:
+                errors.append(f"{ob.name}: {err}")
+        return solutions, errors
+
+    def execute(self, context):
+        from ..unwrap import write_solution
+        t0 = time.perf_counter()
+        solutions = solve_in_object_mode(self, context, self._solve_objects, write_solution,
+                                         "no faces selected: select the faces to "
+                                         f"{self.what}")
+        if solutions is None:
+            return {'CANCELLED'}
+        n = sum(len(s.islands) for _, s in solutions)
+        flips = sum(s.metrics["flipped"] for _, s in solutions)
+        return finish_report(self, context, solutions,
+                             f"{self.bl_label}: {n} island{'s' if n != 1 else ''}, "
+                             f"{time.perf_counter() - t0:.3f} s, flips {flips}")
+
+
+class UV_OT_cu_gridify(_PresetUnwrap, bpy.types.Operator):
+    """Unwrap the selected faces with their quads' edge loops straight along U and V (the
+    quads keep their lengths; triangles, n-gons and poles are allowed, their edges free)"""
+    bl_idname = "uv.cu_gridify"
+    bl_label = "Gridify"
+    what = "gridify"
+
+    def solve(self, mesh, settings):
+        from ..presets import gridify_mesh
+        return gridify_mesh(mesh, settings)
+
+
+class UV_OT_cu_rectify(_PresetUnwrap, bpy.types.Operator):
+    """Unwrap the selected island with its boundary an axis-aligned rectangle"""
+    bl_idname = "uv.cu_rectify"
+    bl_label = "Rectify"
+    what = "rectify"
+
+    corners: EnumProperty(name="Corners", items=CORNER_ITEMS, default="AUTO")
+
+    def solve(self, mesh, settings):
+        from ..presets import rectify_mesh
+        corners = _selected_vertices(mesh) if self.corners == "SELECTED" else None
+        return rectify_mesh(mesh, settings, corners=corners)
+
+
+classes = (UV_OT_cu_gridify, UV_OT_cu_rectify)
+MENU_IDS = tuple(cls.bl_idname for cls in classes)
+
+
+def register():
+    registration.register(classes, (), None)
+
+
+def unregister():
+    registration.unregister(classes, (), None)
