@@ -17,14 +17,20 @@ from ..solvers.errors import UnwrapError
 
 CORNER_ITEMS = [
     ("AUTO", "Automatic", "The four boundary vertices where the boundary turns most in 3D"),
-    ("SELECTED", "Selected", "The four selected boundary vertices"),
+    ("SELECTED", "Selected UVs", "The four boundary vertices selected in the UV editor"),
 ]
 
 
 def _selected_vertices(mesh) -> np.ndarray:
-    mask = np.zeros(len(mesh.vertices), dtype=bool)
-    mesh.vertices.foreach_get("select", mask)
-    return np.flatnonzero(mask)
+    """Mesh vertices of the UV-selected corners of the selected faces (in the 3D view every
+    vertex of a selected face is selected, so corners are picked in the UV editor)."""
+    sizes = np.zeros(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    cv = np.zeros(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", cv)
+    on = np.repeat(compat.selected_faces(mesh), sizes) & compat.read_uv_vertex_selection(
+        mesh, mesh.uv_layers.active)
+    return np.unique(cv[on])
 
 
 class _PresetUnwrap:
