@@ -1,0 +1,155 @@
+"""Gridify against Blender's Follow Active Quads on the same selections.
+
+Today an artist unwraps, makes one quad the active face and runs UV > Follow Active Quads
+(``bpy.ops.uv.follow_active_quads(mode='LENGTH_AVERAGE')``), which lays every selected quad
+out from the active one along its edge loops. Ours, ``uv.cu_gridify``, unwraps the selection
+with the quads' edge loops as hard lines locked alternately to U and V (ARAP for the rest).
+Both start from the same Blender Unwrap (ANGLE_BASED) of the same selection, in the same
+bpy session.
+
+Cases: the doubly curved 12 x 10 grid with a collapsed edge (a valence-6 pole, two triangles)
+and a split quad (tests/gridify_meshes.collapsed_grid), and patches of
+tests/meshes/halftunnel.off joined back into quads (``ring_patch(polygon, 5)``, with the poles
+and triangles the table counts).
+
+Reported, on the stored float32 UVs of the selected faces: straightness (the worst grid line's
+max distance to its fitted line / its UV length, over the lines Gridify builds), right angles
+(the worst and the median |cos| between a U and a V line edge at their crossing
+vertices), symmetric
+Dirichlet mean and flips (``solvers.metrics.distortion`` over the selection's triangles, scale
+removed; flips counted against the majority orientation), wall and CPU seconds of the
+operator call.
+
+Run: ``PYTHONPATH=<pkg> .venv/bin/python benchmarks/gridify_bench.py``; prints a Markdown
+table and writes ``bench_out/gridify.json``.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+sys.path.insert(0, str(HERE))
+
+PATCHES = [(37, 5), (0, 5), (259, 5), (481, 5), (111, 3), (592, 3)]
+
+
+def make_object(bpy, P, polys, name):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(p) for p in P], [], [tuple(int(v) for v in f) for f in polys])
+    me.update()
+    me.uv_layers.new(name="UVMap")
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def select(bpy, ob, mask, active):
+    """Edit Mode on `ob` with exactly the masked faces selected and `active` the active one."""
+    import bmesh
+    for o in bpy.context.scene.objects:
+        o.select_set(False)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='DESELECT')
+    bm = bmesh.from_edit_mesh(ob.data)
+    bm.faces.ensure_lookup_table()
+    for f in np.flatnonzero(mask):
+        bm.faces[int(f)].select_set(True)
+    bm.faces.active = bm.faces[int(active)]
+    bmesh.update_edit_mesh(ob.data)
+
+
+def measure(ob, mask, lines):
+    from constrained_unwrap.bridge import mesh_data
+    from constrained_unwrap.solvers.metrics import distortion
+    me = ob.data
+    uv = mesh_data.read_uv(me).astype(np.float64)
+    arrays = mesh_data.read_mesh(me)
+    cv = arrays.corner_verts
+    sel = np.repeat(mask, arrays.face_sizes)
+    vuv = np.full((len(me.vertices), 2), np.nan)
+    vuv[cv[sel][::-1]] = uv[sel][::-1]
+    straight, coss = 0.0, []
+    nxt = {}
+    for c in lines:
+        P = vuv[c.vertices]
+        X = P - P.mean(axis=0)
+        _, _, Vt = np.linalg.svd(X)
+        straight = max(straight, np.abs(X @ Vt[1]).max()
+                       / np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+        for a, b in zip(c.vertices[:-1], c.vertices[1:]):
+            nxt.setdefault((c.direction, int(a)), int(b))
+    for (d, a), b in nxt.items():
+        if d == "U" and ("V", a) in nxt:
+            e1, e2 = vuv[b] - vuv[a], vuv[nxt[("V", a)]] - vuv[a]
+            coss.append(abs(e1 @ e2) / (np.linalg.norm(e1) * np.linalg.norm(e2)))
+    tris = arrays.corner_tris[mask[arrays.tri_faces]]
+    V = arrays.positions[cv[tris]].reshape(-1, 3)
+    F = np.arange(len(V)).reshape(-1, 3)
+    m = distortion(V, F, uv[tris].reshape(-1, 2))
+    flips = min(m["flipped"], len(F) - m["flipped"])
+    return straight, (max(coss), float(np.median(coss))), m["symmetric_dirichlet_mean"], flips
+
+
+def cases():
+    from gridify_meshes import collapsed_grid, halftunnel_quads, ring_patch
+    P, polys = collapsed_grid()
+    yield "collapsed grid 12x10", P, polys, np.ones(len(polys), bool), 0
+    V, fs, cv = halftunnel_quads()
+    start = np.cumsum(fs) - fs
+    polys = [cv[a:a + n] for a, n in zip(start, fs)]
+    for face, rings in PATCHES:
+        yield f"halftunnel patch {face}/{rings}", V, polys, ring_patch(fs, cv, face, rings), face
+
+
+def main():
+    import bpy
+    import constrained_unwrap
+    from constrained_unwrap.constraints.presets import _poles, grid_lines
+    from timing import Clock, save
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    constrained_unwrap.register()
+    rows = []
+    print("| selection | quads | poles | triangles | method | straightness | worst cos "
+          "| median cos | SD mean | flips | status | wall s | CPU s |")
+    print("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---|---:|---:|")
+    for name, P, polys, mask, active in cases():
+        fs = np.array([len(p) for p in polys])
+        cvs = np.concatenate(polys)
+        for method in ("Follow Active Quads", "Gridify"):
+            ob = make_object(bpy, P, polys, name)
+            select(bpy, ob, mask, active)
+            bpy.ops.uv.unwrap(method='ANGLE_BASED', margin=0.001)
+            bpy.ops.object.mode_set(mode='OBJECT')
+            from constrained_unwrap.bridge import mesh_data
+            uv0 = mesh_data.read_uv(ob.data).copy()
+            lines, _ = grid_lines(fs, cvs, mask, uv0)
+            bpy.ops.object.mode_set(mode='EDIT')
+            status = "ok"
+            with Clock() as clock:
+                if method == "Gridify":
+                    bpy.ops.uv.cu_gridify()
+                    status = bpy.context.scene.constrained_unwrap.last_status
+                else:
+                    bpy.ops.uv.follow_active_quads(mode='LENGTH_AVERAGE')
+            bpy.ops.object.mode_set(mode='OBJECT')
+            s, c, sd, flips = measure(ob, mask, lines)
+            row = dict(selection=name, quads=int((fs[mask] == 4).sum()),
+                       poles=len(_poles(fs, cvs, mask)), triangles=int((fs[mask] == 3).sum()),
+                       method=method, straightness=s, worst_cos=c[0], median_cos=c[1], sd_mean=sd, flips=flips,
+                       status=status, wall=clock.wall, cpu=clock.cpu)
+            rows.append(row)
+            print(f"| {name} | {row['quads']} | {row['poles']} | {row['triangles']} | {method} "
+                  f"| {s:.1e} | {c[0]:.1e} | {c[1]:.1e} | {sd:.4f} | {flips} | {status} | {clock.wall:.3f} "
+                  f"| {clock.cpu:.3f} |", flush=True)
+            bpy.data.objects.remove(ob)
+    save("gridify.json", rows)
+
+
+if __name__ == "__main__":
+    main()
