@@ -4,11 +4,15 @@ with the mesh's stored constraints. Writes nothing; ``unwrap.write_solution`` wr
 
 Gridify: the selected quads' edge loops become straight lines locked to U and V, the rest
 relaxes under ARAP (paper ch. 6). Rectify: the selection's boundary becomes an axis-aligned
-rectangle (ch. 8.4) with corners at its four sharpest turns or at given vertices.
+rectangle (ch. 8.4) with corners at its four sharpest turns or at given vertices. Unfold
+along one axis: the current layout's U (or V) kept, the other coordinate relaxed by ARAP
+(``solvers.axis``).
 Default placement is IN_PLACE when the mesh has UVs (islands whose directions are locked are
 fitted by scale and translation only), else PACK.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -108,3 +112,77 @@ def rectify_mesh(mesh, settings: UnwrapSettings | None = None, face_mask=None,
     solution = rectify_arrays(mesh_data.read_mesh(mesh), settings, face_mask, corners, stored)
     solution.warnings += notes
     return solution
+
+
+# ------------------------------------------------------------------- unfold along one axis
+@dataclass
+class AxisIsland:
+    V: np.ndarray                 # (n,3) island vertices
+    F: np.ndarray                 # (m,3) island triangles
+    UV: np.ndarray                # (n,2) after
+    UV_before: np.ndarray         # (n,2) before
+    face_index: np.ndarray        # (m,) polygon of each triangle
+    rounds: int                   # local/global rounds run
+    info: object = None           # no factorization backend record (finish_report reads it)
+
+
+@dataclass
+class AxisSolution:
+    loop_uv: np.ndarray           # (L,2) float64
+    loop_mask: np.ndarray         # (L,) bool loops written
+    islands: list
+    metrics: dict                 # solvers.metrics.distortion over the islands, after
+    metrics_before: dict
+    warnings: list = field(default_factory=list)
+    residuals: list = field(default_factory=list)
+    status: str = "ok"
+    problems: list = field(default_factory=list)
+
+
+def unfold_axis_arrays(arrays, keep: str, face_mask=None) -> AxisSolution:
+    """Keep coordinate `keep` ("U" or "V") of the current layout of the masked faces and
+    relax the other by ARAP (``solvers.axis.unfold_axis``), island by island (the UV
+    islands of the current map). Writes nothing. The kept coordinate of every corner is its
+    stored float32 value, so it is unchanged when written.
+
+    Raises UnwrapError for an unknown axis (before anything else) and MeshError for a mesh
+    without a UV map or an island without UV area (``enforce``'s checks).
+    """
+    from .enforce import _check_layout, island_uv, uv_islands
+    from .solvers.axis import AXES, unfold_axis
+    from .solvers.errors import UnwrapError
+    if keep not in AXES:
+        raise UnwrapError(f"unknown axis {keep!r}: use U or V")
+    mask = pipeline.face_mask_of(arrays, face_mask)
+    islands = uv_islands(arrays, mask).islands
+    if not islands:
+        raise UnwrapError("no faces selected: select the faces to unfold")
+    loop_uv = arrays.uv.astype(np.float64)
+    out = loop_uv.copy()
+    written = np.zeros(len(loop_uv), dtype=bool)
+    done = []
+    kept = AXES.index(keep)
+    for i, isl in enumerate(islands):
+        UV = island_uv(isl, loop_uv)
+        try:
+            _check_layout(i, isl, UV)
+            after, rounds = unfold_axis(isl.V, isl.F, UV, keep)
+        except UnwrapError as err:
+            raise pipeline.island_error(err, i, isl) from err
+        out[isl.corners, 1 - kept] = after[isl.corner_vertex, 1 - kept]
+        written[isl.corners] = True
+        done.append(AxisIsland(isl.V, isl.F, after, UV, isl.face_index, rounds))
+    flips = pipeline.metrics(done, "UV")
+    status, problems = "ok", []
+    if flips["flipped"]:
+        status = "degraded"
+        problems.append(f"{flips['flipped']} flipped triangles: the kept coordinate folds "
+                        "the island (unfold the other axis first or unwrap)")
+    return AxisSolution(out, written, done, flips, pipeline.metrics(done, "UV_before"),
+                        status=status, problems=problems)
+
+
+def unfold_axis_mesh(mesh, keep: str, face_mask=None) -> AxisSolution:
+    """``unfold_axis_arrays`` on an Object-Mode mesh. Writes nothing."""
+    from .bridge import mesh_data
+    return unfold_axis_arrays(mesh_data.read_mesh(mesh), keep, face_mask)

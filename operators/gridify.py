@@ -1,6 +1,7 @@
 """Gridify and Rectify operators (``uv.cu_gridify``, ``uv.cu_rectify``): an unwrap of the
 selected faces with a constraint set built from their topology (``presets``), next to the
-mesh's stored constraints. Nothing is written when any object fails."""
+mesh's stored constraints; Unfold Along Axis (``uv.cu_unfold_axis``): one coordinate of the
+current layout kept, the other relaxed. Nothing is written when any object fails."""
 from __future__ import annotations
 
 import time
@@ -106,7 +107,53 @@ class UV_OT_cu_rectify(_PresetUnwrap, bpy.types.Operator):
         return rectify_mesh(mesh, settings, corners=corners)
 
 
-classes = (UV_OT_cu_gridify, UV_OT_cu_rectify)
+AXIS_ITEMS = [
+    ("U", "U", "Keep every U coordinate, relax V"),
+    ("V", "V", "Keep every V coordinate, relax U"),
+]
+
+
+class UV_OT_cu_unfold_axis(bpy.types.Operator):
+    """Keep one coordinate of the current UV layout of the selected faces and relax the
+    other (ARAP along one axis)"""
+    bl_idname = "uv.cu_unfold_axis"
+    bl_label = "Unfold Along Axis"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    axis: EnumProperty(name="Keep", items=AXIS_ITEMS, default="U",
+                       description="The coordinate kept as it is")
+
+    @classmethod
+    def poll(cls, context):
+        return registration.poll_edit_mesh(cls, context)
+
+    def _solve_objects(self, objects):
+        from ..presets import unfold_axis_mesh
+        solutions, errors = [], []
+        for ob in objects:
+            if not compat.selected_faces(ob.data).any():
+                continue
+            try:
+                solutions.append((ob, unfold_axis_mesh(ob.data, self.axis)))
+            except UnwrapError as err:
+                errors.append(f"{ob.name}: {err}")
+        return solutions, errors
+
+    def execute(self, context):
+        from ..pipeline import write_solution
+        t0 = time.perf_counter()
+        solutions = solve_in_object_mode(self, context, self._solve_objects, write_solution,
+                                         "no faces selected: select the faces to unfold")
+        if solutions is None:
+            return {'CANCELLED'}
+        n = sum(len(s.islands) for _, s in solutions)
+        flips = sum(s.metrics["flipped"] for _, s in solutions)
+        return finish_report(self, context, solutions,
+                             f"Unfold keeping {self.axis}: {n} island{'s' if n != 1 else ''}, "
+                             f"{time.perf_counter() - t0:.3f} s, flips {flips}")
+
+
+classes = (UV_OT_cu_gridify, UV_OT_cu_rectify, UV_OT_cu_unfold_axis)
 MENU_IDS = tuple(cls.bl_idname for cls in classes)
 
 

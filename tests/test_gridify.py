@@ -201,3 +201,44 @@ def test_rectify_fewer_than_four_corners_is_a_named_error():
     loop = boundary_loop(arrays.face_sizes, arrays.corner_verts, np.ones(len(F), bool))
     with pytest.raises(ConstraintError, match="exactly four"):
         presets.rectify_arrays(arrays, corners=loop[:3])
+
+
+# ------------------------------------------------------------------- unfold along one axis
+def test_unfold_axis_keeps_one_coordinate_and_relaxes_the_other():
+    """A real mesh (halftunnel's quad patch, ARAP-unwrapped) with its V squashed and waved:
+    keeping U, the solve restores V up to the ARAP optimum; the U of every corner is the
+    stored float32 value bit for bit."""
+    V, fs, cv = halftunnel_quads()
+    mask = ring_patch(fs, cv, 481, 5)
+    arrays = polygon_arrays(V, fs, cv)
+    good = presets.solve_arrays(arrays, presets.UnwrapSettings(method="ARAP"), mask)
+    uv = good.loop_uv.copy()
+    uv[:, 1] = 0.6 * uv[:, 1] + 0.05 * np.sin(20 * uv[:, 0])
+    arrays = polygon_arrays(V, fs, cv, uv)
+    solution = presets.unfold_axis_arrays(arrays, "U", mask)
+    assert solution.status == "ok" and solution.metrics["flipped"] == 0
+    m = solution.loop_mask
+    assert m.sum() == np.repeat(mask, fs).sum()
+    assert solution.loop_uv[m, 0].astype(np.float32).tobytes() == arrays.uv[m, 0].tobytes()
+    before = solution.metrics_before["symmetric_dirichlet_mean"]
+    after = solution.metrics["symmetric_dirichlet_mean"]
+    best = good.metrics["symmetric_dirichlet_mean"]
+    assert before > best + 0.1
+    # ARAP with U held cannot beat the free ARAP optimum; it gets within 1 % of it here
+    # (the free optimum's U is kept up to float32 rounding, 1e-7 relative)
+    assert best - 1e-6 <= after <= best * 1.01, (before, after, best)
+
+
+def test_unfold_axis_v_and_bad_input():
+    P, polys = collapsed_grid(8, 5)
+    fs, cv = polygons(P, polys)
+    with pytest.raises(Exception, match="no UV map"):
+        presets.unfold_axis_arrays(polygon_arrays(P, fs, cv), "V")
+    uv = P[cv, :2] * [1.0, 0.5]
+    arrays = polygon_arrays(P, fs, cv, uv)
+    with pytest.raises(Exception, match="unknown axis 'W'"):
+        presets.unfold_axis_arrays(arrays, "W")
+    solution = presets.unfold_axis_arrays(arrays, "V")
+    assert solution.loop_uv[:, 1].astype(np.float32).tobytes() == arrays.uv[:, 1].tobytes()
+    assert solution.metrics["symmetric_dirichlet_mean"] < \
+        solution.metrics_before["symmetric_dirichlet_mean"]

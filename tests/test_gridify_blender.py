@@ -73,9 +73,10 @@ def worst_line(ob, mask, uv_before):
 
 def test_registered_in_the_constraints_menu(scene):
     from constrained_unwrap.operators import gridify
-    assert gridify.MENU_IDS == ("uv.cu_gridify", "uv.cu_rectify")
-    assert bpy.ops.uv.cu_gridify.poll() is False and bpy.ops.uv.cu_rectify.poll() is False
-    for op in (gridify.UV_OT_cu_gridify, gridify.UV_OT_cu_rectify):
+    assert gridify.MENU_IDS == ("uv.cu_gridify", "uv.cu_rectify", "uv.cu_unfold_axis")
+    for name in ("cu_gridify", "cu_rectify", "cu_unfold_axis"):
+        assert getattr(bpy.ops.uv, name).poll() is False          # Object Mode: refused
+    for op in gridify.classes:
         assert op.bl_options == {'REGISTER', 'UNDO'}
 
 
@@ -155,3 +156,22 @@ def test_rectify_operator_and_its_bad_input(scene):
     with pytest.raises(RuntimeError, match="fewer than four corners"):
         bpy.ops.uv.cu_rectify()
     assert mesh_state(disc_ob) == before
+
+
+def test_unfold_axis_operator_keeps_v_bytes(scene):
+    P, polys = collapsed_grid(8, 5)
+    ob = make_object(P, polys, name="sheet")
+    edit(ob)
+    bpy.ops.uv.cu_gridify()                     # a sensible layout to start from
+    before = stored_uv(ob)
+    edit(ob)
+    assert bpy.ops.uv.cu_unfold_axis(axis='V') == {'FINISHED'}
+    assert report().startswith("ok: Unfold keeping V: 1 island"), report()
+    after = stored_uv(ob)
+    assert after[:, 1].tobytes() == before[:, 1].tobytes()
+    assert np.isfinite(after).all()
+    # nothing selected: a named error, nothing written
+    edit(ob, select_all=False)
+    with pytest.raises(RuntimeError, match="no faces selected"):
+        bpy.ops.uv.cu_unfold_axis(axis='U')
+    assert stored_uv(ob).tobytes() == after.tobytes()
