@@ -10,7 +10,8 @@ bpy session.
 Cases: the doubly curved 12 x 10 grid with a collapsed edge (a valence-6 pole, two triangles)
 and a split quad (tests/gridify_meshes.collapsed_grid), and patches of
 tests/meshes/halftunnel.off joined back into quads (``ring_patch(polygon, 5)``, with the poles
-and triangles the table counts).
+and triangles the table counts; "quad poles" are interior vertices with quads only, not four
+of them — the collapsed grid's valence-6 vertex also touches its two triangles).
 
 Reported, on the stored float32 UVs of the selected faces: straightness (the worst grid line's
 max distance to its fitted line / its UV length, over the lines Gridify builds), right angles
@@ -20,8 +21,11 @@ Dirichlet mean and flips (``solvers.metrics.distortion`` over the selection's tr
 removed; flips counted against the majority orientation), wall and CPU seconds of the
 operator call.
 
-Run: ``PYTHONPATH=<pkg> .venv/bin/python benchmarks/gridify_bench.py``; prints a Markdown
-table and writes ``bench_out/gridify.json``.
+A second table: Unfold Along Axis keeping U on the first four patches after their V was
+spoiled (``unfold_table``).
+
+Run: ``PYTHONPATH=<pkg> .venv/bin/python benchmarks/gridify_bench.py``; prints Markdown
+tables and writes ``bench_out/gridify.json``.
 """
 from __future__ import annotations
 
@@ -115,7 +119,7 @@ def main():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     constrained_unwrap.register()
     rows = []
-    print("| selection | quads | poles | triangles | method | straightness | worst cos "
+    print("| selection | quads | quad poles | triangles | method | straightness | worst cos "
           "| median cos | SD mean | flips | status | wall s | CPU s |")
     print("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---|---:|---:|")
     for name, P, polys, mask, active in cases():
@@ -130,7 +134,7 @@ def main():
             uv0 = mesh_data.read_uv(ob.data).copy()
             lines, _ = grid_lines(fs, cvs, mask, uv0)
             bpy.ops.object.mode_set(mode='EDIT')
-            status = "ok"
+            status = "-"               # Blender reports no status
             with Clock() as clock:
                 if method == "Gridify":
                     bpy.ops.uv.cu_gridify()
@@ -148,7 +152,39 @@ def main():
                   f"| {s:.1e} | {c[0]:.1e} | {c[1]:.1e} | {sd:.4f} | {flips} | {status} | {clock.wall:.3f} "
                   f"| {clock.cpu:.3f} |", flush=True)
             bpy.data.objects.remove(ob)
-    save("gridify.json", rows)
+    save("gridify.json", rows + unfold_table())
+
+
+def unfold_table():
+    """Unfold keeping U on halftunnel patches whose V was squashed to 0.6 and waved
+    (0.05 sin 20u) after a free ARAP unwrap: SD before, after, and the free optimum."""
+    from constrained_unwrap import presets
+    from constrained_unwrap.bridge.arrays import polygon_arrays
+    from gridify_meshes import halftunnel_quads, ring_patch
+    from timing import Clock
+    V, fs, cv = halftunnel_quads()
+    rows = []
+    print("\n| patch | SD before | SD after (U kept) | SD free ARAP | rounds | flips | wall s "
+          "| CPU s |\n|---|---:|---:|---:|---:|---:|---:|---:|")
+    for face, rings in PATCHES[:4]:
+        mask = ring_patch(fs, cv, face, rings)
+        good = presets.solve_arrays(polygon_arrays(V, fs, cv),
+                                    presets.UnwrapSettings(method="ARAP"), mask)
+        uv = good.loop_uv.copy()
+        uv[:, 1] = 0.6 * uv[:, 1] + 0.05 * np.sin(20 * uv[:, 0])
+        arrays = polygon_arrays(V, fs, cv, uv)
+        with Clock() as clock:
+            s = presets.unfold_axis_arrays(arrays, "U", mask)
+        row = dict(patch=f"{face}/{rings}", sd_before=s.metrics_before["symmetric_dirichlet_mean"],
+                   sd_after=s.metrics["symmetric_dirichlet_mean"],
+                   sd_free=good.metrics["symmetric_dirichlet_mean"],
+                   rounds=s.islands[0].rounds, flips=s.metrics["flipped"], wall=clock.wall,
+                   cpu=clock.cpu)
+        rows.append(row)
+        print(f"| {row['patch']} | {row['sd_before']:.4f} | {row['sd_after']:.4f} "
+              f"| {row['sd_free']:.4f} | {row['rounds']} | {row['flips']} | {clock.wall:.3f} "
+              f"| {clock.cpu:.3f} |", flush=True)
+    return rows
 
 
 if __name__ == "__main__":
