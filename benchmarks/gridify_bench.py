@@ -114,7 +114,7 @@ def cases():
 def main():
     import bpy
     import constrained_unwrap
-    from constrained_unwrap.constraints.presets import _poles, grid_lines
+    from constrained_unwrap.constraints.presets import grid_lines, poles
     from timing import Clock, save
     bpy.ops.wm.read_factory_settings(use_empty=True)
     constrained_unwrap.register()
@@ -144,7 +144,7 @@ def main():
             bpy.ops.object.mode_set(mode='OBJECT')
             s, c, sd, flips = measure(ob, mask, lines)
             row = dict(selection=name, quads=int((fs[mask] == 4).sum()),
-                       poles=len(_poles(fs, cvs, mask)), triangles=int((fs[mask] == 3).sum()),
+                       poles=len(poles(fs, cvs, mask)), triangles=int((fs[mask] == 3).sum()),
                        method=method, straightness=s, worst_cos=c[0], median_cos=c[1], sd_mean=sd, flips=flips,
                        status=status, wall=clock.wall, cpu=clock.cpu)
             rows.append(row)

@@ -79,14 +79,15 @@ def _paths(pairs: np.ndarray, stop=frozenset()) -> tuple[list[np.ndarray], int]:
     out = []
 
     def walk(v, e):
-        path = [v]
+        path, on = [v], {v}
         while True:
             used[e] = True
             a, b = pairs[e]
             v = int(b if a == v else a)
-            if v in path:               # a lasso closing on itself: its last edge stays free
+            if v in on:                 # a lasso closing on itself: its last edge stays free
                 return np.array(path, dtype=np.int64)
             path.append(v)
+            on.add(v)
             nxt = [x for x in adj[v] if not used[x]]
             if len(adj[v]) != 2 or v in stop or not nxt:
                 return np.array(path, dtype=np.int64)
@@ -128,7 +129,7 @@ def _drop_junctions(pairs: np.ndarray) -> np.ndarray:
     return pairs[(degree[pairs] <= 2).all(axis=1)]
 
 
-def _poles(face_sizes, corner_verts, face_mask) -> frozenset:
+def poles(face_sizes, corner_verts, face_mask) -> frozenset:
     """Interior vertices of the selection surrounded by quads only, not four of them (poles):
     a line ends there instead of turning through it."""
     from .rectangle import boundary_halfedges
@@ -190,7 +191,7 @@ def grid_lines(face_sizes, corner_verts, face_mask, corner_uv=None,
         return 0 if d[0] >= d[1] else 1
 
     fam = _families(edge_id, len(uniq), seed)
-    stop = _poles(face_sizes, corner_verts, face_mask)
+    stop = poles(face_sizes, corner_verts, face_mask)
     # edges of the quads around a pole stay free: the quads there cannot all be rectangles
     # (n right angles do not fill 2 pi unless n = 4), locking them forces flips
     near = _ring(pairs, stop, POLE_RINGS)

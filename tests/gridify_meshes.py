@@ -36,13 +36,6 @@ def halftunnel_quads():
     return (V,) + join_diagonals(V, F)
 
 
-def patch_mask(V, face_sizes, corner_verts, centre: int, radius: float) -> np.ndarray:
-    """(P,) bool the polygons whose centroid lies within `radius` of vertex `centre`."""
-    start = np.cumsum(face_sizes) - face_sizes
-    c = np.array([V[corner_verts[a:a + n]].mean(axis=0) for a, n in zip(start, face_sizes)])
-    return np.linalg.norm(c - V[centre], axis=1) < radius
-
-
 def collapsed_grid(nx=12, ny=10):
     """A doubly curved nx x ny quad grid with one interior edge collapsed (a valence-6 pole
     and two triangles) and one quad split into two triangles. Returns (positions (n,3),
@@ -70,12 +63,10 @@ def collapsed_grid(nx=12, ny=10):
 def ring_patch(face_sizes, corner_verts, face: int, rings: int) -> np.ndarray:
     """(P,) bool the polygons within `rings` vertex rings of polygon `face` (in a regular
     quad region a (2 rings + 1)-square of quads)."""
-    start = np.cumsum(face_sizes) - face_sizes
     corner_face = np.repeat(np.arange(len(face_sizes)), face_sizes)
     mask = np.zeros(len(face_sizes), dtype=bool)
     mask[face] = True
     for _ in range(rings):
         verts = corner_verts[mask[corner_face]]
         mask[corner_face[np.isin(corner_verts, verts)]] = True
-    del start
     return mask

@@ -128,13 +128,13 @@ def test_gridify_with_a_pole_and_triangles():
 REAL_PATCHES = [(37, 5, 0, 2), (0, 5, 1, 0), (259, 5, 2, 4)]
 
 
-@pytest.mark.parametrize("face,rings,poles,triangles", REAL_PATCHES)
-def test_gridify_on_a_real_quad_mesh(face, rings, poles, triangles):
+@pytest.mark.parametrize("face,rings,n_poles,triangles", REAL_PATCHES)
+def test_gridify_on_a_real_quad_mesh(face, rings, n_poles, triangles):
     """tests/meshes/halftunnel.off joined back into quads, patches with poles and triangles."""
-    from constrained_unwrap.constraints.presets import _poles
+    from constrained_unwrap.constraints.presets import poles
     V, fs, cv = halftunnel_quads()
     mask = ring_patch(fs, cv, face, rings)
-    assert len(_poles(fs, cv, mask)) == poles and int((fs[mask] == 3).sum()) == triangles
+    assert len(poles(fs, cv, mask)) == n_poles and int((fs[mask] == 3).sum()) == triangles
     assert len(boundary_loop(fs, cv, mask)) > 0           # one island without holes
     arrays = polygon_arrays(V, fs, cv)
     solution = presets.gridify_arrays(arrays, face_mask=mask)
