@@ -1,8 +1,9 @@
 """Blender operators (thin): the unwrap, marking / managing constraints, enforcing them on
-the current layout, ARAP handles, and fitting a trimmed surface to a patch."""
-from . import constraints, enforce, handles, surface, unwrap
+the current layout, ARAP handles, fitting a trimmed surface to a patch, and texel density
+and trims."""
+from . import constraints, enforce, handles, surface, texel, unwrap
 
-_modules = [unwrap, constraints, enforce, handles, surface]
+_modules = [unwrap, constraints, enforce, handles, surface, texel]
 
 
 def register():

@@ -1,7 +1,7 @@
 """Blender UI panels and the scene settings they show."""
-from . import constraints, sidebar
+from . import constraints, sidebar, texel
 
-_modules = [sidebar, constraints]
+_modules = [sidebar, constraints, texel]
 
 
 def register():
