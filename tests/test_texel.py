@@ -17,10 +17,11 @@ from meshgen import mesh_path
 F32 = 2.0 ** -24
 
 
-def lion_two_islands():
-    """lion.off with an LSCM layout, split into two UV islands of different densities: the
-    corners of the first half of the faces are shifted and shrunk (their shared edges then
-    carry different UVs on the two sides, which is what makes two UV islands)."""
+def lion_split():
+    """lion.off with an LSCM layout, split into UV islands of different densities: the
+    corners of the first half of the faces (by index) are shifted and shrunk, so edges
+    between the halves carry different UVs on their two sides; the first half is not
+    connected, so this gives 27 UV islands (one large one, the rest small pieces)."""
     mesh = read_mesh(mesh_path("lion.off"))
     V, sizes, cv = mesh.V, mesh.face_sizes, mesh.corner_verts
     from constrained_unwrap.bridge.islands import triangulate
@@ -47,7 +48,7 @@ def islands_of(arrays):
 
 @pytest.fixture(scope="module")
 def lion():
-    return lion_two_islands()
+    return lion_split()
 
 
 @pytest.mark.parametrize("mode", ["ISLAND", "SELECTION"])

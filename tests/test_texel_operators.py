@@ -1,0 +1,131 @@
+"""uv.cu_texel_density_get/set and uv.cu_fit_to_trim end to end on a real mesh (bpy module,
+background), and PACK's uniform texel density."""
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+pytestmark = pytest.mark.blender
+
+import constrained_unwrap  # noqa: E402
+from constrained_unwrap import texel  # noqa: E402
+from constrained_unwrap.bridge import mesh_data  # noqa: E402
+from constrained_unwrap.bridge.meshio import read_mesh  # noqa: E402
+
+from meshgen import mesh_path, stored_uv  # noqa: E402
+
+
+@pytest.fixture
+def scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    constrained_unwrap.register()
+    yield bpy.context.scene
+    if bpy.context.mode != 'OBJECT':
+        bpy.ops.object.mode_set(mode='OBJECT')
+    constrained_unwrap.unregister()
+
+
+def halftunnel():
+    """halftunnel.off (831 vertices, 3 boundary loops) with Blender's Smart UV Project layout
+    (several islands), in Edit Mode with every face selected."""
+    mesh = read_mesh(mesh_path("halftunnel.off"))
+    starts = np.cumsum(mesh.face_sizes) - mesh.face_sizes
+    polys = [mesh.corner_verts[s:s + k].tolist() for s, k in zip(starts, mesh.face_sizes)]
+    me = bpy.data.meshes.new("halftunnel")
+    me.from_pydata([tuple(p) for p in mesh.V], [], polys)
+    me.update()
+    me.uv_layers.new(name="UVMap")
+    ob = bpy.data.objects.new("halftunnel", me)
+    bpy.context.scene.collection.objects.link(ob)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+    bpy.ops.uv.smart_project(island_margin=0.01)
+    return ob
+
+
+def measure(ob, size):
+    bpy.ops.object.mode_set(mode='OBJECT')
+    try:
+        return texel.measure_arrays(mesh_data.read_mesh(ob.data), size)
+    finally:
+        bpy.ops.object.mode_set(mode='EDIT')
+
+
+def test_registered(scene):
+    for name in ("UV_OT_cu_texel_density_set", "UV_OT_cu_texel_density_get",
+                 "UV_OT_cu_fit_to_trim", "UV_OT_cu_trim_add", "UV_OT_cu_trim_remove"):
+        assert hasattr(bpy.types, name)
+    assert hasattr(scene, "cu_texel")
+
+
+def test_density_set_and_get(scene):
+    ob = halftunnel()
+    before = measure(ob, 1024)
+    assert len(before["islands"]) >= 2
+    res = bpy.ops.uv.cu_texel_density_set(density=300.0, texture_size=1024, mode='ISLAND')
+    assert res == {'FINISHED'}
+    after = measure(ob, 1024)
+    got = np.array(after["islands"])
+    assert len(got) == len(before["islands"])
+    assert np.all(np.abs(got / 300.0 - 1) < 0.01), got
+    assert bpy.ops.uv.cu_texel_density_get(texture_size=1024) == {'FINISHED'}
+    assert scene.cu_texel.readout.startswith("300.0 px/unit")
+
+
+@pytest.mark.parametrize("density", [0.0, -1.0])
+def test_bad_density_named_error_uvs_unchanged(scene, density):
+    ob = halftunnel()
+    uv = stored_uv(ob).tobytes()
+    with pytest.raises(RuntimeError, match="not positive"):
+        bpy.ops.uv.cu_texel_density_set(density=density, texture_size=1024)
+    assert stored_uv(ob).tobytes() == uv
+
+
+def test_fit_to_trim_from_scene_list(scene):
+    ob = halftunnel()
+    rect = (0.25, 0.5, 0.75, 0.625)
+    assert bpy.ops.uv.cu_trim_add(name="strip", rect=rect) == {'FINISHED'}
+    assert len(scene.cu_texel.trims) == 1 and scene.cu_texel.active_trim == 0
+    assert bpy.ops.uv.cu_fit_to_trim(trim=0, scale_mode='HEIGHT') == {'FINISHED'}
+    uv = stored_uv(ob)
+    lo, hi = np.float32(rect[:2]), np.float32(rect[2:])
+    assert np.all(uv >= lo) and np.all(uv <= hi)
+    # the largest island fills the strip's height (a warning shrinks the long ones only)
+    assert np.ptp(uv[:, 1]) > 0.99 * (rect[3] - rect[1])
+
+
+@pytest.mark.parametrize("rect", [(0.2, 0.2, 0.2, 0.6), (0.1, 0.4, 0.9, 0.4)])
+def test_zero_size_trim_named_error_uvs_unchanged(scene, rect):
+    ob = halftunnel()
+    uv = stored_uv(ob).tobytes()
+    with pytest.raises(RuntimeError, match="zero size"):
+        bpy.ops.uv.cu_fit_to_trim(rect=rect)
+    assert stored_uv(ob).tobytes() == uv
+    with pytest.raises(RuntimeError, match="zero size"):
+        bpy.ops.uv.cu_trim_add(rect=rect)
+    assert len(scene.cu_texel.trims) == 0
+
+
+def test_pack_gives_every_island_one_density():
+    """PACK (the array API's shelf packer) scales every island to the same texel density:
+    lion.off cut by seams into 27 islands, LSCM, PACK; densities equal to float32 rounding
+    (well inside 1 %)."""
+    from constrained_unwrap.bridge.arrays import polygon_arrays
+    from constrained_unwrap.unwrap import UnwrapSettings, solve_arrays
+    mesh = read_mesh(mesh_path("lion.off"))
+    arrays = polygon_arrays(mesh.V, mesh.face_sizes, mesh.corner_verts,
+                            np.zeros((len(mesh.corner_verts), 2)))
+    face = np.repeat(np.arange(len(mesh.face_sizes)), mesh.face_sizes)
+    first = face < len(mesh.face_sizes) // 2
+    edge_first = np.zeros(arrays.seams.shape, int)
+    np.add.at(edge_first, arrays.corner_edges[first], 1)
+    edge_any = np.zeros(arrays.seams.shape, int)
+    np.add.at(edge_any, arrays.corner_edges, 1)
+    arrays.seams = (edge_first == 1) & (edge_any == 2)      # between the two halves
+    sol = solve_arrays(arrays, UnwrapSettings(method="LSCM", placement="PACK"))
+    assert len(sol.islands) >= 2
+    arrays.uv = sol.loop_uv.astype(np.float32)
+    d = np.array(texel.measure_arrays(arrays, 1024)["islands"])
+    assert len(d) == len(sol.islands)
+    assert np.ptp(d) / d.mean() < 0.01
