@@ -10,6 +10,10 @@ Known differences handled here:
   ``MeshUVLoopLayer.pin``. In 4.x that collection creates the attribute on first access (even
   a read); 5.0 returns an empty collection until ``pin_ensure()``. Reading goes through the
   attribute so that it never adds a pin layer to the user's mesh.
+* Blender's packer ``bpy.ops.uv.pack_islands``: 4.2, 5.0 and 5.3 have the same options used
+  here (rotate, rotate_method, scale, margin_method, margin, pin, pin_method, shape_method);
+  5.0 added ``udim_source='CUSTOM_REGION'``, not used. ``pack_islands_options`` drops any
+  option the running Blender lacks, so an older or newer release degrades to its defaults.
 * Boolean attributes in Edit Mode. Blender 4.3+ exposes them as BMesh layers
   (``bm.edges.layers.bool``); 4.2 has no such layer collection.
 
@@ -155,3 +159,19 @@ def enable_material_nodes(material) -> None:
     and the property is deprecated."""
     if blender_version() < (5, 0, 0):
         material.use_nodes = True
+
+
+def pack_islands_options(**options) -> dict:
+    """``options`` restricted to the ones ``bpy.ops.uv.pack_islands`` has in this Blender
+    (enum values it does not know are dropped too, leaving its default)."""
+    rna = bpy.ops.uv.pack_islands.get_rna_type()
+    known = {p.identifier: p for p in rna.properties}
+    out = {}
+    for key, value in options.items():
+        prop = known.get(key)
+        if prop is None:
+            continue
+        if prop.type == 'ENUM' and value not in {e.identifier for e in prop.enum_items}:
+            continue
+        out[key] = value
+    return out

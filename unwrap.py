@@ -64,6 +64,8 @@ class IslandSolution:
     face_index: np.ndarray        # (m,) polygon index of each island triangle
     info: SolveInfo
     area3d: float = 0.0           # 3D surface area (for packing and area-weighted means)
+    packed: bool = False          # placed by PACK (not kept by its pins, not fitted in place)
+    locked: bool = False          # its constraints fix a direction: a packer must not turn it
 
 
 @dataclass
@@ -185,14 +187,16 @@ def solve_arrays(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None 
     # islands with pins stay where their pins put them; the others are placed
     stay = [len(s.pinned) > 0 or _has_pin(c) for s, c in zip(solved, per_island)]
     locked = [_fixes_orientation(c) for c in per_island]
+    packed_ids: set[int] = set()
     placed = _place(settings, islands.islands, unplaced, stay, locked,
-                    None if arrays.uv is None else old_uv, areas, warnings)
+                    None if arrays.uv is None else old_uv, areas, warnings, packed_ids)
 
     loop_uv = old_uv.copy()
     results = []
-    for isl, s, UV, area in zip(islands.islands, solved, placed, areas):
+    for i, (isl, s, UV, area) in enumerate(zip(islands.islands, solved, placed, areas)):
         pipeline.scatter(loop_uv, old_uv, isl, UV, s.pinned)
-        results.append(IslandSolution(isl.V, isl.F, UV, isl.face_index, s.info, area))
+        results.append(IslandSolution(isl.V, isl.F, UV, isl.face_index, s.info, area,
+                                      i in packed_ids, locked[i]))
     checks = [(isl, list(per_island[i]) + solved[i].pin_checks,
                placement_scale(unplaced[i], placed[i]))
               for i, isl in enumerate(islands.islands)]
@@ -235,10 +239,11 @@ def _solve_island(method: str, index: int, island, b, bc, constraints):
 
 def _place(settings: UnwrapSettings, islands, uvs: list, stay: list[bool],
            locked: list[bool], previous: np.ndarray | None, areas: list[float],
-           warnings: list[str]) -> list[np.ndarray]:
+           warnings: list[str], packed_ids: set | None = None) -> list[np.ndarray]:
     """Placed layouts: islands that ``stay`` unchanged, the others fitted onto their
     ``previous`` corner UVs (IN_PLACE; scale and translation only when ``locked``) or packed
-    into the unit square (PACK, and IN_PLACE islands whose previous UVs span no area)."""
+    into the unit square (PACK, and IN_PLACE islands whose previous UVs span no area; their
+    indices are added to ``packed_ids``)."""
     placed = list(uvs)
     to_pack = []
     for i, isl in enumerate(islands):
@@ -258,6 +263,8 @@ def _place(settings: UnwrapSettings, islands, uvs: list, stay: list[bool],
             from .solvers.placement import fit_similarity
             scale, R, t = fit_similarity(uvs[i][isl.corner_vertex], dst)
             placed[i] = scale * uvs[i] @ R.T + t
+    if packed_ids is not None:
+        packed_ids.update(to_pack)
     if to_pack:
         packed = _pack([uvs[i] for i in to_pack], [islands[i].F for i in to_pack],
                        [areas[i] for i in to_pack], settings.margin,

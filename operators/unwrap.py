@@ -17,6 +17,31 @@ PLACEMENT_ITEMS = [
 ]
 
 
+PACKER_ITEMS = [
+    ("BLENDER", "Blender", "Blender's packer (Pack Islands) with the options below; islands "
+                           "with locked directions are not turned"),
+    ("SHELF", "Shelf", "The add-on's own shelf packer (the same as the batch and Python API)"),
+]
+SHAPE_ITEMS = [
+    ("CONCAVE", "Exact Shape (Concave)", "Uses exact geometry"),
+    ("CONVEX", "Boundary Shape (Convex)", "Uses convex hull"),
+    ("AABB", "Bounding Box", "Uses bounding boxes"),
+]
+ROTATE_ITEMS = [
+    ("ANY", "Any", "Any angle is allowed for rotation"),
+    ("CARDINAL", "Cardinal", "Only 90 degree rotations are allowed"),
+    ("AXIS_ALIGNED", "Axis-aligned", "Rotated to a minimal rectangle, either vertical or "
+                                     "horizontal"),
+]
+MARGIN_ITEMS = [
+    ("SCALED", "Scaled", "Use scale of existing UVs to multiply margin"),
+    ("ADD", "Add", "Just add the margin, ignoring any UV scale"),
+    ("FRACTION", "Fraction", "Specify a precise fraction of final UV output"),
+]
+# the packing options passed on to bpy.ops.uv.pack_islands (the property names are its own)
+BLENDER_PACK_OPTIONS = ("shape_method", "rotate", "rotate_method", "margin_method")
+
+
 def method_items():
     return [(key, info.label, info.description) for key, info in METHODS.items()]
 
@@ -125,7 +150,29 @@ def unwrap_properties() -> dict:
                                 description="Space between packed islands, in UV units"),
         "use_pins": BoolProperty(name="Use Pins", default=True,
                                  description="Pinned UVs stay fixed and shape the unwrap"),
+        "packer": EnumProperty(name="Packer", items=PACKER_ITEMS, default="BLENDER",
+                               description="Which packer places the islands (PACK)"),
+        "shape_method": EnumProperty(name="Shape Method", items=SHAPE_ITEMS,
+                                     default="CONCAVE"),
+        "rotate": BoolProperty(name="Rotate", default=True,
+                               description="Rotate islands to pack them better (islands "
+                                           "with locked directions are never turned)"),
+        "rotate_method": EnumProperty(name="Rotation Method", items=ROTATE_ITEMS,
+                                      default="ANY"),
+        "margin_method": EnumProperty(name="Margin Method", items=MARGIN_ITEMS,
+                                      default="SCALED"),
     }
+
+
+def draw_packer(layout, settings) -> None:
+    """The packer choice and, for Blender's, its options (operator and sidebar)."""
+    layout.prop(settings, "packer")
+    if settings.packer == 'BLENDER':
+        layout.prop(settings, "shape_method")
+        layout.prop(settings, "rotate")
+        if settings.rotate:
+            layout.prop(settings, "rotate_method")
+        layout.prop(settings, "margin_method")
 
 
 class UV_OT_constrained_unwrap(bpy.types.Operator):
@@ -145,6 +192,7 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         layout.prop(self, "placement")
         if self.placement == 'PACK':
             layout.prop(self, "margin")
+            draw_packer(layout, self)
         layout.prop(self, "use_pins")
 
     def execute(self, context):
@@ -158,6 +206,10 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
             "no faces selected: select the faces to unwrap")
         if solutions is None:
             return {'CANCELLED'}
+        if self.placement == 'PACK' and self.packer == 'BLENDER':
+            from .pack import pack_with_blender
+            options = {key: getattr(self, key) for key in BLENDER_PACK_OPTIONS}
+            pack_with_blender(context, solutions, dict(options, margin=self.margin))
         n_islands = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         conformal = sum(w * s.metrics["conformal_mean"] for w, (_, s) in zip(weights, solutions))

@@ -5,7 +5,8 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, FloatProperty,
                        PointerProperty, StringProperty)
 
-from ..operators.unwrap import UV_OT_constrained_unwrap, unwrap_properties
+from ..operators.unwrap import (BLENDER_PACK_OPTIONS, UV_OT_constrained_unwrap, draw_packer,
+                                unwrap_properties)
 
 
 class CU_ResidualItem(bpy.types.PropertyGroup):
@@ -48,12 +49,16 @@ class _UnwrapPanel:
         col.prop(settings, "placement")
         if settings.placement == 'PACK':
             col.prop(settings, "margin")
+            draw_packer(col, settings)
         col.prop(settings, "use_pins")
         op = col.operator(UV_OT_constrained_unwrap.bl_idname, text="Unwrap")
         op.method = settings.method
         op.placement = settings.placement
         op.margin = settings.margin
         op.use_pins = settings.use_pins
+        op.packer = settings.packer
+        for key in BLENDER_PACK_OPTIONS:
+            setattr(op, key, getattr(settings, key))
         # keep the layout, change it (ch. 7): steps and pins in the redo panel
         row = col.row(align=True)
         row.operator("uv.cu_enforce", text="Enforce")

@@ -129,3 +129,75 @@ def test_pack_gives_every_island_one_density():
     d = np.array(texel.measure_arrays(arrays, 1024)["islands"])
     assert len(d) == len(sol.islands)
     assert np.ptp(d) / d.mean() < 0.01
+
+
+# --- PACK through Blender's packer -------------------------------------------------------
+
+def _coverage(ob):
+    """UV area covered (sum of the UV triangles' areas, overlap-free layouts) and bounds."""
+    from constrained_unwrap.solvers.mesh import cross2
+    bpy.ops.object.mode_set(mode='OBJECT')
+    arrays = mesh_data.read_mesh(ob.data)
+    bpy.ops.object.mode_set(mode='EDIT')
+    t = arrays.uv.astype(np.float64)[arrays.corner_tris]
+    area = 0.5 * np.abs(cross2(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])).sum()
+    return float(area), arrays.uv.min(axis=0), arrays.uv.max(axis=0)
+
+
+def _seamed_halftunnel():
+    """halftunnel.off with seams from Smart UV Project's islands (several islands)."""
+    ob = halftunnel()
+    bpy.ops.uv.seams_from_islands()
+    return ob
+
+
+def test_blender_packer_runs_and_restores_selection_and_pins(scene):
+    ob = _seamed_halftunnel()
+    me = ob.data
+    bpy.ops.object.mode_set(mode='OBJECT')
+    sel = np.zeros(len(me.polygons), bool)
+    me.polygons.foreach_get("select", sel)
+    had_pins = me.attributes.get(".pn.UVMap") is not None
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.ops.uv.constrained_unwrap(method='LSCM', packer='SHELF') == {'FINISHED'}
+    shelf = stored_uv(ob)
+    assert bpy.ops.uv.constrained_unwrap(method='LSCM', packer='BLENDER',
+                                         shape_method='CONCAVE') == {'FINISHED'}
+    blender = stored_uv(ob)
+    assert not np.array_equal(shelf, blender)          # Blender's packer did move islands
+    area, lo, hi = _coverage(ob)
+    assert np.all(lo >= 0) and np.all(hi <= 1)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    after = np.zeros(len(me.polygons), bool)
+    me.polygons.foreach_get("select", after)
+    assert np.array_equal(sel, after)
+    assert (me.attributes.get(".pn.UVMap") is not None) == had_pins
+    bpy.ops.object.mode_set(mode='EDIT')
+
+
+def test_blender_packer_keeps_locked_line_direction(scene):
+    """A row locked to U stays horizontal through Blender's packer with free rotation."""
+    from test_constraint_operators import dome, straightness, vertex_uv
+    from test_constraint_storage import row_vertices, select_path
+    from test_operator import edit, make_object
+    ob = make_object(*dome())
+    row = row_vertices(3)
+    select_path(ob, row)
+    bpy.ops.uv.cu_mark_straight(direction='U')
+    edit(ob)
+    assert bpy.ops.uv.constrained_unwrap(packer='BLENDER', rotate=True,
+                                         rotate_method='ANY') == {'FINISHED'}
+    s, d, length = straightness(vertex_uv(ob, row))
+    # float32 storage after Blender's pack: the same allowance as the shelf packer's test
+    tol = 8 * 2.0 ** -24 / length
+    assert s <= tol
+    assert abs(d[1]) <= tol                   # direction (±1, 0)
+    assert ob.data.attributes.get(".pn.UVMap") is None     # the call's pins are gone
+
+
+def test_pack_margin_out_of_range_is_a_named_error():
+    from constrained_unwrap.solvers.errors import UnwrapError
+    from constrained_unwrap.unwrap import UnwrapSettings, _check_settings
+    for margin in (-0.01, 0.25, 1.0):
+        with pytest.raises(UnwrapError, match="margin .* out of range"):
+            _check_settings(UnwrapSettings(margin=margin))
