@@ -75,7 +75,7 @@ def density(a_uv: float, a_3d: float, texture_size: int) -> float:
     return float(texture_size) * float(np.sqrt(a_uv / a_3d)) if a_3d > 0 else 0.0
 
 
-def _islands(arrays, face_mask):
+def islands_with_areas(arrays, face_mask):
     """(islands, per-island UV (n,2), UV areas, 3D areas) of the masked faces."""
     from .enforce import island_uv, uv_islands
     mask = pipeline.face_mask_of(arrays, face_mask)
@@ -97,7 +97,7 @@ def measure_arrays(arrays, texture_size: int, face_mask=None) -> dict:
     mesh problems) and TexelDensityError for a bad texture size.
     """
     check_density(1.0, texture_size)
-    islands, _, a_uv, a_3d = _islands(arrays, face_mask)
+    islands, _, a_uv, a_3d = islands_with_areas(arrays, face_mask)
     per = [density(u, a, texture_size) for u, a in zip(a_uv, a_3d)]
     return {"islands": per, "selection": density(sum(a_uv), sum(a_3d), texture_size),
             "min": min(per), "max": max(per), "a_uv": sum(a_uv), "a_3d": sum(a_3d)}
@@ -121,7 +121,7 @@ def set_density_arrays(arrays, target: float, texture_size: int, face_mask=None,
     check_density(target, texture_size)
     if mode not in MODES:
         raise UnwrapError(f"unknown texel density mode {mode!r}; use ISLAND or SELECTION")
-    islands, uvs, a_uv, a_3d = _islands(arrays, face_mask)
+    islands, uvs, a_uv, a_3d = islands_with_areas(arrays, face_mask)
     for i, (u, a) in enumerate(zip(a_uv, a_3d)):
         if not (u > 0 and a > 0):
             raise TexelDensityError(f"island {i} (face {int(islands[i].face_index.min())}) "

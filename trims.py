@@ -131,7 +131,7 @@ def fit_arrays(arrays, rect, face_mask=None, scale_mode: str = "FIT", density=No
     inner = _inset(rect)
     k_density = (texel.exact_scale(density, texture_size) if scale_mode == "DENSITY"
                  else 0.0)
-    islands, uvs, a_uv, a_3d = texel._islands(arrays, face_mask)
+    islands, uvs, a_uv, a_3d = texel.islands_with_areas(arrays, face_mask)
     locked = [False] * len(islands) if locked is None else list(locked)
     horizontal = (rect[2] - rect[0]) >= (rect[3] - rect[1])
     centre = 0.5 * (np.array(inner[:2]) + np.array(inner[2:]))

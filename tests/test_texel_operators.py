@@ -201,3 +201,31 @@ def test_pack_margin_out_of_range_is_a_named_error():
     for margin in (-0.01, 0.25, 1.0):
         with pytest.raises(UnwrapError, match="margin .* out of range"):
             _check_settings(UnwrapSettings(margin=margin))
+
+
+def test_fit_to_trim_keeps_a_locked_line_direction(scene):
+    """A vertical strip would turn a free island a quarter turn; an island with a row locked
+    to U is fitted unturned, so the row stays horizontal, and still lies inside the trim."""
+    from test_constraint_operators import dome, straightness, vertex_uv
+    from test_constraint_storage import row_vertices, select_path
+    from test_operator import edit, make_object
+    ob = make_object(*dome())
+    row = row_vertices(3)
+    select_path(ob, row)
+    bpy.ops.uv.cu_mark_straight(direction='U')
+    edit(ob)
+    assert bpy.ops.uv.constrained_unwrap(packer='SHELF') == {'FINISHED'}
+    rect = (0.8, 0.0, 0.95, 1.0)
+    assert bpy.ops.uv.cu_fit_to_trim(rect=rect) == {'FINISHED'}
+    s, d, length = straightness(vertex_uv(ob, row))
+    assert abs(d[1]) <= 8 * 2.0 ** -24 / length
+    uv = stored_uv(ob)
+    assert np.all(uv >= np.float32(rect[:2])) and np.all(uv <= np.float32(rect[2:]))
+
+
+def test_fit_to_trim_unknown_trim_index(scene):
+    ob = halftunnel()
+    uv = stored_uv(ob).tobytes()
+    with pytest.raises(RuntimeError, match="no trim 3"):
+        bpy.ops.uv.cu_fit_to_trim(trim=3)
+    assert stored_uv(ob).tobytes() == uv
