@@ -229,3 +229,26 @@ def test_fit_to_trim_unknown_trim_index(scene):
     with pytest.raises(RuntimeError, match="no trim 3"):
         bpy.ops.uv.cu_fit_to_trim(trim=3)
     assert stored_uv(ob).tobytes() == uv
+
+
+@pytest.mark.parametrize("space", ["IMAGE", "VIEW3D"])
+def test_texel_panel_draws(scene, space):
+    """The Texel & Trims panel against the recording layout of test_panels (every property
+    and operator checked against Blender's RNA), after a Get and an Add Trim; and the
+    unwrap panel shows Blender's packer options."""
+    from test_panels import Layout
+    halftunnel()
+    assert bpy.ops.uv.cu_texel_density_get(texture_size=1024) == {'FINISHED'}
+    assert bpy.ops.uv.cu_trim_add(name="strip", rect=(0, 0, 1, 0.25)) == {'FINISHED'}
+    log = []
+    for name in (f"{space}_PT_cu_texel", f"{space}_PT_constrained_unwrap"):
+        fake = type("PanelSelf", (), {"layout": Layout(log)})()
+        getattr(bpy.types, name).draw(fake, bpy.context)
+    props = {n for kind, n in log if kind == "prop"}
+    assert {"texture_size", "density", "mode", "u_min", "v_max", "trim_scale"} <= props
+    assert {"packer", "shape_method", "rotate", "rotate_method", "margin_method"} <= props
+    assert ("list", "trims") in log
+    for op in ("uv.cu_texel_density_get", "uv.cu_texel_density_set", "uv.cu_fit_to_trim",
+               "uv.cu_trim_add", "uv.cu_trim_remove"):
+        assert ("operator", op) in log
+    assert any(kind == "label" and "px/unit" in text for kind, text in log)   # the read-out
