@@ -252,3 +252,27 @@ def test_texel_panel_draws(scene, space):
                "uv.cu_trim_add", "uv.cu_trim_remove"):
         assert ("operator", op) in log
     assert any(kind == "label" and "px/unit" in text for kind, text in log)   # the read-out
+
+
+def test_blender_packer_leaves_pinned_island_where_its_pins_are(scene):
+    """An island kept by its UV pins is not handed to Blender's packer: its corners keep
+    their stored bytes while the others are packed."""
+    from constrained_unwrap import compat
+    ob = _seamed_halftunnel()
+    me = ob.data
+    bpy.ops.object.mode_set(mode='OBJECT')
+    arrays = mesh_data.read_mesh(me)
+    first = texel.islands_with_areas(arrays, None)[0][0]
+    pins = np.zeros(len(me.loops), bool)
+    pins[first.corners] = True
+    compat.write_uv_pins(me, me.uv_layers.active, pins)
+    before = mesh_data.read_uv(me).copy()
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.ops.uv.constrained_unwrap(method='LSCM', packer='BLENDER') == {'FINISHED'}
+    after = stored_uv(ob)
+    assert after[first.corners].tobytes() == before[first.corners].tobytes()
+    others = np.setdiff1d(np.arange(len(me.loops)), first.corners)
+    assert not np.array_equal(after[others], before[others])
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert np.array_equal(compat.read_uv_pins(me, me.uv_layers.active), pins)
+    bpy.ops.object.mode_set(mode='EDIT')
