@@ -67,7 +67,7 @@ class UV_OT_cu_texel_density_get(bpy.types.Operator):
     """Measure the texel density of the selected islands (pixels per 3D unit) for the sidebar"""
     bl_idname = "uv.cu_texel_density_get"
     bl_label = "Get Texel Density"
-    bl_options = {'REGISTER'}
+    bl_options = {'REGISTER', 'UNDO'}
 
     texture_size: IntProperty(name="Texture Size", default=1024, min=1, soft_max=16384,
                               description="Width (= height) of the texture in pixels")
