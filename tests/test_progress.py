@@ -78,7 +78,9 @@ def test_modal_job_closed_midway_writes_nothing_and_completed_writes_the_same(sc
     from constrained_unwrap.unwrap import UnwrapSettings
     ob = two_sheets()
     edit(ob)
-    assert bpy.ops.uv.constrained_unwrap() == {'FINISHED'}
+    # the job writes the solve; Blender's packer runs after it in the operator's finish
+    # step, so the reference is the operator with the add-on's own packer
+    assert bpy.ops.uv.constrained_unwrap(packer='SHELF') == {'FINISHED'}
     bpy.ops.object.mode_set(mode='OBJECT')
     reference = stored_uv(ob).tobytes()
     me = ob.data
@@ -108,6 +110,9 @@ class _FakeOperator:
 
     def __init__(self, job, context):
         self._job, self._t0, self.reports = job, 0.0, []
+        # the operator's properties `_finish` reads: the add-on's packer (Blender's packer
+        # after the write is the texel tests' subject)
+        self.placement, self.packer = "PACK", "SHELF"
         self._progress = op_unwrap.Progress(context)
         cls = op_unwrap.UV_OT_constrained_unwrap
         self._cancelled = cls._cancelled.__get__(self)
