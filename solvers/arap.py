@@ -61,6 +61,9 @@ CONFORMAL_START_ITERATIONS = 100
 # much farther from the 3D metric than the conformal start, and the Laplacian proxy moves the
 # boundary slowly.
 SLIT_START_ITERATIONS = 200
+# A hard constraint whose UV size stays above this share of its 3D size is not collapsed
+# (`collapse_reference`): the rows-free layout is then not solved for the check.
+COLLAPSE_GATE = 1e-2
 # conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
 ROUND_CG = 3
 
@@ -198,6 +201,23 @@ class ARAPSolver:
         self._system = None
         return r
 
+    def collapse_reference(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(n,) complex layout the collapse check compares z with: the global phase without
+        the rows (`ConstrainedQuadratic.unconstrained`, one more factorization of L) only
+        when some hard constraint's UV size in z is below COLLAPSE_GATE of its 3D size;
+        otherwise z itself, which passes the check (a size above COLLAPSE_GATE x its 3D size
+        is a collapse only if the rows-free layout made it more than COLLAPSE_GATE /
+        COLLAPSE_TOL = 1e4 times its 3D size, and that layout fits the rotated 3D edges)."""
+        red = self.reduction
+        for name in red.names:
+            vs = np.asarray(red.support[name])
+            if len(vs) < 2 or not red.hard[name]:
+                continue
+            size_3d = np.linalg.norm(self.V[vs] - self.V[vs].mean(axis=0), axis=1).max()
+            if np.abs(z[vs] - z[vs].mean()).max() <= COLLAPSE_GATE * size_3d:
+                return self._system.unconstrained(self.divergence(r), self.zc)
+        return z
+
     def check_rows(self, z: np.ndarray, z_free: np.ndarray) -> None:
         """Raise ConstraintError naming the hard constraints whose rows do not hold (they
         contradict each other or the pins) or that only hold collapsed to a point
@@ -225,7 +245,7 @@ class ARAPSolver:
         t1 = time.perf_counter()
         z = self.global_phase(r)
         if self.rows is not None:
-            self.check_rows(z, self._system.unconstrained(self.divergence(r), self.zc))
+            self.check_rows(z, self.collapse_reference(z, r))
         energies = [self.energy(z, r)]
         it = 0
         for it in range(1, iterations + 1):
