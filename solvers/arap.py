@@ -64,6 +64,9 @@ SLIT_START_ITERATIONS = 200
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
+# A hard line whose UV edges next to flips are shorter than this share of their 3D length is
+# named as crushed in the flip report (`_compression_note`).
+COMPRESSION_NOTE = 0.25
 # conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
 ROUND_CG = 3
 
@@ -321,12 +324,41 @@ class ARAPSolver:
         if held.any():
             text += (f" ({int(held.sum())} of them have every corner on a constraint or "
                      "pin: the constraints force them)")
+        text += self._compression_note(z, faces)
         if notes:
             text += "; " + "; ".join(notes)
         if near:
             text += (": make the constraint soft or shorter, drop UV pins, or split the island "
                      "with a seam")
         return text
+
+    def _compression_note(self, z: np.ndarray, faces: np.ndarray) -> str:
+        """Why reweighting leaves flips along a hard line: the line's UV edges next to the
+        flipped faces (k,3) against their 3D lengths. A line that bends in the flat map
+        (the bench line on face-50k turns by about 190 degrees without the rows) is
+        straightened by crushing part of it, and the triangles around a crushed stretch
+        fold whatever their weights (measured: exact reweighted solves, rotation re-fits
+        and letting the line's vertices slide all left as many flips or more).
+        '' when no line is shortened below COMPRESSION_NOTE of its 3D length there."""
+        if self.rows is None:
+            return ""
+        touched = np.zeros(self.geom.n, dtype=bool)
+        touched[faces.ravel()] = True
+        worst = []
+        for name, path, _ in self.reduction.collinear:
+            path = np.asarray(path)
+            near = touched[path[:-1]] | touched[path[1:]]
+            if not near.any():
+                continue
+            uv = np.abs(np.diff(z[path]))[near]
+            xyz = np.linalg.norm(np.diff(self.V[path], axis=0), axis=1)[near]
+            ratio = float((uv / np.maximum(xyz, 1e-300)).min())
+            if ratio < COMPRESSION_NOTE:
+                worst.append(f"'{name}' to {100 * ratio:.2g}%")
+        if not worst:
+            return ""
+        return ("; the straightened line is crushed there (" + ", ".join(worst) +
+                " of its 3D edge length), which reweighting cannot unfold")
 
     def slit_start(self, z: np.ndarray):
         """A flip-free start that satisfies the rows when the island's only constraint is
