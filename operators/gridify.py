@@ -12,7 +12,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty
 
 from . import registration
-from .unwrap import PLACEMENT_ITEMS, finish_report, solve_in_object_mode
+from .unwrap import PLACEMENT_ITEMS, finish_report, per_object, solve_in_object_mode
 from .. import compat
 from ..solvers.errors import UnwrapError
 
@@ -32,6 +32,20 @@ def _selected_vertices(mesh) -> np.ndarray:
     on = np.repeat(compat.selected_faces(mesh), sizes) & compat.read_uv_vertex_selection(
         mesh, mesh.uv_layers.active)
     return np.unique(cv[on])
+
+
+def _run(op, context, solve_objects, write, what: str, label: str):
+    """Solve in Object Mode, write, and report islands, time and flips under ``label``."""
+    t0 = time.perf_counter()
+    solutions = solve_in_object_mode(op, context, solve_objects, write,
+                                     f"no faces selected: select the faces to {what}")
+    if solutions is None:
+        return {'CANCELLED'}
+    n = sum(len(s.islands) for _, s in solutions)
+    flips = sum(s.metrics["flipped"] for _, s in solutions)
+    return finish_report(op, context, solutions,
+                         f"{label}: {n} island{'s' if n != 1 else ''}, "
+                         f"{time.perf_counter() - t0:.3f} s, flips {flips}")
 
 
 class _PresetUnwrap:
@@ -56,29 +70,12 @@ class _PresetUnwrap:
         return UnwrapSettings(method="ARAP", placement=placement, margin=self.margin)
 
     def _solve_objects(self, objects):
-        solutions, errors = [], []
-        for ob in objects:
-            if not compat.selected_faces(ob.data).any():
-                continue
-            try:
-                solutions.append((ob, self.solve(ob.data, self._settings(ob.data))))
-            except UnwrapError as err:
-                errors.append(f"{ob.name}: {err}")
-        return solutions, errors
+        return per_object(objects, lambda ob: self.solve(ob.data, self._settings(ob.data)))
 
     def execute(self, context):
         from ..unwrap import write_solution
-        t0 = time.perf_counter()
-        solutions = solve_in_object_mode(self, context, self._solve_objects, write_solution,
-                                         "no faces selected: select the faces to "
-                                         f"{self.what}")
-        if solutions is None:
-            return {'CANCELLED'}
-        n = sum(len(s.islands) for _, s in solutions)
-        flips = sum(s.metrics["flipped"] for _, s in solutions)
-        return finish_report(self, context, solutions,
-                             f"{self.bl_label}: {n} island{'s' if n != 1 else ''}, "
-                             f"{time.perf_counter() - t0:.3f} s, flips {flips}")
+        return _run(self, context, self._solve_objects, write_solution, self.what,
+                    self.bl_label)
 
 
 class UV_OT_cu_gridify(_PresetUnwrap, bpy.types.Operator):
@@ -129,28 +126,12 @@ class UV_OT_cu_unfold_axis(bpy.types.Operator):
 
     def _solve_objects(self, objects):
         from ..presets import unfold_axis_mesh
-        solutions, errors = [], []
-        for ob in objects:
-            if not compat.selected_faces(ob.data).any():
-                continue
-            try:
-                solutions.append((ob, unfold_axis_mesh(ob.data, self.axis)))
-            except UnwrapError as err:
-                errors.append(f"{ob.name}: {err}")
-        return solutions, errors
+        return per_object(objects, lambda ob: unfold_axis_mesh(ob.data, self.axis))
 
     def execute(self, context):
         from ..pipeline import write_solution
-        t0 = time.perf_counter()
-        solutions = solve_in_object_mode(self, context, self._solve_objects, write_solution,
-                                         "no faces selected: select the faces to unfold")
-        if solutions is None:
-            return {'CANCELLED'}
-        n = sum(len(s.islands) for _, s in solutions)
-        flips = sum(s.metrics["flipped"] for _, s in solutions)
-        return finish_report(self, context, solutions,
-                             f"Unfold keeping {self.axis}: {n} island{'s' if n != 1 else ''}, "
-                             f"{time.perf_counter() - t0:.3f} s, flips {flips}")
+        return _run(self, context, self._solve_objects, write_solution, "unfold",
+                    f"Unfold keeping {self.axis}")
 
 
 classes = (UV_OT_cu_gridify, UV_OT_cu_rectify, UV_OT_cu_unfold_axis)

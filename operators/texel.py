@@ -6,7 +6,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, IntProperty
 
 from . import registration
-from .unwrap import solve_in_object_mode
+from .unwrap import per_object, solve_in_object_mode
 from .. import compat
 from ..solvers.errors import UnwrapError
 
@@ -29,19 +29,6 @@ def _props(context):
 def _arrays(ob):
     from ..bridge import mesh_data
     return mesh_data.read_mesh(ob.data)
-
-
-def _per_object(objects, work):
-    """``work(ob)`` -> solution for every object with selected faces; (solutions, errors)."""
-    solutions, errors = [], []
-    for ob in objects:
-        if not compat.selected_faces(ob.data).any():
-            continue
-        try:
-            solutions.append((ob, work(ob)))
-        except UnwrapError as err:
-            errors.append(f"{ob.name}: {err}")
-    return solutions, errors
 
 
 def density_readout(objects, texture_size: int) -> str:
@@ -116,7 +103,7 @@ class UV_OT_cu_texel_density_set(bpy.types.Operator):
             return texel.set_density_arrays(_arrays(ob), self.density, self.texture_size,
                                             mode=self.mode)
         solutions = solve_in_object_mode(
-            self, context, lambda objects: _per_object(objects, work), texel.write_solution,
+            self, context, lambda objects: per_object(objects, work), texel.write_solution,
             "no faces selected: select the islands to scale")
         if solutions is None:
             return {'CANCELLED'}
@@ -173,7 +160,7 @@ class UV_OT_cu_fit_to_trim(bpy.types.Operator):
                                     density=self.density, texture_size=self.texture_size,
                                     locked=locked)
         solutions = solve_in_object_mode(
-            self, context, lambda objects: _per_object(objects, work), trims.write_solution,
+            self, context, lambda objects: per_object(objects, work), trims.write_solution,
             "no faces selected: select the islands to fit")
         if solutions is None:
             return {'CANCELLED'}

@@ -52,6 +52,21 @@ def format_report(n_islands: int, time_s: float, conformal_mean: float, flipped:
             f"mean {conformal_mean:.4f}, flips {flipped}")
 
 
+def per_object(objects, work):
+    """(solutions, errors) of ``work(ob)`` on every object with selected faces: each
+    object's UnwrapError is collected with its name, so one refusal writes nothing
+    (`solve_in_object_mode`'s ``solve`` for the preset and texel operators)."""
+    solutions, errors = [], []
+    for ob in objects:
+        if not compat.selected_faces(ob.data).any():
+            continue
+        try:
+            solutions.append((ob, work(ob)))
+        except UnwrapError as err:
+            errors.append(f"{ob.name}: {err}")
+    return solutions, errors
+
+
 def solve_in_object_mode(op, context, solve, write_solution, nothing_selected: str):
     """Run `solve(objects)` -> (solutions, errors) on the Edit-Mode objects from Object Mode
     (leaving Edit Mode writes the edit meshes to their Mesh data; UVs written there are picked
