@@ -14,7 +14,6 @@ from bpy.props import EnumProperty, FloatProperty
 from . import registration
 from .unwrap import PLACEMENT_ITEMS, finish_report, per_object, solve_in_object_mode
 from .. import compat
-from ..solvers.errors import UnwrapError
 
 CORNER_ITEMS = [
     ("AUTO", "Automatic", "The four boundary vertices where the boundary turns most in 3D"),
