@@ -12,7 +12,7 @@ from constrained_unwrap.bridge import constraint_storage as storage  # noqa: E40
 from test_constraint_storage import (NX, NY, object_mode, row_vertices,  # noqa: E402
                                      select_faces, select_path)
 from meshgen import stored_uv  # noqa: E402
-from test_operator import edit, grid, make_object, report, scene  # noqa: E402,F401
+from test_operator import edit, grid, make_object, report  # noqa: E402,F401
 
 # UVs are stored as float32 (2^-24 relative rounding) and packed into [0,1]: each stored
 # coordinate is off by at most 2^-24 from the solver's float64 value. A distance to a fitted

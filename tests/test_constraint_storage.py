@@ -11,7 +11,7 @@ import bmesh  # noqa: E402
 
 from constrained_unwrap.bridge import constraint_storage as storage  # noqa: E402
 from constrained_unwrap.solvers.errors import ConstraintError  # noqa: E402
-from test_operator import edit, grid, make_object, scene  # noqa: E402,F401
+from test_operator import edit, grid, make_object  # noqa: E402,F401
 
 NX, NY = 8, 6
 

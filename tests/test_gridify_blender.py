@@ -11,7 +11,7 @@ from constrained_unwrap.constraints.presets import grid_lines  # noqa: E402
 from gridify_meshes import collapsed_grid, halftunnel_quads, ring_patch  # noqa: E402
 from meshgen import disc, stored_uv  # noqa: E402
 from test_constraint_storage import object_mode, select_faces  # noqa: E402
-from test_operator import edit, make_object, report, scene  # noqa: E402,F401
+from test_operator import edit, make_object, report  # noqa: E402,F401
 
 # Stored UVs are float32 (2^-24 relative rounding, in [0,1] after packing or in place on the
 # previous layout's scale): a fitted line through such points is off by a few of those, so a

@@ -16,16 +16,6 @@ from test_operator import _nonmanifold, edit, make_object, report  # noqa: E402
 OURS = {"uv.constrained_unwrap", "uv.cu_mark_straight", "uv.cu_arap_handles"}
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    constrained_unwrap.register()
-    yield bpy.context.scene
-    if bpy.context.mode != 'OBJECT':
-        bpy.ops.object.mode_set(mode='OBJECT')
-    constrained_unwrap.unregister()
-
-
 def our_key_items():
     """(keymap, operator, key, shift, alt) of every add-on key item naming our operators."""
     kc = bpy.context.window_manager.keyconfigs.addon

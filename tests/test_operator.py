@@ -18,16 +18,6 @@ from meshgen import mesh_path, stored_uv  # noqa: E402
 F32 = 2.0 ** -24
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    constrained_unwrap.register()
-    yield bpy.context.scene
-    if bpy.context.mode != 'OBJECT':
-        bpy.ops.object.mode_set(mode='OBJECT')
-    constrained_unwrap.unregister()
-
-
 def make_object(P, polys, name="mesh", seams=()):
     me = bpy.data.meshes.new(name)
     me.from_pydata([tuple(p) for p in P], [], [tuple(f) for f in polys])

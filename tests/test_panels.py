@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
-from test_operator import edit, grid, make_object, scene  # noqa: F401
+from test_operator import edit, grid, make_object  # noqa: F401
 
 pytestmark = pytest.mark.blender
 

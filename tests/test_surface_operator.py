@@ -16,16 +16,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from meshgen import trimmed_patch  # noqa: E402
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    constrained_unwrap.register()
-    yield bpy.context.scene
-    if bpy.context.mode != 'OBJECT':
-        bpy.ops.object.mode_set(mode='OBJECT')
-    constrained_unwrap.unregister()
-
-
 def _patch_object(with_rectangle=True):
     V, F, _, sides = trimmed_patch(16, 10, trim=9.0, notch=0.0)    # four sides, one chain each
     me = bpy.data.meshes.new("patch")

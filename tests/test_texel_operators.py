@@ -14,16 +14,6 @@ from constrained_unwrap.bridge.meshio import read_mesh  # noqa: E402
 from meshgen import mesh_path, stored_uv  # noqa: E402
 
 
-@pytest.fixture
-def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    constrained_unwrap.register()
-    yield bpy.context.scene
-    if bpy.context.mode != 'OBJECT':
-        bpy.ops.object.mode_set(mode='OBJECT')
-    constrained_unwrap.unregister()
-
-
 def halftunnel():
     """halftunnel.off (831 vertices, 3 boundary loops) with Blender's Smart UV Project layout
     (several islands), in Edit Mode with every face selected."""
