@@ -42,6 +42,11 @@ F32 = 2.0 ** -24
 ROUNDING_FACTOR = 8.0
 # a triangle is degenerate when its UV height is below this many float32 roundings of U
 DEGENERATE_HEIGHTS = 4.0
+# A triangle whose UV image is this many times longer than wide, relative to its 3D shape
+# (sigma1 / sigma2 of the 3D -> UV Jacobian), shows its texture as a smear along one line:
+# not flat in float32, so not `degenerate`, but broken all the same. Distortion refinement
+# from a crushed start leaves such slivers (aspect up to 1e6 measured) with no flip.
+CRUSHED_ASPECT = 1e4
 _DIRECTION = {"U": 0.0, "V": np.pi / 2}
 _MAX_LISTED = 5
 
@@ -50,13 +55,15 @@ _MAX_LISTED = 5
 class IslandCheck:
     """What `check_island` measured on one island.
 
-    flipped, degenerate : triangle counts; spill : the UV boundary crosses itself;
+    flipped, degenerate, crushed : triangle counts (crushed: squashed more than
+    `CRUSHED_ASPECT` to one against their 3D shape); spill : the UV boundary crosses itself;
     torn : vertices whose corners carry different UVs; residuals : one Residual per
     constraint (hard and soft), `satisfied` against the float32 tolerance;
     problems : one sentence per thing wrong (empty when the island is ok).
     """
     flipped: int = 0
     degenerate: int = 0
+    crushed: int = 0
     spill: bool = False
     torn: int = 0
     residuals: list[Residual] = field(default_factory=list)
@@ -291,6 +298,30 @@ def triangle_checks(UV: np.ndarray, F: np.ndarray) -> tuple[int, int]:
     return int(flipped.sum()), int(degenerate.sum())
 
 
+def crushed_triangles(V, F, UV) -> int:
+    """Triangles neither flipped nor flat whose 3D -> UV Jacobian has sigma1 / |sigma2| above
+    `CRUSHED_ASPECT` (flipped and degenerate ones are counted by `triangle_checks`).
+
+    The aspect is scale-free, so J is taken up to the positive factor 1 / det of the 3D
+    edge matrix (its adjugate instead of its inverse) on coordinates divided by their size:
+    no inverse to overflow on tiny or huge meshes.
+    """
+    from ..solvers.metrics import singular_values
+    from ..solvers.mesh import MeshGeometry
+    V = np.asarray(V, dtype=np.float64)
+    UV = np.asarray(UV, dtype=np.float64)
+    W = MeshGeometry(V / max(float(np.abs(V).max(initial=0.0)), 1e-300), F).local_coordinates
+    T = UV[np.asarray(F, dtype=np.int64)] / max(float(np.abs(UV).max(initial=0.0)), 1e-300)
+    dU = np.stack([T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]], axis=2)     # columns: uv edges
+    adj = np.empty((len(W), 2, 2))                                     # adj of [w1 w2]
+    adj[:, 0, 0], adj[:, 0, 1] = W[:, 2].imag, -W[:, 2].real
+    adj[:, 1, 0], adj[:, 1, 1] = -W[:, 1].imag, W[:, 1].real
+    s = singular_values(dU @ adj)
+    with np.errstate(invalid="ignore"):
+        crushed = (s[:, 1] > 0) & (s[:, 0] > CRUSHED_ASPECT * s[:, 1])
+    return int(crushed.sum())
+
+
 def _names(items: list[str]) -> str:
     more = len(items) - _MAX_LISTED
     return ", ".join(items[:_MAX_LISTED]) + (f" and {more} more" if more > 0 else "")
@@ -333,6 +364,10 @@ def check_island(V, F, corner_uv, corner_vertex, constraints: list[Constraint] |
         check.problems.append(f"{check.flipped} flipped triangles")
     if check.degenerate:
         check.problems.append(f"{check.degenerate} degenerate (zero-area) triangles")
+    check.crushed = crushed_triangles(V, F, UV)
+    if check.crushed:
+        check.problems.append(f"{check.crushed} triangles crushed more than "
+                              f"{CRUSHED_ASPECT:.0e} to one (their texture smears)")
     check.spill = bool(boundary_self_intersects(UV, MeshGeometry(V, F).boundary_halfedges))
     if check.spill:
         check.problems.append("the island's boundary overlaps itself")

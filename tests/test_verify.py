@@ -203,3 +203,21 @@ def test_constraint_checks_use_no_solver_rows():
     UV = 0.25 * V[:, :2] @ np.array([[0.0, -1.0], [1.0, 0.0]]).T
     res = constraint_checks(V, F, UV, [line("row", ROW), line("col", COLUMN)])
     assert [r.satisfied for r in res] == [True, True]
+
+
+def test_crushed_triangles_are_problems():
+    """A layout squashed 1e5 to one in V is neither flipped nor flat in float32 (heights
+    1e-5 of a unit cell against the 4-rounding flatness bound of ~2e-6 here) but every
+    triangle's Jacobian has sigma1 / sigma2 = 1e5 > CRUSHED_ASPECT: all are crushed and the
+    island is degraded; squashed 1e3 to one (below the bound) nothing is crushed."""
+    from constrained_unwrap.constraints.verify import CRUSHED_ASPECT
+    V, F = flat_grid()
+    for squash, crushed in [(1e-5, len(F)), (1e-3, 0)]:
+        assert (1 / squash > CRUSHED_ASPECT) == (crushed > 0)
+        UV = V[:, :2] * [1.0, squash]
+        result = check(V, F, UV)
+        assert result.flipped == result.degenerate == 0
+        assert result.crushed == crushed
+        assert (result.status == "degraded") == (crushed > 0)
+        if crushed:
+            assert f"{crushed} triangles crushed" in " ".join(result.problems)
