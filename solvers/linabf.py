@@ -26,8 +26,8 @@ solution of C r = d, C = A diag(alpha*): r = C^T (C C^T)^-1 d (ch. 5.1). The tri
 touch disjoint unknowns, so they are eliminated exactly: with P the per-face projector onto
 the complement of the triangle row, C C^T reduces to the Schur complement B P B^T over the
 vertex, wheel and constraint rows B (about 2 rows per interior vertex instead of 4), assembled
-as B B^T - G G^T (G = B times the unit triangle rows) and factored once by SuperLU
-(`solvers.linalg`) in an elimination order of the vertex graph computed once and shared with
+as B B^T - G G^T (G = B times the unit triangle rows) and factored once (CHOLMOD or SuperLU,
+`solvers.linalg`) in an elimination order of the vertex graph computed once and shared with
 the rebuild (`vertex_order`, ch. 8.2). Rows that depend on each other (a closed loop's last
 turning angle follows from the others) make it singular; a relative regularisation of 1e-10
 with iterative refinement (proximal point) returns the least-norm solution of the consistent
@@ -261,16 +261,28 @@ def _triangle_angles(W: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solve
-def vertex_order(geom: MeshGeometry) -> np.ndarray:
+def vertex_order(geom: MeshGeometry, method: str | None = None) -> np.ndarray:
     """(n,) position of each vertex in a fill-reducing elimination order of the mesh's
-    vertex graph: SuperLU's minimum degree on the pattern of a graph Laplacian (ch. 8.2).
+    vertex graph (ch. 8.2).
+
+    method : 'amd' (approximate minimum degree, `cvxopt.amd`: the ordering CHOLMOD itself
+        uses), 'mmd' (SuperLU's minimum degree on the pattern of a graph Laplacian) or None:
+        'amd' when cvxopt imports, else 'mmd'.
 
     The angle system has two rows per interior vertex coupled like the vertex graph and the
     rebuild one complex unknown per vertex, so one order serves both: ordering the
     400k x 400k angle system itself took a third of its 9 s factorization at 200k vertices
-    (measured), ordering the 200k graph once and expanding it costs less than that. Only the
-    ordering is kept; the (cheap, real) factorization that computes it is dropped.
+    (measured), ordering the 200k graph once and expanding it costs less than that. SuperLU
+    offers its ordering only with a factorization (1.6 s at 200k vertices, dropped after);
+    AMD orders the same graph in 0.3 s with 2 % more fill (9.02M against 8.87M entries of
+    the graph Laplacian's factor, measured).
     """
+    if method is None:
+        method = "amd" if _amd() is not None else "mmd"
+    if method == "amd":
+        return _amd_order(geom)
+    if method != "mmd":
+        raise ValueError(f"vertex order method must be 'amd' or 'mmd', got {method!r}")
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
     E, n = geom.edges, geom.n
@@ -282,6 +294,32 @@ def vertex_order(geom: MeshGeometry) -> np.ndarray:
     lu = spla.splu(L, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                    options={"SymmetricMode": True})
     return np.asarray(lu.perm_c, dtype=np.int64)
+
+
+def _amd():
+    """The `cvxopt.amd` module, or None when cvxopt does not import."""
+    try:
+        import cvxopt.amd as amd
+    except Exception:  # noqa: BLE001 - any import failure: the SuperLU ordering serves
+        return None
+    return amd
+
+
+def _amd_order(geom: MeshGeometry) -> np.ndarray:
+    """(n,) position of each vertex in AMD's order of the vertex graph (lower triangle and
+    diagonal: the pattern of every vertex matrix on the mesh)."""
+    import cvxopt
+    amd = _amd()
+    if amd is None:
+        raise ValueError("vertex order 'amd' needs cvxopt, which does not import")
+    E, n = geom.edges, geom.n          # E[:, 0] < E[:, 1]: (E1, E0) is strictly lower
+    rows = np.r_[E[:, 1], np.arange(n)].astype(np.int64)
+    cols = np.r_[E[:, 0], np.arange(n)].astype(np.int64)
+    p = np.asarray(amd.order(cvxopt.spmatrix(1.0, rows, cols, (n, n)), uplo="L"),
+                   dtype=np.int64).ravel()
+    pos = np.empty(n, dtype=np.int64)
+    pos[p] = np.arange(n)
+    return pos
 
 
 @dataclass
@@ -535,7 +573,9 @@ def _relative_rows(s: _AngleSystem, A_f, is_hard, w_all):
     w_all (k,) their kinds and weights. Returns B (k, len(fcols) + soft rows) csr.
     """
     import scipy.sparse as sp
-    B = (A_f @ sp.diags(s.target[s.fcols])).tocsr()
+    # C = A diag(alpha*): each stored entry scaled by its column's target (no product)
+    B = sp.csr_matrix(A_f, copy=True)
+    B.data *= s.target[s.fcols][B.indices]
     soft = ~is_hard
     ns = int(soft.sum())
     if ns:
