@@ -72,7 +72,7 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
         cot_weights = np.bincount(inverse, weights=0.5 * cot.T.ravel(),
                                   minlength=len(geom.edges))
     weights = cot_weights / 2 - 1j * area_term
-    return geom.edge_matrix(weights).tocsr()
+    return geom.edge_matrix(weights, fmt="csr")
 
 
 

@@ -243,19 +243,58 @@ class MeshGeometry:
         # halfedge block k is the edge opposite corner k
         return np.bincount(inverse, weights=0.5 * cot.T.ravel(), minlength=len(self.edges))
 
-    def edge_matrix(self, w):
-        """(n,n) csc Hermitian Laplacian-structured matrix from per-edge weights.
+    def edge_matrix(self, w, fmt: str = "csc"):
+        """(n,n) Hermitian Laplacian-structured matrix from per-edge weights w (E,), csc
+        (or csr with ``fmt="csr"``).
 
         Entry (i,j) for edge i<j is -w, (j,i) is -conj(w), the diagonal holds the sums of
-        Re(w) over incident edges. Built from 2E + n entries (no duplicates to sum).
+        Re(w) over incident edges. The 2E + n entries go straight into the cached pattern
+        (`_edge_pattern`): no COO sort or duplicate sum per matrix.
         """
         import scipy.sparse as sp
+        if fmt not in ("csc", "csr"):
+            raise ValueError(f"fmt must be 'csc' or 'csr', got {fmt!r}")
         edges = self.edges
+        indptr, indices, slot = self._edge_pattern
+        w = np.asarray(w)
         diag = np.bincount(edges.ravel(), weights=np.repeat(w.real, 2), minlength=self.n)
-        rows = np.concatenate([edges[:, 0], edges[:, 1], np.arange(self.n)])
-        cols = np.concatenate([edges[:, 1], edges[:, 0], np.arange(self.n)])
-        return sp.csc_matrix((np.concatenate([-w, -np.conj(w), diag]), (rows, cols)),
-                             shape=(self.n, self.n))
+        data = np.empty(len(indices), dtype=np.result_type(w.dtype, np.float64))
+        # the pattern is symmetric: row i of the csr holds column i of the csc, whose
+        # entries are the transposed ones, -conj(w) above the diagonal and -w below
+        upper, lower = (-w, -np.conj(w)) if fmt == "csr" else (-np.conj(w), -w)
+        data[slot] = np.concatenate([upper, lower, diag])
+        cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
+        A = cls((data, indices, indptr), shape=(self.n, self.n))
+        A.has_sorted_indices = True
+        return A
+
+    @cached_property
+    def _edge_pattern(self):
+        """(indptr, indices, slot) of the symmetric pattern of every edge matrix (the vertex
+        graph plus the diagonal, columns sorted in each row) and the slot of each of its
+        2E + n entries: (i,j) per edge i<j, then (j,i) per edge, then (v,v) per vertex."""
+        E, n = self.edges, self.n          # sorted by (i, j), i < j
+        itype = np.int32 if 2 * len(E) + n < 2 ** 31 else np.int64
+        below = np.bincount(E[:, 1], minlength=n)      # entries left of row v's diagonal
+        above = np.bincount(E[:, 0], minlength=n)
+        indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(below + 1 + above, out=indptr[1:])
+        diag = indptr[:-1] + below
+        k = np.arange(len(E))
+        first = np.searchsorted(E[:, 0], np.arange(n + 1))   # the upper triangle's indptr
+        # (i, j), i < j: right of row i's diagonal, in edge order (sorted by j within i)
+        up = diag[E[:, 0]] + 1 + k - first[E[:, 0]]
+        # (j, i): left of row j's diagonal, sorted by i within j: the transpose of the
+        # upper triangle, by scipy's counting sort (half the time of a stable argsort)
+        import scipy.sparse as sp
+        T = sp.csr_matrix((k, E[:, 1], first), shape=(n, n)).tocsc()
+        order, head = T.data, np.repeat(np.arange(n), np.diff(T.indptr))
+        low = np.empty(len(E), dtype=np.int64)
+        low[order] = indptr[head] + np.arange(len(E)) - T.indptr[head]
+        slot = np.concatenate([up, low, diag])
+        indices = np.empty(len(slot), dtype=itype)
+        indices[slot] = np.concatenate([E[:, 1], E[:, 0], np.arange(n)])
+        return indptr.astype(itype), indices, slot
 
     @cached_property
     def mass(self) -> np.ndarray:
@@ -394,7 +433,6 @@ class MeshGeometry:
     def check_disc_like(self) -> None:
         """Raise MeshError unless the mesh is one connected, manifold, oriented piece with a
         boundary, no loose vertices and no zero-area faces (what every unwrap needs)."""
-        import scipy.sparse as sp
         from scipy.sparse.csgraph import connected_components
         _, inverse, counts = self._undirected
         if (counts > 2).any():
@@ -419,9 +457,9 @@ class MeshGeometry:
             raise MeshError(f"island has {int(tiny.sum())} zero-area faces (first: face "
                             f"{int(np.flatnonzero(tiny)[0])}): dissolve degenerate geometry "
                             "first")
-        E = self.edges
-        A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(self.n, self.n))
-        ncomp, _ = connected_components(A, directed=False)
+        # the cached edge graph (CSR without a sort, reused by the pins' shortest paths)
+        # rather than a COO matrix of its own: same components
+        ncomp, _ = connected_components(self.edge_graph, directed=False)
         if ncomp != 1:
             raise MeshError(f"island is not connected ({ncomp} pieces)")
         if len(self.boundary_halfedges) == 0:
@@ -438,8 +476,10 @@ class MeshGeometry:
         beyond ~1e154, whose squares are infinite): the matrices built from them would hold
         NaN. `solve.solve_island` rescales such islands first; direct calls land here."""
         with np.errstate(over="ignore", invalid="ignore"):     # the overflow is the finding
-            lengths = np.linalg.norm(self.edge_vectors, axis=2)
-            bad = ~(np.isfinite(self.double_areas) & np.isfinite(lengths).all(axis=1))
+            # a length overflows exactly when its squared sum does: no square roots needed
+            # (one pass instead of norm's three, 4x faster measured)
+            squares = np.einsum("ijk,ijk->ij", self.edge_vectors, self.edge_vectors)
+            bad = ~(np.isfinite(self.double_areas) & np.isfinite(squares).all(axis=1))
         if bad.any():
             f = int(np.flatnonzero(bad)[0])
             raise MeshError(f"face {f} (vertices {', '.join(map(str, self.F[f]))}) is too large "
