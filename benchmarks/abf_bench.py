@@ -8,7 +8,7 @@ system, factorization, rebuild). The profile below the table names each size's l
 phase.
 
 Quick mode runs Blender up to 60k vertices (it takes about 170 s at 200k) and stays under
-about 3 minutes; `--full` runs Blender at every size.
+about 4 minutes; `--full` runs Blender at every size.
 
 OpenBLAS is pinned to one thread (before numpy loads) unless `--blas-threads`: SuperLU calls
 level-2 BLAS per supernode, and threaded OpenBLAS on a loaded machine made the same 11k
@@ -33,8 +33,9 @@ from run import KEYS, print_table  # noqa: E402  (the `make bench` table)
 from meshes import bench_cases  # noqa: E402
 from timing import backend  # noqa: E402
 
-REAL = ["camelhead.off", "face.obj"]
-SIZES = [50_000, 200_000]
+# every size the LSCM table has: the fixed costs show on the small meshes
+REAL = ["halftunnel.off", "lion.off", "camelhead.off", "face.obj"]
+SIZES = [10_000, 50_000, 200_000]
 BLENDER_QUICK_LIMIT = 60_000
 
 
@@ -45,18 +46,21 @@ def ours(V, F):
     return UV, time.perf_counter() - t0, time.process_time() - c0, info
 
 
-def run_case(label, V, F, full, rows, profiles):
+def run_case(label, V, F, full, rows, profiles, repeat=1):
     from blender_peers import blender_unwrap
     from constrained_unwrap.solvers.metrics import distortion
     n = len(V)
-    UV, t_ours, cpu, info = ours(V, F)
-    rows.append(dict(mesh=label, n=n, method=f"ours LinABF ({backend()})", time_s=t_ours,
-                     cpu_s=cpu, ratio=1.0, cpu_ratio=1.0,
+    runs = [ours(V, F) for _ in range(max(1, repeat))]
+    UV, _, _, info = runs[-1]
+    t_ours, cpu = min(r[1] for r in runs), min(r[2] for r in runs)
+    rows.append(dict(mesh=label, n=n, method="ours LinABF", backend=info.backend or backend(),
+                     time_s=t_ours, cpu_s=cpu, ratio=1.0, cpu_ratio=1.0,
                      **{k: distortion(V, F, UV)[k] for k in KEYS}))
     profiles[label] = dict(info.timings, cpu=cpu)
     if full or n <= BLENDER_QUICK_LIMIT:
         UVb, t, c = blender_unwrap(V, F, "ANGLE_BASED")
-        rows.append(dict(mesh=label, n=n, method="Blender ANGLE_BASED", time_s=t, cpu_s=c,
+        rows.append(dict(mesh=label, n=n, method="Blender ANGLE_BASED", backend="Blender",
+                         time_s=t, cpu_s=c,
                          ratio=t / t_ours, cpu_ratio=c / cpu,
                          **{k: distortion(V, F, UVb)[k] for k in KEYS}))
 
@@ -65,6 +69,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="Blender at every size (minutes)")
     ap.add_argument("--sizes", type=int, nargs="*", default=SIZES)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="time ours this many times, keep the least wall and CPU seconds")
     ap.add_argument("--blas-threads", action="store_true",
                     help="leave OpenBLAS threading as the environment sets it")
     args = ap.parse_args(argv)
@@ -74,7 +80,7 @@ def main(argv=None):
     cases = bench_cases(REAL, args.sizes)
     rows, profiles = [], {}
     for label, V, F in cases:
-        run_case(label, V, F, args.full, rows, profiles)
+        run_case(label, V, F, args.full, rows, profiles, args.repeat)
         print(f"  done {label} ({len(V)} vertices)", flush=True)
     print()
     print_table(rows)
