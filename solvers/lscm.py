@@ -59,16 +59,18 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
         energy depends on each face's shape only (its angles), so this is the conformal
         energy towards flattened angles: the position rebuild of LinABF (paper ch. 5.1.1).
     """
-    w = np.ones(geom.m) if face_weight is None else np.asarray(face_weight, dtype=np.float64)
+    # unit weights (the default) are not multiplied in: the same numbers, fewer passes
+    w = None if face_weight is None else np.asarray(face_weight, dtype=np.float64)
     H = geom.halfedges
     _, inverse, _ = geom._undirected
     along = np.where(H[:, 0] < H[:, 1], 1.0, -1.0)        # halfedge runs min -> max
-    area_term = np.bincount(inverse, weights=along * np.tile(w, 3) / 4,
+    area_term = np.bincount(inverse, weights=along * (0.25 if w is None else np.tile(w, 3) / 4),
                             minlength=len(geom.edges))
     if cotangents is None:
         cot_weights = geom.cotangent_edge_weights(w)
     else:   # as MeshGeometry.cotangent_edge_weights, from the given cotangents
-        cot = np.asarray(cotangents, dtype=np.float64) * w[:, None]
+        cot = np.asarray(cotangents, dtype=np.float64)
+        cot = cot if w is None else cot * w[:, None]
         cot_weights = np.bincount(inverse, weights=0.5 * cot.T.ravel(),
                                   minlength=len(geom.edges))
     weights = cot_weights / 2 - 1j * area_term
@@ -131,16 +133,18 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     geom.check_disc_like()
     n_real, m_real = geom.n, geom.m
     weight = geom.areas.mean() / geom.areas if opt.area_weighted else np.ones(geom.m)
+    unit = not opt.area_weighted
     if opt.fill_holes and len(geom.boundary_loops) > 1:
         mean_area = geom.areas.mean()
         geom = MeshGeometry(*geom.filled_holes())
         weight = np.concatenate([weight, mean_area / geom.areas[m_real:]])
+        unit = False
     timings["checks"] = time.perf_counter() - t0
     b, bc, warnings = island_pins(V, b, bc, rows)
     n_user_pins = len(b)
     b, zc = two_pins(geom, b, bc[:, 0] + 1j * bc[:, 1], geodesic_distance, warnings)
     timings["pins"] = time.perf_counter() - t0 - timings["checks"]
-    H = conformal_energy_matrix(geom, weight)
+    H = conformal_energy_matrix(geom, None if unit else weight)
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
     plain = ConstrainedQuadratic(H, b)

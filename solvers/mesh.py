@@ -150,8 +150,14 @@ class MeshGeometry:
         return 0.5 * self.double_areas
 
     @cached_property
+    def squared_edge_lengths(self) -> np.ndarray:
+        """(m,3) float64: squared length of the edge opposite each corner."""
+        return np.einsum("ijk,ijk->ij", self.edge_vectors, self.edge_vectors)
+
+    @cached_property
     def mean_edge_length(self) -> float:
-        return float(np.linalg.norm(self.edge_vectors, axis=2).mean())
+        # from the squares the overflow check needs anyway (a third of norm's passes)
+        return float(np.sqrt(self.squared_edge_lengths).mean())
 
     @cached_property
     def local_coordinates(self) -> np.ndarray:
@@ -477,8 +483,7 @@ class MeshGeometry:
         NaN. `solve.solve_island` rescales such islands first; direct calls land here."""
         with np.errstate(over="ignore", invalid="ignore"):     # the overflow is the finding
             # a length overflows exactly when its squared sum does: no square roots needed
-            # (one pass instead of norm's three, 4x faster measured)
-            squares = np.einsum("ijk,ijk->ij", self.edge_vectors, self.edge_vectors)
+            squares = self.squared_edge_lengths
             bad = ~(np.isfinite(self.double_areas) & np.isfinite(squares).all(axis=1))
         if bad.any():
             f = int(np.flatnonzero(bad)[0])
