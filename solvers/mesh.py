@@ -270,7 +270,9 @@ class MeshGeometry:
         upper, lower = (-w, -np.conj(w)) if fmt == "csr" else (-np.conj(w), -w)
         data[slot] = np.concatenate([upper, lower, diag])
         cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
-        A = cls((data, indices, indptr), shape=(self.n, self.n))
+        # own index arrays: an in-place index operation on one matrix (eliminate_zeros)
+        # must not change the pattern of the next
+        A = cls((data, indices.copy(), indptr.copy()), shape=(self.n, self.n))
         A.has_sorted_indices = True
         return A
 

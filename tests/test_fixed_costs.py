@@ -76,3 +76,12 @@ def test_checks_on_the_edge_graph_still_find_pieces_and_overflow():
     with pytest.raises(MeshError, match="too large for float64"):
         MeshGeometry(V * 1e160, F).check_disc_like()
     MeshGeometry(V * 1e75, F).check_disc_like()    # squared areas 1e300: still finite
+
+
+def test_edge_matrices_do_not_share_their_index_arrays():
+    V, F = grid(3, 3)
+    geom = MeshGeometry(V, F)
+    w = np.linspace(0.0, 1.0, len(geom.edges))     # one zero weight: an explicit zero
+    A = geom.edge_matrix(w)
+    A.eliminate_zeros()                            # rewrites A's indices in place
+    assert _same(geom.edge_matrix(w), _coo_edge_matrix(geom, w))
