@@ -609,35 +609,15 @@ def _row_ordering(s: _AngleSystem, n_use: int, keep: np.ndarray) -> np.ndarray:
     return np.argsort(key, kind="stable")
 
 
-def _shifted_csc(S, delta: float):
-    """S + delta I as csc for the factorization, S (k,k) csr symmetric.
-
-    Its csr arrays read as csc are S^T, which is S up to the rounding of the products'
-    sums: the factorization gets csc without a transposition, and delta is added to the
-    stored diagonal in place of a sparse sum with delta I (0.25 s at 200k vertices,
-    measured). The refinement's residuals use S itself, so the solution is S's. Falls back
-    to the sum when a diagonal entry is not stored (cancelled to an exact zero).
-    """
-    import scipy.sparse as sp
-    n = S.shape[0]
-    S.sort_indices()          # the factorization sorts its csc in place: own arrays, sorted
-    A = sp.csc_matrix((S.data.copy(), S.indices.copy(), S.indptr.copy()), shape=S.shape)
-    A.has_sorted_indices = True
-    on_diagonal = A.indices == np.repeat(np.arange(n), np.diff(A.indptr))
-    if int(on_diagonal.sum()) != n:
-        return (S + delta * sp.eye(n)).tocsc()
-    A.data[on_diagonal] += delta
-    return A
-
-
 def _regularised_solve(S, rhs, ordering, timings: dict, suffix: str):
     """Solve the (k,k) Schur complement S lam = rhs (k,) with a relative regularisation
     and proximal-point refinement towards it vanishing; returns lam (k,) and the
     refinement steps taken. Records factor/solve seconds in timings under suffix."""
+    import scipy.sparse as sp
     from .linalg import factor_positive_definite
     t3 = time.perf_counter()
     delta = REGULARISATION * float(S.diagonal().mean())
-    fac = factor_positive_definite(_shifted_csc(S, delta), ordering=ordering)
+    fac = factor_positive_definite(S + delta * sp.eye(S.shape[0]), ordering=ordering)
     t4 = time.perf_counter()
     timings[f"factor{suffix}"] = t4 - t3
     # two steps reach the rounding floor (1e-14 relative) on consistent systems; stop when a

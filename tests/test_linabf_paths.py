@@ -92,23 +92,3 @@ def test_relative_rows_equal_the_product_with_the_targets(camel):
     expected = (A @ sp.diags(target)).tocsr()
     assert abs(B - expected).max() == 0.0
     assert B.shape == expected.shape
-
-
-def test_shifted_csc_is_the_regularised_matrix():
-    # S + delta I handed to the factorization as csc without a transposition: for a
-    # symmetric S (any S = B B^T is, up to the rounding of its sums) exactly S + delta I;
-    # S keeps its values; a diagonal entry that is not stored takes the plain sum
-    B = sp.random(30, 50, density=0.1, random_state=3, format="csr")
-    S = (B @ B.T).tocsr()
-    S = ((S + S.T) * 0.5 + sp.eye(30)).tocsr()              # exactly symmetric, full diagonal
-    before = S.toarray()
-    A = L._shifted_csc(S, 1e-3)
-    assert A.format == "csc"
-    np.testing.assert_array_equal(A.toarray(), before + 1e-3 * np.eye(30))
-    np.testing.assert_array_equal(S.toarray(), before)
-    S2 = S.tolil()
-    S2[4, 4] = 0.0
-    S2 = S2.tocsr()
-    S2.eliminate_zeros()
-    A2 = L._shifted_csc(S2, 1e-3)
-    np.testing.assert_array_equal(A2.toarray(), S2.toarray() + 1e-3 * np.eye(30))
