@@ -395,8 +395,8 @@ def _lower(A):
     """The lower triangle of checked csc A as a cvxopt spmatrix ('d' or 'z')."""
     import cvxopt
     n = A.shape[0]
-    # a mask on the sorted csc arrays, not sp.tril (a COO round trip: 2.8 of the 20.7 ms
-    # of a 10k-vertex LSCM factorization, 0.2 s per factorization at 200k, measured)
+    # a mask on the sorted csc arrays, not sp.tril (a COO round trip): 1.9 instead of 2.9 ms
+    # for a 10k-vertex LSCM matrix, 0.07 s less for LinABF's 400k angle system (measured)
     cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
     rows = A.indices.astype(np.int64)
     keep = rows >= cols
