@@ -96,6 +96,9 @@ class MeshSolution:
     residuals: list[dict] = field(default_factory=list)
     status: str = "ok"            # "ok" | "degraded" (constraints.verify)
     problems: list[str] = field(default_factory=list)
+    # [(island, constraints, placement scale)] as measured: a later placement step (Blender's
+    # packer) measures the written UVs again with them (pipeline.verify_islands)
+    checks: list = field(default_factory=list, repr=False)
 
 
 def _check_settings(settings: UnwrapSettings) -> None:
@@ -238,7 +241,7 @@ def solve_steps(arrays, settings: UnwrapSettings, face_mask: np.ndarray | None =
     status, problems, residuals = verify_islands(loop_uv, checks)
     return MeshSolution(loop_uv, islands.corner_island >= 0, results,
                         pipeline.metrics(results), time.perf_counter() - t0, warnings,
-                        residuals, status, problems)
+                        residuals, status, problems, checks)
 
 
 @dataclass

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from . import registration
 from .. import compat
@@ -41,6 +41,8 @@ MARGIN_ITEMS = [
 ]
 # the packing options passed on to bpy.ops.uv.pack_islands (the property names are its own)
 BLENDER_PACK_OPTIONS = ("shape_method", "rotate", "rotate_method", "margin_method")
+# PACK at a set texel density (Blender's packer): the operator's and the sidebar's
+PACK_DENSITY_OPTIONS = ("texel_density", "texture_size")
 
 
 def method_items():
@@ -273,6 +275,14 @@ def unwrap_properties() -> dict:
                                       default="ANY"),
         "margin_method": EnumProperty(name="Margin Method", items=MARGIN_ITEMS,
                                       default="SCALED"),
+        "texel_density": FloatProperty(name="Texel Density", default=0.0, min=0.0,
+                                       soft_max=8192.0,
+                                       description="Blender's packer: every island at this "
+                                                   "density, pixels per 3D unit, packed "
+                                                   "without rescaling (0: fit the 0-1 square)"),
+        "texture_size": IntProperty(name="Texture Size", default=1024, min=1, soft_max=16384,
+                                    description="Width (= height) of the texture in pixels, "
+                                                "for Texel Density"),
     }
 
 
@@ -285,6 +295,9 @@ def draw_packer(layout, settings) -> None:
         if settings.rotate:
             layout.prop(settings, "rotate_method")
         layout.prop(settings, "margin_method")
+        layout.prop(settings, "texel_density")
+        if settings.texel_density > 0:
+            layout.prop(settings, "texture_size")
 
 
 class UV_OT_constrained_unwrap(bpy.types.Operator):
@@ -394,12 +407,18 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         return {'CANCELLED'}
 
     def _finish(self, context, solutions, time_s: float):
-        """Blender's packer (PACK with packer BLENDER) on the written islands, then the
-        report."""
+        """Blender's packer (PACK with packer BLENDER) on the written islands, measured again
+        on the UVs it leaves (``pack.pack_with_blender``), then the report."""
         if self.placement == 'PACK' and self.packer == 'BLENDER':
             from .pack import pack_with_blender
             options = {key: getattr(self, key) for key in BLENDER_PACK_OPTIONS}
-            pack_with_blender(context, solutions, dict(options, margin=self.margin))
+            density = ((self.texel_density, self.texture_size) if self.texel_density > 0
+                       else None)
+            pack_with_blender(context, solutions, dict(options, margin=self.margin), density)
+        elif self.placement == 'PACK' and self.texel_density > 0:
+            for _, s in solutions:
+                s.warnings.append("Texel Density applies to Blender's packer; the shelf "
+                                  "packer fits the 0-1 square")
         n_islands = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         conformal = sum(w * s.metrics["conformal_mean"] for w, (_, s) in zip(weights, solutions))

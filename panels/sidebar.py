@@ -5,8 +5,8 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, FloatProperty,
                        PointerProperty, StringProperty)
 
-from ..operators.unwrap import (BLENDER_PACK_OPTIONS, UV_OT_constrained_unwrap, draw_packer,
-                                unwrap_properties)
+from ..operators.unwrap import (BLENDER_PACK_OPTIONS, PACK_DENSITY_OPTIONS,
+                                UV_OT_constrained_unwrap, draw_packer, unwrap_properties)
 
 
 class CU_ResidualItem(bpy.types.PropertyGroup):
@@ -59,7 +59,7 @@ class _UnwrapPanel:
         op.use_pins = settings.use_pins
         op.auto_seams = settings.auto_seams
         op.packer = settings.packer
-        for key in BLENDER_PACK_OPTIONS:
+        for key in BLENDER_PACK_OPTIONS + PACK_DENSITY_OPTIONS:
             setattr(op, key, getattr(settings, key))
         # keep the layout, change it (ch. 7): steps and pins in the redo panel
         row = col.row(align=True)
