@@ -16,9 +16,11 @@ would be selected too, and moved). What each island brings to the call:
   with obstacles it must be ``LOCKED``, and then the call packs without rotation (noted).
 * a hard exact-mode constraint (ch. 6.2.2: UV lengths = 3D lengths x ``scale``), or a texel
   density asked for: Blender's scale would change that, so the islands are brought to their
-  size first (an exact island back to its solved scale, every other one to the density
-  ``texel.exact_scale``) and the call packs with ``scale=False``; when they do not fit in the
-  unit square at that size the result says so (degraded), it is never shrunk silently.
+  size first and the call packs with ``scale=False``. An exact island goes back to its
+  solved scale; with a density every other island gets it (``texel.exact_scale``), without
+  one the other islands share one factor (``free_factor``: the UV area the shelf packer's
+  layout covered). When they do not fit in the unit square at that size the result says so
+  (degraded); an exact or density-held island is never shrunk silently.
 
 The face selection, the UV pins and the UV sync-selection setting are restored afterwards,
 byte for byte (a pin attribute created for the call is removed again). Then the stored UVs
@@ -83,11 +85,43 @@ def _island_density_scale(UV, F, area3d: float) -> float:
     return float(np.sqrt(texel.uv_area(UV, F) / area3d)) if area3d > 0 else 0.0
 
 
-def _presize(mesh, solution, target: float | None) -> list[bool]:
+def _island_areas(solution, uv: np.ndarray):
+    """(UV areas (k,), exact (k,) bool) of a solution's packed islands on the corner UVs uv."""
+    from .. import texel
+    areas, exact = [], []
+    for isl, (island, cons, _) in zip(solution.islands, solution.checks):
+        if isl.packed:
+            V = np.zeros((len(island.V), 2))
+            V[island.corner_vertex] = uv[island.corners]
+            areas.append(texel.uv_area(V, island.F))
+            exact.append(has_exact(cons))
+    return np.array(areas, dtype=np.float64), np.array(exact, dtype=bool)
+
+
+def free_factor(solutions, written: list[np.ndarray]) -> float:
+    """The one factor for the islands without exact scale when exact islands are packed
+    without Blender's rescaling and no density is set: the layout then covers as much UV area
+    as the largest shelf-packed layout did (which fitted in the square), exact islands at
+    their true size (``scale`` of ``checks`` undone) taking their share first; 1 when the
+    exact islands alone already cover that much (the result then says they do not fit)."""
+    budget, exact_area, free_area = 0.0, 0.0, 0.0
+    for (_, s), uv in zip(solutions, written):
+        areas, exact = _island_areas(s, uv)
+        budget = max(budget, float(areas.sum()))
+        scales = [c[2] for isl, c in zip(s.islands, s.checks) if isl.packed]
+        exact_area += float(sum(a / k ** 2 for a, k, e in zip(areas, scales, exact) if e))
+        free_area += float(areas[~exact].sum())
+    if not (free_area > 0 and budget > exact_area):
+        return 1.0
+    return float(np.sqrt((budget - exact_area) / free_area))
+
+
+def _presize(mesh, solution, target: float | None, k_free: float = 1.0) -> list[bool]:
     """Scale the packed islands to the size they must keep through a ``scale=False`` pack
     (module docstring), about their bounding-box centres; writes the UVs (Object Mode).
-    ``target`` is UV units per 3D unit (a texel density) or None. Returns, per island,
-    whether it is held at an exact-mode scale."""
+    ``target`` is UV units per 3D unit (a texel density) or None, then the islands without
+    exact scale are scaled by ``k_free``. Returns, per island, whether it is held at an
+    exact-mode scale."""
     from ..bridge import mesh_data
     uv = mesh_data.read_uv(mesh).astype(np.float64)
     exact = []
@@ -104,7 +138,7 @@ def _presize(mesh, solution, target: float | None) -> list[bool]:
             now = _island_density_scale(V, island.F, isl.area3d)
             k = target / now if now > 0 else 1.0
         else:
-            continue
+            k = k_free
         centre = 0.5 * (C.min(axis=0) + C.max(axis=0))
         uv[island.corners] = centre + k * (C - centre)
     mesh_data.write_uv(mesh, uv)
@@ -187,7 +221,8 @@ def pack_with_blender(context, solutions, options: dict, density=None) -> None:
     kwargs, notes = call_options(solutions, options, keep_scale)
     obstacles = kwargs.get("pin_method") == 'LOCKED'
     try:
-        exact = ([_presize(ob.data, s, target) for ob, s in solutions] if keep_scale
+        k_free = free_factor(solutions, written) if target is None else 1.0
+        exact = ([_presize(ob.data, s, target, k_free) for ob, s in solutions] if keep_scale
                  else [[False] * len(s.islands) for _, s in solutions])
         todo = [_prepare(ob.data, s, obstacles) for ob, s in solutions]
         bpy.ops.object.mode_set(mode='EDIT')

@@ -415,10 +415,6 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
             density = ((self.texel_density, self.texture_size) if self.texel_density > 0
                        else None)
             pack_with_blender(context, solutions, dict(options, margin=self.margin), density)
-        elif self.placement == 'PACK' and self.texel_density > 0:
-            for _, s in solutions:
-                s.warnings.append("Texel Density applies to Blender's packer; the shelf "
-                                  "packer fits the 0-1 square")
         n_islands = sum(len(s.islands) for _, s in solutions)
         weights = [sum(isl.area3d for isl in s.islands) for _, s in solutions]
         conformal = sum(w * s.metrics["conformal_mean"] for w, (_, s) in zip(weights, solutions))

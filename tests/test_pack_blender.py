@@ -20,7 +20,8 @@ F32 = 2.0 ** -24
 
 def lion(cuts: int = 6):
     """lion.off as a Blender object in Edit Mode, all faces selected, cut into islands by
-    seams between ``cuts`` bands of faces (by face index); UVs from Blender's unwrap."""
+    seams between ``cuts`` slabs of faces across its longest axis (by face centre); UVs
+    from Blender's unwrap."""
     mesh = read_mesh(mesh_path("lion.off"))
     starts = np.cumsum(mesh.face_sizes) - mesh.face_sizes
     polys = [mesh.corner_verts[s:s + k].tolist() for s, k in zip(starts, mesh.face_sizes)]
@@ -28,7 +29,10 @@ def lion(cuts: int = 6):
     me.from_pydata([tuple(p) for p in mesh.V], [], polys)
     me.update()
     me.uv_layers.new(name="UVMap")
-    band = (np.arange(len(polys)) * cuts) // len(polys)
+    axis = int(np.argmax(np.ptp(mesh.V, axis=0)))
+    centre = np.array([mesh.V[p, axis].mean() for p in polys])
+    lo_c, hi_c = centre.min(), centre.max()
+    band = np.minimum(((centre - lo_c) / (hi_c - lo_c) * cuts).astype(int), cuts - 1)
     fe = np.zeros(len(me.loops), np.int32)
     me.loops.foreach_get("edge_index", fe)
     face_of_loop = np.repeat(np.arange(len(polys)), mesh.face_sizes)
@@ -159,17 +163,20 @@ def test_exact_island_keeps_true_scale_through_blender_pack(scene):
     status, problems, residuals = reported()
     fresh = fresh_status(ob)
     assert status == fresh[0]
-    assert sorted(problems) == sorted(fresh[1])
+    assert [p for p in problems if "0-1 square" not in p] == fresh[1]
     for r in fresh[2]:
         got, sat = residuals[r["name"]]
         assert sat == r["satisfied"] and abs(got - r["residual"]) <= 1e-6
     assert residuals["Straight"][1]
-    # the free islands were packed without rescaling: each keeps the shelf's density
+    # the free islands share one factor against the shelf's layout (packed without
+    # Blender's rescaling), so they keep one texel density among themselves
     after = np.array(texel.measure_arrays(arrays_of(ob), 1024)["islands"])
     free = np.ones(len(after), bool)
     free[0] = False
-    assert np.all(np.abs(after[free] / shelf[free] - 1) < 1e-5)
+    ratio = after[free] / shelf[free]
+    assert np.ptp(ratio) / ratio.mean() < 1e-5
     uv = stored_uv(ob)
+    assert (uv.min() >= 0 and uv.max() <= 1) == (not any("0-1 square" in p for p in problems))
     assert uv.min() >= 0 and uv.max() <= 1
 
 
@@ -186,7 +193,7 @@ def test_exact_island_too_large_for_the_square_is_degraded_not_shrunk(scene):
     status, problems, _ = reported()
     assert status == "degraded"
     assert any("outside the 0-1 square" in p and "exact scale" in p for p in problems)
-    assert status == fresh_status(ob)[0] or fresh_status(ob)[0] == "ok"
+    assert [p for p in problems if "0-1 square" not in p] == fresh_status(ob)[1]
 
 
 @pytest.mark.parametrize("shape", ["CONCAVE", "AABB"])
@@ -228,28 +235,25 @@ def test_no_exact_no_density_packs_with_blender_scale():
     assert kwargs["scale"] is False
 
 
-def _triangles_overlap(A, B):
-    """(len(A), len(B)) bool: do the 2D triangles A (m,3,2) and B (k,3,2) overlap with
-    positive area? Separating-axis test over the six edge normals (touching counts as
-    apart, with a float32 allowance)."""
-    def axes(T):
+def _triangles_overlap(A, B) -> int:
+    """Pairs of 2D triangles, one of A (m,3,2) and one of B (k,3,2), that overlap with
+    positive area: bounding boxes first, then the separating-axis test over the pair's six
+    edge normals (touching, within 1e-6 of the normal's length, counts as apart)."""
+    alo, ahi, blo, bhi = A.min(1), A.max(1), B.min(1), B.max(1)
+    i, j = np.nonzero(np.all(alo[:, None] < bhi[None], -1) & np.all(ahi[:, None] > blo[None], -1))
+    if not len(i):
+        return 0
+    P, Q = A[i], B[j]                                                   # (p,3,2) each
+    overlap = np.ones(len(i), bool)
+    for T in (P, Q):
         e = np.roll(T, -1, axis=1) - T
-        return np.stack([-e[..., 1], e[..., 0]], axis=-1)            # (n,3,2)
-    out = np.ones((len(A), len(B)), bool)
-    for T, normals in ((A, axes(A)), (B, axes(B))):
+        normals = np.stack([-e[..., 1], e[..., 0]], axis=-1)            # (p,3,2)
         for k in range(3):
-            n = normals[:, k] if T is A else normals[:, k]
-            if T is A:
-                pa = np.einsum("mjd,md->mj", A, n)[:, None, :]             # (m,1,3)
-                pb = np.einsum("kjd,md->mkj", B, n)                         # (m,k,3)
-            else:
-                pa = np.einsum("mjd,kd->mkj", A, n)                         # (m,k,3)
-                pb = np.einsum("kjd,kd->kj", B, n)[None, :, :]              # (1,k,3)
+            n = normals[:, k]
+            pa, pb = np.einsum("pjd,pd->pj", P, n), np.einsum("pjd,pd->pj", Q, n)
             eps = 1e-6 * np.linalg.norm(n, axis=-1)
-            eps = eps[:, None] if T is A else eps[None, :]
-            apart = (pa.max(-1) <= pb.min(-1) + eps) | (pb.max(-1) <= pa.min(-1) + eps)
-            out &= ~apart
-    return out
+            overlap &= ~((pa.max(1) <= pb.min(1) + eps) | (pb.max(1) <= pa.min(1) + eps))
+    return int(overlap.sum())
 
 
 @pytest.mark.parametrize("shape", ["AABB", "CONCAVE"])
@@ -289,7 +293,8 @@ def test_pinned_island_is_an_obstacle(scene, shape):
         overlap = np.all(olo < hi - 1e-6, axis=1) & np.all(ohi > lo + 1e-6, axis=1)
         assert not overlap.any()
     else:
-        assert not _triangles_overlap(mine, others).any()
+        assert _triangles_overlap(mine, others) == 0
+        assert _triangles_overlap(mine, mine[::-1]) > 0           # the test sees overlaps
     bpy.ops.object.mode_set(mode='OBJECT')
     assert np.array_equal(compat.read_uv_pins(me, me.uv_layers.active), pins)
     bpy.ops.object.mode_set(mode='EDIT')
