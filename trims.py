@@ -16,6 +16,9 @@ Each selected UV island (``enforce.uv_islands``) is moved into the rectangle by 
 * position: centred in the rectangle.
 
 Several islands fitted to one trim overlap in it, as hotspotting wants (they share the strip).
+Each island may have its own rectangle (``island_rects``): the Blender operator takes the
+trim from the list of the material on most of the island's faces (``island_materials``),
+falling back to the scene's list for materials without trims.
 Every corner UV lies inside the rectangle after float32 storage: the rectangle is inset by
 a few float32 ulps of its coordinates before fitting. Nothing is written here.
 """
@@ -109,7 +112,7 @@ def island_scale(extent, rect, scale_mode: str, density_scale: float, index: int
 
 
 def fit_arrays(arrays, rect, face_mask=None, scale_mode: str = "FIT", density=None,
-               texture_size: int = 1024, locked=None) -> TrimSolution:
+               texture_size: int = 1024, locked=None, island_rects=None) -> TrimSolution:
     """Fit every masked UV island into ``rect``. Writes nothing.
 
     Parameters
@@ -120,26 +123,33 @@ def fit_arrays(arrays, rect, face_mask=None, scale_mode: str = "FIT", density=No
     scale_mode : "FIT" | "HEIGHT" | "DENSITY" (module docstring)
     density, texture_size : pixels per 3D unit and N (``DENSITY`` only)
     locked : (k,) bool per island, True to keep its rotation; default none locked
+    island_rects : (k,) rectangles, one per island (``enforce.uv_islands`` order) in place of
+        ``rect``; default ``rect`` for all
 
     Raises TrimError (zero-size rectangle, island too large at the density), TexelDensityError
-    (bad density), UnwrapError (no selection, no UV map, unknown mode).
+    (bad density), UnwrapError (no selection, no UV map, unknown mode, wrong number of
+    rectangles).
     """
     from . import texel
-    rect = check_rect(rect)
+    if island_rects is None:
+        check_rect(rect)
     if scale_mode not in SCALE_MODES:
         raise UnwrapError(f"unknown trim scale mode {scale_mode!r}; use FIT, HEIGHT or DENSITY")
-    inner = _inset(rect)
     k_density = (texel.exact_scale(density, texture_size) if scale_mode == "DENSITY"
                  else 0.0)
     islands, uvs, a_uv, a_3d = texel.islands_with_areas(arrays, face_mask)
+    rects = [rect] * len(islands) if island_rects is None else list(island_rects)
+    if len(rects) != len(islands):
+        raise UnwrapError(f"{len(rects)} trim rectangles for {len(islands)} islands")
+    rects = [check_rect(r) for r in rects]
     locked = [False] * len(islands) if locked is None else list(locked)
-    horizontal = (rect[2] - rect[0]) >= (rect[3] - rect[1])
-    centre = 0.5 * (np.array(inner[:2]) + np.array(inner[2:]))
     loop_uv = arrays.uv.astype(np.float64)
     mask = np.zeros(len(loop_uv), dtype=bool)
     scales, turned, warnings = [], [], []
-    for i, (isl, UV) in enumerate(zip(islands, uvs)):
-        R, turn = orient(UV, horizontal, locked[i])
+    for i, (isl, UV, r) in enumerate(zip(islands, uvs, rects)):
+        inner = _inset(r)
+        centre = 0.5 * (np.array(inner[:2]) + np.array(inner[2:]))
+        R, turn = orient(UV, (r[2] - r[0]) >= (r[3] - r[1]), locked[i])
         X = UV @ R.T
         lo, hi = X.min(axis=0), X.max(axis=0)
         # at the density, one UV unit of this island is k_density / sqrt(A_uv / A_3d)
@@ -151,6 +161,19 @@ def fit_arrays(arrays, rect, face_mask=None, scale_mode: str = "FIT", density=No
         scales.append(s)
         turned.append(turn)
     return TrimSolution(loop_uv, mask, scales, turned, warnings)
+
+
+def island_materials(arrays, face_mask, face_material) -> list[int]:
+    """Per UV island of the masked faces (``enforce.uv_islands`` order): the material index
+    most of its faces use (the lowest index on a tie). face_material : (P,) int."""
+    from .enforce import uv_islands
+    face_material = np.asarray(face_material, dtype=np.int64)
+    mask = pipeline.face_mask_of(arrays, face_mask)
+    out = []
+    for isl in uv_islands(arrays, mask).islands:
+        counts = np.bincount(face_material[np.unique(isl.face_index)])
+        out.append(int(np.argmax(counts)))
+    return out
 
 
 def locked_islands(arrays, face_mask, mesh) -> list[bool]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bpy
+import numpy as np
 from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, IntProperty
 
 from . import registration
@@ -117,6 +118,38 @@ class UV_OT_cu_texel_density_set(bpy.types.Operator):
         return {'FINISHED'}
 
 
+def trim_owner(context):
+    """Whose trim list the panel, Add Trim and Remove Trim work on: the active object's
+    active material (``Material.cu_trims``), else the scene's (``Scene.cu_texel``)."""
+    ob = getattr(context, "active_object", None)
+    material = getattr(ob, "active_material", None) if ob is not None else None
+    if material is not None and hasattr(material, "cu_trims"):
+        return material.cu_trims, f"material '{material.name}'"
+    return _props(context), "the scene"
+
+
+def _rect_of(item) -> tuple:
+    return (item.u_min, item.v_min, item.u_max, item.v_max)
+
+
+def material_rects(ob, index: int, materials: list[int], scene_trims) -> list[tuple]:
+    """Trim ``index`` for each island from the list of its material (``materials``: slot
+    index per island), the scene's list for a material without trims (files made before
+    trims were per material keep working). UnwrapError naming the list without that trim."""
+    out = []
+    for slot in materials:
+        material = ob.material_slots[slot].material if slot < len(ob.material_slots) else None
+        own = getattr(material, "cu_trims", None)
+        if own is not None and len(own.trims):
+            trims, where = own.trims, f"material '{material.name}'"
+        else:
+            trims, where = (scene_trims.trims if scene_trims is not None else ()), "the scene"
+        if not 0 <= index < len(trims):
+            raise UnwrapError(f"there is no trim {index} in the trim list of {where}")
+        out.append(_rect_of(trims[index]))
+    return out
+
+
 class UV_OT_cu_fit_to_trim(bpy.types.Operator):
     """Fit each selected island into a trim (a rectangle of UV space), laid along the strip"""
     bl_idname = "uv.cu_fit_to_trim"
@@ -124,7 +157,9 @@ class UV_OT_cu_fit_to_trim(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     trim: IntProperty(name="Trim", default=-1, min=-1,
-                      description="Index in the scene's trim list; -1 uses the rectangle below")
+                      description="Index in the trim list of each island's material (the "
+                                  "scene's list for a material without trims); -1 uses the "
+                                  "rectangle below")
     rect: FloatVectorProperty(name="Rectangle", size=4, default=(0.0, 0.0, 1.0, 0.25),
                               description="u min, v min, u max, v max of the trim")
     scale_mode: EnumProperty(name="Size", items=TRIM_SCALE_ITEMS, default="FIT")
@@ -136,45 +171,47 @@ class UV_OT_cu_fit_to_trim(bpy.types.Operator):
     def poll(cls, context):
         return registration.poll_edit_mesh(cls, context)
 
-    def _rect(self, context):
-        if self.trim < 0:
-            return tuple(self.rect)
-        props = _props(context)
-        if props is None or self.trim >= len(props.trims):
-            raise UnwrapError(f"there is no trim {self.trim} in the scene's trim list")
-        t = props.trims[self.trim]
-        return (t.u_min, t.v_min, t.u_max, t.v_max)
+    def _fit(self, context, ob):
+        """TrimSolution of one object (Object-Mode data)."""
+        from .. import trims
+        arrays = _arrays(ob)
+        locked = trims.locked_islands(arrays, None, ob.data)
+        rects = None
+        if self.trim >= 0:
+            material = np.zeros(len(ob.data.polygons), dtype=np.int64)
+            ob.data.polygons.foreach_get("material_index", material)
+            rects = material_rects(ob, self.trim, trims.island_materials(arrays, None, material),
+                                   _props(context))
+        return trims.fit_arrays(arrays, tuple(self.rect), scale_mode=self.scale_mode,
+                                density=self.density, texture_size=self.texture_size,
+                                locked=locked, island_rects=rects)
 
     def execute(self, context):
         from .. import trims
-        try:
-            rect = trims.check_rect(self._rect(context))
-        except UnwrapError as err:
-            self.report({'ERROR'}, str(err))
-            return {'CANCELLED'}
-
-        def work(ob):
-            arrays = _arrays(ob)
-            locked = trims.locked_islands(arrays, None, ob.data)
-            return trims.fit_arrays(arrays, rect, scale_mode=self.scale_mode,
-                                    density=self.density, texture_size=self.texture_size,
-                                    locked=locked)
+        if self.trim < 0:
+            try:
+                trims.check_rect(self.rect)
+            except UnwrapError as err:
+                self.report({'ERROR'}, str(err))
+                return {'CANCELLED'}
         solutions = solve_in_object_mode(
-            self, context, lambda objects: per_object(objects, work), trims.write_solution,
-            "no faces selected: select the islands to fit")
+            self, context, lambda objects: per_object(objects, lambda ob: self._fit(context, ob)),
+            trims.write_solution, "no faces selected: select the islands to fit")
         if solutions is None:
             return {'CANCELLED'}
         warnings = [w for _, s in solutions for w in s.warnings]
         if warnings:
             self.report({'WARNING'}, "; ".join(warnings[:3]))
         n = sum(len(s.scales) for _, s in solutions)
-        self.report({'INFO'}, f"{n} island{'s' if n != 1 else ''} fitted to trim "
-                              f"({rect[0]:g}, {rect[1]:g}) - ({rect[2]:g}, {rect[3]:g})")
+        which = (f"trim {self.trim} of each island's material" if self.trim >= 0 else
+                 "trim ({:g}, {:g}) - ({:g}, {:g})".format(*self.rect))
+        self.report({'INFO'}, f"{n} island{'s' if n != 1 else ''} fitted to {which}")
         return {'FINISHED'}
 
 
 class UV_OT_cu_trim_add(bpy.types.Operator):
-    """Add a trim (a UV rectangle) to the scene's trim list"""
+    """Add a trim (a UV rectangle) to the active material's trim list (the scene's without
+    an active material)"""
     bl_idname = "uv.cu_trim_add"
     bl_label = "Add Trim"
     bl_options = {'REGISTER', 'UNDO'}
@@ -190,29 +227,30 @@ class UV_OT_cu_trim_add(bpy.types.Operator):
         except UnwrapError as err:
             self.report({'ERROR'}, str(err))
             return {'CANCELLED'}
-        props = _props(context)
-        item = props.trims.add()
+        owner, _ = trim_owner(context)
+        item = owner.trims.add()
         item.name = self.name
         item.u_min, item.v_min, item.u_max, item.v_max = u0, v0, u1, v1
-        props.active_trim = len(props.trims) - 1
+        owner.active_trim = len(owner.trims) - 1
         return {'FINISHED'}
 
 
 class UV_OT_cu_trim_remove(bpy.types.Operator):
-    """Remove the active trim from the scene's trim list"""
+    """Remove the active trim from the active material's trim list (the scene's without an
+    active material)"""
     bl_idname = "uv.cu_trim_remove"
     bl_label = "Remove Trim"
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
     def poll(cls, context):
-        props = _props(context)
-        return props is not None and 0 <= props.active_trim < len(props.trims)
+        owner, _ = trim_owner(context)
+        return owner is not None and 0 <= owner.active_trim < len(owner.trims)
 
     def execute(self, context):
-        props = _props(context)
-        props.trims.remove(props.active_trim)
-        props.active_trim = min(props.active_trim, len(props.trims) - 1)
+        owner, _ = trim_owner(context)
+        owner.trims.remove(owner.active_trim)
+        owner.active_trim = min(owner.active_trim, len(owner.trims) - 1)
         return {'FINISHED'}
 
 

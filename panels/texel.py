@@ -1,5 +1,5 @@
 """Sidebar panel "Texel & Trims" (tab "Constrained"): texel density read-out and set, the
-scene's trim list and Fit to Trim."""
+active material's trim list (the scene's without one) and Fit to Trim."""
 from __future__ import annotations
 
 import bpy
@@ -17,6 +17,14 @@ class CU_TrimItem(bpy.types.PropertyGroup):
     v_max: FloatProperty(name="V Max", default=0.25)
 
 
+class CU_TrimList(bpy.types.PropertyGroup):
+    """A material's trims (``Material.cu_trims``): Fit to Trim takes an island's trim from
+    the list of the material on most of its faces."""
+    trims: CollectionProperty(type=CU_TrimItem, description="Trims of this material's trim "
+                                                            "sheet")
+    active_trim: IntProperty(name="Active Trim", default=-1)
+
+
 class CU_TexelSettings(bpy.types.PropertyGroup):
     density: FloatProperty(name="Density", default=512.0, min=0.0, soft_max=8192.0,
                            description="Texel density wanted, pixels per 3D unit")
@@ -25,7 +33,8 @@ class CU_TexelSettings(bpy.types.PropertyGroup):
     mode: EnumProperty(name="Mode", items=ops.DENSITY_MODE_ITEMS, default="ISLAND")
     readout: StringProperty(name="Texel Density", default="",
                             description="Texel density of the selection, last measured")
-    trims: CollectionProperty(type=CU_TrimItem, description="Trims of this scene's trim sheet")
+    trims: CollectionProperty(type=CU_TrimItem, description="Trims of this scene's trim sheet "
+                                                            "(used for materials without trims)")
     active_trim: IntProperty(name="Active Trim", default=-1)
     trim_scale: EnumProperty(name="Size", items=ops.TRIM_SCALE_ITEMS, default="FIT")
 
@@ -59,18 +68,22 @@ class _TexelPanel:
         col.prop(props, "mode")
         op = col.operator(ops.UV_OT_cu_texel_density_set.bl_idname, text="Set")
         op.density, op.texture_size, op.mode = props.density, props.texture_size, props.mode
-        layout.template_list("CU_UL_trims", "", props, "trims", props, "active_trim", rows=3)
+        owner, where = ops.trim_owner(context)
+        layout.label(text=f"Trims of {where}")
+        if owner is not props and not len(owner.trims) and len(props.trims):
+            layout.label(text=f"none: Fit to Trim uses the scene's {len(props.trims)}")
+        layout.template_list("CU_UL_trims", "", owner, "trims", owner, "active_trim", rows=3)
         row = layout.row(align=True)
         row.operator(ops.UV_OT_cu_trim_add.bl_idname, icon='ADD', text="")
         row.operator(ops.UV_OT_cu_trim_remove.bl_idname, icon='REMOVE', text="")
-        if 0 <= props.active_trim < len(props.trims):
-            item = props.trims[props.active_trim]
+        if 0 <= owner.active_trim < len(owner.trims):
+            item = owner.trims[owner.active_trim]
             grid = layout.column(align=True)
             for name in ("u_min", "v_min", "u_max", "v_max"):
                 grid.prop(item, name)
             layout.prop(props, "trim_scale")
             op = layout.operator(ops.UV_OT_cu_fit_to_trim.bl_idname)
-            op.trim, op.scale_mode = props.active_trim, props.trim_scale
+            op.trim, op.scale_mode = owner.active_trim, props.trim_scale
             op.density, op.texture_size = props.density, props.texture_size
 
 
@@ -82,16 +95,18 @@ class VIEW3D_PT_cu_texel(_TexelPanel, bpy.types.Panel):
     bl_space_type = 'VIEW_3D'
 
 
-classes = (CU_TrimItem, CU_TexelSettings, CU_UL_trims, IMAGE_PT_cu_texel, VIEW3D_PT_cu_texel)
+classes = (CU_TrimItem, CU_TrimList, CU_TexelSettings, CU_UL_trims, IMAGE_PT_cu_texel, VIEW3D_PT_cu_texel)
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.cu_texel = PointerProperty(type=CU_TexelSettings)
+    bpy.types.Material.cu_trims = PointerProperty(type=CU_TrimList)
 
 
 def unregister():
+    del bpy.types.Material.cu_trims
     del bpy.types.Scene.cu_texel
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
