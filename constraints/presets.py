@@ -14,8 +14,6 @@ expects.
 """
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from ..solvers.errors import ConstraintError
@@ -30,6 +28,15 @@ def _quad_edges(face_sizes, corner_verts, quads):
     return np.stack([v, np.roll(v, -1, axis=1)], axis=2)
 
 
+def _edge_quads(edge_id, n_edges):
+    """CSR of the quads of every edge: (quads, offsets, counts); each edge's quads ascending
+    (a quad holding an edge twice is listed twice)."""
+    flat = edge_id.ravel()
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=n_edges)
+    return order // 4, np.cumsum(counts) - counts, counts
+
+
 def _families(edge_id, n_edges, seed_family):
     """Direction family (0 = U, 1 = V, -1 none) of every quad edge, propagated across shared
     edges breadth-first: in a quad, opposite edges share a family and adjacent edges differ.
@@ -37,72 +44,94 @@ def _families(edge_id, n_edges, seed_family):
 
     edge_id : (nq,4) int edge index of each quad edge; seed_family(q) -> family of edge 0 of
     the first quad of a connected component.
+
+    Each quad takes the families it is entered with from the quad that reaches it first in
+    a breadth-first search from the lowest quad of its component (neighbours taken edge by
+    edge from the entry edge, then by quad index); an edge keeps a family only when every
+    quad around it agrees. The search runs one level at a time on arrays: within a level,
+    the quads found are ordered by where they first appear in the level's neighbour list,
+    which is the order a queue would visit them in.
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     nq = len(edge_id)
-    fam = np.full(n_edges, -1, dtype=np.int64)
-    clash = np.zeros(n_edges, dtype=bool)
-    quads_of = [[] for _ in range(n_edges)]
-    for q in range(nq):
-        for e in edge_id[q]:
-            quads_of[e].append(q)
+    quad_of, offset, count = _edge_quads(edge_id, n_edges)
+    rows = np.repeat(np.arange(nq), 4)
+    graph = coo_matrix((np.ones(4 * nq), (rows, nq + edge_id.ravel())),
+                       shape=(nq + n_edges,) * 2)
+    label = connected_components(graph, directed=False)[1][:nq]
+    roots = np.sort(np.unique(label, return_index=True)[1])
+    entry_k = np.zeros(nq, dtype=np.int64)             # local edge the quad is entered by
+    entry_f = np.zeros(nq, dtype=np.int64)             # family of that edge
+    entry_f[roots] = [seed_family(int(q)) for q in roots]
     seen = np.zeros(nq, dtype=bool)
-    for root in range(nq):
-        if seen[root]:
-            continue
-        seen[root] = True
-        todo = deque([(root, 0, seed_family(root))])
-        while todo:
-            q, k, f = todo.popleft()
-            for j in range(4):
-                e = edge_id[q, (k + j) % 4]
-                want = f if j % 2 == 0 else 1 - f
-                if fam[e] == -1 and not clash[e]:
-                    fam[e] = want
-                elif fam[e] != want:
-                    clash[e] = True
-                for r in quads_of[e]:
-                    if not seen[r]:
-                        seen[r] = True
-                        todo.append((r, int(np.flatnonzero(edge_id[r] == e)[0]), want))
-    fam[clash] = -1
-    return fam
+    seen[roots] = True
+    frontier, step = roots, np.arange(4)
+    while len(frontier):
+        e = edge_id[frontier[:, None], (entry_k[frontier][:, None] + step) % 4].ravel()
+        want = (entry_f[frontier][:, None] ^ (step & 1)).ravel()
+        n = count[e]
+        at = np.repeat(np.arange(len(e)), n)
+        r = quad_of[offset[e][at] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)]
+        fresh = ~seen[r]
+        r, at = r[fresh], at[fresh]
+        first = np.sort(np.unique(r, return_index=True)[1])
+        frontier, at = r[first], at[first]
+        entry_k[frontier] = np.argmax(edge_id[frontier] == e[at][:, None], axis=1)
+        entry_f[frontier] = want[at]
+        seen[frontier] = True
+    wants = ((entry_f ^ (entry_k & 1))[:, None] ^ (step & 1)).ravel()
+    lo = np.full(n_edges, 2, dtype=np.int64)
+    hi = np.full(n_edges, -1, dtype=np.int64)
+    np.minimum.at(lo, edge_id.ravel(), wants)
+    np.maximum.at(hi, edge_id.ravel(), wants)
+    return np.where(lo == hi, lo, -1)
 
 
 def _paths(pairs: np.ndarray, stop=frozenset()) -> tuple[list[np.ndarray], int]:
     """Maximal paths of an edge set through vertices of degree 2 that are not in `stop`.
-    Returns (paths as (k,) vertex arrays, number of closed loops left out)."""
-    adj: dict[int, list[int]] = {}
-    for i, (a, b) in enumerate(pairs.tolist()):
-        adj.setdefault(a, []).append(i)
-        adj.setdefault(b, []).append(i)
-    used = np.zeros(len(pairs), dtype=bool)
+    Returns (paths as (k,) vertex arrays, number of closed loops left out).
+
+    The edge set is cut at every vertex of another degree or in `stop` (one copy of it per
+    edge there); each piece is a path or a closed loop. A path runs from the end that comes
+    first in `pairs` (row by row); a piece that starts and ends at the same vertex (a lasso)
+    starts along its lower-numbered edge and leaves its closing edge free.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components, dijkstra
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return [], 0
+    ne, n = len(pairs), int(pairs.max()) + 1
+    stops = np.fromiter((v for v in stop if 0 <= v < n), dtype=np.int64)
+    cut = np.bincount(pairs.ravel(), minlength=n) != 2
+    cut[stops] = True
+    is_cut = cut[pairs]                                          # (ne,2) ends at a cut
+    node = np.where(is_cut, n + np.arange(2 * ne).reshape(ne, 2), pairs)
+    graph = coo_matrix((np.ones(ne), (node[:, 0], node[:, 1])), shape=(n + 2 * ne,) * 2)
+    label = connected_components(graph, directed=False)[1]
+    piece = label[node[:, 0]]                                    # (ne,) piece of each edge
+    ends = np.flatnonzero(is_cut.ravel())                        # cut incidences
+    loops = len(np.setdiff1d(np.unique(piece), piece[ends // 2]))
+    if len(ends) == 0:
+        return [], loops
+    values, rank = np.unique(pairs.ravel(), return_index=True)
+    first_seen = np.zeros(n, dtype=np.int64)
+    first_seen[values] = rank
+    # per piece, its two end incidences ordered by (vertex first seen, edge index)
+    order = np.lexsort((ends // 2, first_seen[pairs.ravel()[ends]], piece[ends // 2]))
+    ends = ends[order]
+    starts, finishes = ends[0::2], ends[1::2]
+    dist = dijkstra(graph, directed=False, unweighted=True, min_only=True,
+                    indices=n + starts)
+    copy_of = np.concatenate([np.arange(n), pairs.ravel()])      # node -> mesh vertex
+    members = np.unique(node[np.isin(piece, piece[starts // 2])])
+    members = members[np.lexsort((dist[members], label[members]))]
+    bounds = np.flatnonzero(np.diff(label[members])) + 1
+    lasso = pairs.ravel()[starts] == pairs.ravel()[finishes]
     out = []
-
-    def walk(v, e):
-        path, on = [v], {v}
-        while True:
-            used[e] = True
-            a, b = pairs[e]
-            v = int(b if a == v else a)
-            if v in on:                 # a lasso closing on itself: its last edge stays free
-                return np.array(path, dtype=np.int64)
-            path.append(v)
-            on.add(v)
-            nxt = [x for x in adj[v] if not used[x]]
-            if len(adj[v]) != 2 or v in stop or not nxt:
-                return np.array(path, dtype=np.int64)
-            e = nxt[0]
-
-    for v, es in adj.items():
-        if len(es) != 2 or v in stop:
-            for e in es:
-                if not used[e]:
-                    out.append(walk(v, e))
-    loops = 0
-    for e in range(len(pairs)):
-        if not used[e]:
-            walk(int(pairs[e][0]), e)
-            loops += 1
+    for chain, closes in zip(np.split(members, bounds), lasso[np.argsort(piece[starts // 2])]):
+        out.append(copy_of[chain[:-1] if closes else chain])
     return out, loops
 
 
@@ -129,11 +158,30 @@ def _drop_junctions(pairs: np.ndarray) -> np.ndarray:
     return pairs[(degree[pairs] <= 2).all(axis=1)]
 
 
+def _edge_keys(edges: np.ndarray) -> np.ndarray:
+    """(h,) int64 one key per undirected edge (h,2): low * n + high, so sorting the keys sorts
+    the edges by (low, high) vertex, as a row-wise unique would."""
+    lo, hi = edges.min(axis=1), edges.max(axis=1)
+    return lo * (int(edges.max(initial=0)) + 1) + hi
+
+
+def _boundary_edges(face_sizes, corner_verts, corner_mask) -> np.ndarray:
+    """(h,2) the edges of the masked corners' polygons (corner -> next corner of its
+    polygon) that belong to one of those polygons only (the selection's boundary)."""
+    start = np.cumsum(face_sizes) - face_sizes
+    corner = np.arange(len(corner_verts))
+    face = np.repeat(np.arange(len(face_sizes)), face_sizes)
+    nxt = np.where(corner + 1 == start[face] + face_sizes[face], start[face], corner + 1)
+    edges = np.column_stack([corner_verts[corner], corner_verts[nxt]])[corner_mask]
+    _, inverse, counts = np.unique(_edge_keys(edges), return_inverse=True, return_counts=True)
+    return edges[counts[inverse] == 1]
+
+
 def poles(face_sizes, corner_verts, face_mask) -> frozenset:
     """Interior vertices of the selection surrounded by quads only, not four of them (poles):
     a line ends there instead of turning through it."""
-    from .rectangle import boundary_halfedges
     mask = np.asarray(face_mask, dtype=bool)
+    face_sizes = np.asarray(face_sizes, dtype=np.int64)
     cv = np.asarray(corner_verts, dtype=np.int64)
     corner_face = np.repeat(np.arange(len(face_sizes)), face_sizes)
     sel = mask[corner_face]
@@ -141,11 +189,8 @@ def poles(face_sizes, corner_verts, face_mask) -> frozenset:
     n = int(cv.max()) + 1
     n_quads = np.bincount(cv[sel & quad], minlength=n)
     n_other = np.bincount(cv[sel & ~quad], minlength=n)
-    start = np.cumsum(face_sizes) - face_sizes
-    he = boundary_halfedges(face_sizes[mask], np.concatenate(
-        [cv[a:a + k] for a, k in zip(start[mask], face_sizes[mask])]))
     border = np.zeros(n, dtype=bool)
-    border[he.ravel()] = True
+    border[_boundary_edges(face_sizes, cv, sel).ravel()] = True
     return frozenset(np.flatnonzero((n_quads > 0) & (n_quads != 4) & (n_other == 0)
                                     & ~border).tolist())
 
@@ -177,8 +222,9 @@ def grid_lines(face_sizes, corner_verts, face_mask, corner_uv=None,
         raise ConstraintError("gridify: no quads in the selection: select faces that include "
                               "quads (triangles and n-gons alone have no edge loops)")
     pairs = _quad_edges(face_sizes, corner_verts, quads)            # (nq,4,2)
-    key = np.sort(pairs.reshape(-1, 2), axis=1)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    flat = pairs.reshape(-1, 2)
+    keys, first, inverse = np.unique(_edge_keys(flat), return_index=True, return_inverse=True)
+    uniq = np.sort(flat[first], axis=1)                # rows in (low, high) vertex order
     edge_id = inverse.reshape(len(quads), 4)
 
     first = (np.cumsum(face_sizes) - face_sizes)[quads]
