@@ -24,8 +24,13 @@ operator call.
 A second table: Unfold Along Axis keeping U on the first four patches after their V was
 spoiled (``unfold_table``).
 
-Run: ``PYTHONPATH=<pkg> .venv/bin/python benchmarks/gridify_bench.py``; prints Markdown
-tables and writes ``bench_out/gridify.json``.
+A third (``large_table``, alone with ``--large``, no bpy needed): building Gridify's lines
+(``constraints.presets.grid_lines``) on large selections, the numpy version against the
+loop-by-loop one it replaced (tests/gridify_reference.py), best of three runs each, and
+whether their lines are identical.
+
+Run: ``PYTHONPATH=<pkg> .venv/bin/python benchmarks/gridify_bench.py [--large]``; prints
+Markdown tables and writes ``bench_out/gridify.json`` (``gridify_large.json``).
 """
 from __future__ import annotations
 
@@ -187,5 +192,75 @@ def unfold_table():
     return rows
 
 
+def _quad_grid(n: int):
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    q = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+    return np.full(len(q), 4), q.ravel()
+
+
+def large_cases():
+    from constrained_unwrap.bridge.meshio import read_mesh
+    from gridify_meshes import halftunnel_quads
+    from meshgen import mesh_path
+    for n in (100, 200):
+        fs, cv = _quad_grid(n)
+        yield f"quad grid {n}x{n}", fs, cv, np.ones(len(fs), bool)
+    fs, cv = _quad_grid(200)
+    yield "quad grid 200x200, 10 % of quads left out", fs, cv, \
+        np.random.default_rng(0).random(len(fs)) >= 0.1
+    _, fs, cv = halftunnel_quads()
+    yield "halftunnel, all quads", fs, cv, np.ones(len(fs), bool)
+    face = read_mesh(mesh_path("face.obj"))
+    yield "face.obj", face.face_sizes, face.corner_verts, np.ones(len(face.face_sizes), bool)
+
+
+def large_table():
+    """grid_lines, numpy against the loop version, on large selections (module docstring)."""
+    from constrained_unwrap.constraints.presets import grid_lines
+    from constrained_unwrap.solvers.errors import ConstraintError
+    from gridify_reference import reference_grid_lines
+    from timing import Clock, save
+    rows = []
+    print("\n| selection | quads | lines | loops: wall s | loops: CPU s | numpy: wall s "
+          "| numpy: CPU s | CPU ratio | identical |\n|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for name, fs, cv, mask in large_cases():
+        quads = int((mask & (fs == 4)).sum())
+        if quads == 0:
+            print(f"| {name} | 0 | - | - | - | - | - | - | no quads ({len(fs)} faces, "
+                  f"largest {int(fs.max())} corners): Gridify's named error |")
+            try:
+                grid_lines(fs, cv, mask)
+            except ConstraintError:
+                pass
+            continue
+        out, best = {}, {}
+        for key, fn in (("loops", reference_grid_lines), ("numpy", grid_lines)):
+            runs = []
+            for _ in range(3):
+                with Clock() as clock:
+                    out[key] = fn(fs, cv, mask)
+                runs.append(clock)
+            best[key] = min(runs, key=lambda c: c.cpu)
+        same = out["loops"][1] == out["numpy"][1] and all(
+            a.name == b.name and a.direction == b.direction
+            and np.array_equal(a.vertices, b.vertices)
+            for a, b in zip(out["loops"][0], out["numpy"][0])) \
+            and len(out["loops"][0]) == len(out["numpy"][0])
+        row = dict(selection=name, quads=quads, lines=len(out["numpy"][0]),
+                   loops_wall=best["loops"].wall, loops_cpu=best["loops"].cpu,
+                   numpy_wall=best["numpy"].wall, numpy_cpu=best["numpy"].cpu, identical=same)
+        rows.append(row)
+        print(f"| {name} | {quads} | {row['lines']} | {row['loops_wall']:.3f} "
+              f"| {row['loops_cpu']:.3f} | {row['numpy_wall']:.3f} | {row['numpy_cpu']:.3f} "
+              f"| {row['loops_cpu'] / row['numpy_cpu']:.1f}x | {'yes' if same else 'NO'} |",
+              flush=True)
+    save("gridify_large.json", rows)
+    return rows
+
+
 if __name__ == "__main__":
-    main()
+    if "--large" in sys.argv:
+        large_table()
+    else:
+        main()
+        large_table()
