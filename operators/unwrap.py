@@ -275,8 +275,8 @@ def unwrap_properties() -> dict:
                                       default="ANY"),
         "margin_method": EnumProperty(name="Margin Method", items=MARGIN_ITEMS,
                                       default="SCALED"),
-        "texel_density": FloatProperty(name="Texel Density", default=0.0, min=0.0,
-                                       soft_max=8192.0,
+        "texel_density": FloatProperty(name="Texel Density", default=0.0, soft_min=0.0,
+                                       soft_max=8192.0, max=1e9,
                                        description="Blender's packer: every island at this "
                                                    "density, pixels per 3D unit, packed "
                                                    "without rescaling (0: fit the 0-1 square)"),
@@ -322,7 +322,12 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         layout.prop(self, "auto_seams")
 
     def _settings(self):
+        """UnwrapSettings of the options; TexelDensityError for a negative Texel Density
+        (0 is off), before anything is solved or written."""
         from ..unwrap import UnwrapSettings
+        if self.placement == 'PACK' and self.packer == 'BLENDER' and self.texel_density != 0:
+            from ..texel import check_density
+            check_density(self.texel_density, self.texture_size)
         return UnwrapSettings(method=self.method, placement=self.placement,
                               margin=self.margin, use_pins=self.use_pins)
 
@@ -330,7 +335,12 @@ class UV_OT_constrained_unwrap(bpy.types.Operator):
         import time
         from ..unwrap import UnwrapCancelled, write_solution
         t0 = time.perf_counter()
-        settings = self._settings()
+        try:
+            settings = self._settings()
+        except UnwrapError as err:
+            self.report({'ERROR'}, str(err))
+            _store_report(context, f"Error: {err}")
+            return {'CANCELLED'}
         progress = Progress(context)
         try:
             solutions = solve_in_object_mode(

@@ -298,3 +298,13 @@ def test_pinned_island_is_an_obstacle(scene, shape):
     bpy.ops.object.mode_set(mode='OBJECT')
     assert np.array_equal(compat.read_uv_pins(me, me.uv_layers.active), pins)
     bpy.ops.object.mode_set(mode='EDIT')
+
+
+@pytest.mark.parametrize("density", [-1.0, -1e-3])
+def test_bad_pack_density_named_error_uvs_unchanged(scene, density):
+    ob = lion()
+    before = stored_uv(ob).tobytes()
+    with pytest.raises(RuntimeError, match="texel density .* not positive"):
+        bpy.ops.uv.constrained_unwrap(method='LSCM', packer='BLENDER', texel_density=density)
+    assert stored_uv(ob).tobytes() == before
+    assert bpy.context.scene.constrained_unwrap.last_status == "failed"
