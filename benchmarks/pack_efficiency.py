@@ -7,9 +7,11 @@ Islands`` turns them into seams, then the Constrained Unwrap operator (LSCM, PAC
 0.001) unwraps every chart and packs it, once per packer (Blender's with each shape method,
 rotation on). Efficiency = UV area covered (sum of the UV triangle areas; the layouts are
 overlap-free when the status is ok; a degraded island that overlaps itself counts its
-overlap twice) / area of the unit square. Wall and CPU seconds are those of the whole
-operator (the solve is the same for every row, so differences are the packer's); ratios
-against the shelf row.
+overlap twice) / area of the unit square. Density spread = largest / smallest texel density
+over the islands (1 = one density for all). The status is the operator's, measured on the
+UVs as written (after Blender's packer for its rows). Wall and CPU seconds are those of the
+whole operator (the solve is the same for every row, so differences are the packer's);
+ratios against the shelf row.
 """
 from __future__ import annotations
 
@@ -58,8 +60,9 @@ def charted_object(name: str):
     return ob
 
 
-def coverage(ob) -> tuple[float, int]:
-    """(UV area of the mesh's triangles, number of corners outside [0,1]²)."""
+def coverage(ob) -> tuple[float, int, float]:
+    """(UV area of the mesh's triangles, number of corners outside [0,1]², largest / smallest
+    island texel density)."""
     import bpy
     from constrained_unwrap.bridge import mesh_data
     from constrained_unwrap.solvers.mesh import cross2
@@ -70,7 +73,9 @@ def coverage(ob) -> tuple[float, int]:
     t = uv[arrays.corner_tris]
     area = 0.5 * float(np.abs(cross2(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])).sum())
     outside = int(np.sum(np.any((uv < 0) | (uv > 1), axis=1)))
-    return area, outside
+    from constrained_unwrap import texel
+    d = texel.measure_arrays(arrays, 1024, np.ones(len(arrays.face_sizes), bool))
+    return area, outside, d["max"] / d["min"]
 
 
 def run(names):
@@ -85,13 +90,13 @@ def run(names):
             with Clock() as c:
                 result = bpy.ops.uv.constrained_unwrap(method='LSCM', placement='PACK',
                                                        margin=0.001, **options)
-            area, outside = coverage(ob)
+            area, outside, spread = coverage(ob)
             found = re.search(r"(\d+) islands?", bpy.context.scene.constrained_unwrap
                               .last_report)
             n = int(found.group(1)) if found else 0
             rows.append(dict(mesh=name, packer=label, result=sorted(result)[0],
                              islands=n, status=bpy.context.scene.constrained_unwrap
-                             .last_status, efficiency=area, outside=outside,
+                             .last_status, efficiency=area, outside=outside, spread=spread,
                              wall=c.wall, cpu=c.cpu))
         bpy.ops.object.mode_set(mode='OBJECT')
         bpy.data.objects.remove(ob)
@@ -100,12 +105,14 @@ def run(names):
 
 def table(rows) -> str:
     lines = ["| mesh | islands | status | packer | UV area covered | vs shelf | corners "
-             "outside [0,1]² | wall s | CPU s |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
+             "outside [0,1]² | density spread | wall s | CPU s |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
     shelf = {r["mesh"]: r["efficiency"] for r in rows if r["packer"] == "shelf"}
     for r in rows:
         lines.append(f"| {r['mesh']} | {r['islands']} | {r['status']} | {r['packer']} | "
                      f"{100 * r['efficiency']:.1f} % | "
                      f"{r['efficiency'] / shelf[r['mesh']]:.2f} | {r['outside']} | "
+                     f"{r['spread']:.6f} | "
                      f"{r['wall']:.2f} | {r['cpu']:.2f} |")
     return "\n".join(lines)
 
