@@ -146,6 +146,7 @@ def mark_exact_line(ob, scale):
     return path
 
 
+@pytest.mark.slow
 def test_exact_island_keeps_true_scale_through_blender_pack(scene):
     ob = lion()
     V = np.array([v.co for v in ob.data.vertices])
@@ -180,6 +181,7 @@ def test_exact_island_keeps_true_scale_through_blender_pack(scene):
     assert uv.min() >= 0 and uv.max() <= 1
 
 
+@pytest.mark.slow
 def test_exact_island_too_large_for_the_square_is_degraded_not_shrunk(scene):
     ob = lion()
     V = np.array([v.co for v in ob.data.vertices])
@@ -196,6 +198,7 @@ def test_exact_island_too_large_for_the_square_is_degraded_not_shrunk(scene):
     assert [p for p in problems if "0-1 square" not in p] == fresh_status(ob)[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["CONCAVE", "AABB"])
 def test_pack_at_set_density_keeps_every_island_at_it(scene, shape):
     ob = lion()
@@ -211,6 +214,7 @@ def test_pack_at_set_density_keeps_every_island_at_it(scene, shape):
     assert inside == (not any("outside the 0-1 square" in p for p in problems))
 
 
+@pytest.mark.slow
 def test_pack_at_density_too_high_to_fit_is_named(scene):
     ob = lion()
     D, N = 4000.0, 1024
@@ -256,6 +260,7 @@ def _triangles_overlap(A, B) -> int:
     return int(overlap.sum())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["AABB", "CONCAVE"])
 def test_pinned_island_is_an_obstacle(scene, shape):
     """An island whose UVs are all pinned, moved into the middle of the square, keeps its
@@ -302,7 +307,8 @@ def test_pinned_island_is_an_obstacle(scene, shape):
 
 @pytest.mark.parametrize("density", [-1.0, -1e-3])
 def test_bad_pack_density_named_error_uvs_unchanged(scene, density):
-    ob = lion()
+    from test_texel_operators import halftunnel
+    ob = halftunnel()
     before = stored_uv(ob).tobytes()
     with pytest.raises(RuntimeError, match="texel density .* not positive"):
         bpy.ops.uv.constrained_unwrap(method='LSCM', packer='BLENDER', texel_density=density)
