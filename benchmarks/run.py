@@ -195,6 +195,34 @@ def constrained_cases() -> list[dict]:
     return out
 
 
+def constrained_only(cases, repeat=1) -> list[dict]:
+    """`--constrained-only`: per case ours free and ours + line + kept (every size, no
+    peers), then the camelhead and grid cases; prints and returns the rows."""
+    out = []
+    print(f"{'mesh':<14}{'verts':>8}{'free wall':>11}{'free cpu':>10}{'con wall':>10}"
+          f"{'con cpu':>9}{'x wall':>8}{'x cpu':>7}{'rounds':>8}{'max res':>9}")
+    for label, V, F in cases:
+        _, t, c, _ = best_of(repeat, lambda: ours(V, F))
+        try:
+            _, tc, cc, info, edges, kept = best_of(repeat, lambda: ours_constrained(V, F))
+        except ValueError as exc:
+            print(f"  {label}: no constrained row ({exc})")
+            continue
+        res = max(abs(r.residual) for r in info.residuals)
+        out.append(dict(mesh=label, n=len(V), free_s=t, free_cpu_s=c, time_s=tc, cpu_s=cc,
+                        reweight_rounds=info.reweight_rounds, max_residual=res,
+                        timings=info.timings))
+        print(f"{label:<14}{len(V):>8}{t:>11.3f}{c:>10.3f}{tc:>10.3f}{cc:>9.3f}"
+              f"{tc / t:>8.2f}{cc / c:>7.2f}{info.reweight_rounds:>8d}{res:>9.1e}", flush=True)
+    for r in constrained_cases():
+        print(f"  {r['case']:<20}{r['n']:>7} vertices  free {r['free_s']:.3f} s "
+              f"(cpu {r['free_cpu_s']:.3f})  constrained {r['time_s']:.3f} s "
+              f"(cpu {r['cpu_s']:.3f})  x {r['ratio']:.1f} (cpu x {r['cpu_ratio']:.1f})  "
+              f"{r['reweight_rounds']} rounds, max residual {r['max_residual']:.1e}")
+        out.append(r)
+    return out
+
+
 def print_table(rows):
     head = f"{'mesh':<14}{'verts':>8}  {'method':<25}{'backend':<9}{'wall s':>9}{'cpu s':>9}" \
            f"{'x ours':>8}{'x cpu':>7}{'conf':>8}{'area':>8}{'symDir':>10}{'flips':>7}" \
@@ -261,6 +289,8 @@ def main(argv=None):
     ap.add_argument("--blas-threads", action="store_true",
                     help="leave OpenBLAS threading as the environment sets it")
     ap.add_argument("--out", default=str(HERE.parent / "bench_out" / "bench.json"))
+    ap.add_argument("--constrained-only", action="store_true",
+                    help="ours free and constrained at every size, no peers (quick check)")
     args = ap.parse_args(argv)
     import bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -268,6 +298,11 @@ def main(argv=None):
     t_start = time.perf_counter()
     cases = bench_cases([] if args.no_real else REAL, args.sizes)
     warm_up(*cases[0][1:])
+    if args.constrained_only:
+        out = constrained_only(cases, args.repeat)
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+        return
     for label, V, F in cases:
         run_case(label, V, F, args.full, rows, profiles, not args.no_blender, args.repeat)
         print(f"  done {label} ({len(V)} vertices)", flush=True)

@@ -86,13 +86,16 @@ class ConstrainedQuadratic:
         every row then stays on the Schur complement (or the KKT matrix). Otherwise (the
         default) the rows are eliminated by substitution (`substitution.eliminate`): one
         factorization of the reduced system, none of H_ff unless `unconstrained` is called
+    reduced_factor : a `linalg.Factor` of an earlier reduced matrix T^H H T of the same
+        rows on the same mesh (a reweighting round): refactored, reusing its symbolic
+        analysis when the pattern is the same (it must not be used after), or None
 
     Attributes callers read: substituted (the rows eliminated), use_kkt (the complex rows
     in a KKT matrix, not among `line_rows`' columns), k, kr, fi, bi, free, factor.
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, turning=False):
+                 schur_max_rows=None, turning=False, reduced_factor=None):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -115,6 +118,7 @@ class ConstrainedQuadratic:
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
         self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
+        self._reduced_arg, self._reduced = reduced_factor, None
         self.use_kkt = False
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
@@ -172,8 +176,17 @@ class ConstrainedQuadratic:
         Th = T.conj().T.tocsr()
         K = (Th @ (Hs @ T)).tocsc()
         self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
-        self._reduced = factor_positive_definite(((K + K.conj().T) * 0.5).tocsc())
+        K = ((K + K.conj().T) * 0.5).tocsc()
+        previous = self._reduced_arg
+        self._reduced = factor_positive_definite(K) if previous is None else \
+            previous.refactor(K)
         return True
+
+    @property
+    def reduced_factor(self):
+        """The factor of the substituted reduced matrix (`linalg.Factor`), None without
+        substitution: the next round's ``reduced_factor``."""
+        return self._reduced
 
     def _check_dense(self, dense_cols: int) -> None:
         """ConstraintError when the dense Schur blocks (Wa, Y and a product, complex, one

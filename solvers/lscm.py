@@ -339,6 +339,9 @@ class ConstrainedLSCM:
     # the factor of H + soft penalties of the last solve: the next round (same pattern)
     # refactors it instead of analysing it again
     soft_factor: object = None
+    # the factor of the substituted reduced matrix of the last solve (same pattern next
+    # round: `ConstrainedQuadratic`'s reduced_factor)
+    reduced_factor: object = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
@@ -366,24 +369,36 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         mu = float(np.abs(H.diagonal()).mean())
         Hs = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr()
         factor = None if p.soft_factor is None else refactored(p.soft_factor)
-    quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows,
-                                turning=True)
+    sources = list(src[hard]) + list(lines.wsrc)
+    zc = p.zc
+    turning = _turning_groups(lines)
+    z, psi, quad = None, {}, None
+    if len(turning) <= 1 and (not turning or (lines.wgroup == turning[0]).all()):
+        # every real row fixed, or all in one free group: substituted at the directions
+        # given, the free group's direction by `_rotated_solution` (one factorization)
+        quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, sources, factor=factor,
+                                    schur_max_rows=p.schur_max_rows,
+                                    reduced_factor=p.reduced_factor)
+        if quad.substituted:
+            p.reduced_factor = quad.reduced_factor
+        if turning:
+            z, psi = _rotated_solution(quad, Hs, zc, turning[0])
+            if not _locks_hold(z, lines, psi):
+                z, psi = None, {}          # the pins set the locked feature: `_line_solution`
+        else:
+            z = quad.solve(zc=zc)
+    if z is None:
+        quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, sources, factor=factor,
+                                    schur_max_rows=p.schur_max_rows, turning=True)
+        line_rows = quad.line_rows(lines.wgroup, zc)
+        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
+        zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
+                                 lines.lock_edges, z_unc.copy(), quad.fi)
+        z = quad.full(zf, zc)
     if soft and not quad.substituted:
         # the soft matrix's factor (made by the Schur path) is refactored next round; the
         # substituted path factors its reduced matrix instead and never makes this one
         p.soft_factor = quad.factor
-    zc = p.zc
-    z = z_unc.copy()
-    psi = {}
-    if Wl.shape[1]:
-        line_rows = quad.line_rows(lines.wgroup, zc)
-        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
-        zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
-                                 lines.lock_edges, z, quad.fi)
-        z = quad.full(zf, zc)
-    else:
-        z = quad.solve(zc=zc)
     phases = np.ones(Wl.shape[1], dtype=np.complex128)
     for g, ang in psi.items():     # the rows as solved: free groups rotated by their psi
         phases[lines.wgroup == g] = np.exp(1j * ang)
@@ -393,6 +408,48 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     timings["constraints"] = time.perf_counter() - t0
     _degeneration_notes(geom.F[:p.m_real], z_unc, z, warnings)
     return z
+
+
+def _turning_groups(lines) -> list:
+    """The free direction groups that have real rows (sorted)."""
+    present = set(int(g) for g in lines.wgroup if g >= 0)
+    return sorted(present & set(lines.free_groups))
+
+
+def _rotated_solution(quad, H, zc, group):
+    """(z (N,), {group: psi}): the constrained minimiser when every real row belongs to one
+    free group, from one factorization.
+
+    Turning the group by psi turns its rows Re(e^{-i psi} w_k^H z) = 0 (ch. 4.2). With
+    z = e^{i psi} x the rows become Re(w_k^H x) = 0, the complex rows C x = 0 (homogeneous)
+    and x^H H x = z^H H z, while the pins become x_b = e^{-i psi} zc: the problem at psi is
+    the one at psi = 0 with the pins turned back. Its minimiser is real-linear in the pins,
+    so x(psi) = cos(psi) x1 + sin(psi) x2 with x1, x2 the solves for the pins zc and -i zc
+    (`quad` substitutes the rows at psi = 0), and the energy is the quadratic form
+    E(psi) = [c s] E [c s]^T with E_jk = Re(x_j^H H x_k): its least value on the unit circle
+    is the smallest eigenvalue of the 2 x 2 E, at its eigenvector (c, s). Exact and global,
+    where the Schur path needs one back-substitution per row and a descent over psi.
+    H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
+    """
+    x = [quad.solve(zc=zc), quad.solve(zc=-1j * np.asarray(zc))]
+    Hx = [H @ v for v in x]
+    E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
+    _, vec = np.linalg.eigh((E + E.T) / 2)
+    c, s = vec[:, 0]
+    psi = float(np.arctan2(s, c))
+    return np.exp(1j * psi) * (c * x[0] + s * x[1]), {group: psi}
+
+
+def _locks_hold(z, lines, psi) -> bool:
+    """Whether the spin group's first hard lock holds in z (`_line_solution`: with fewer
+    than two user pins the pins can set the locked feature's direction by themselves, and
+    then no choice of energy finds the rotation)."""
+    if lines.spin is None or not lines.is_lock.any() or lines.spin not in psi:
+        return True
+    i, j, theta = lines.lock_edges[0]
+    diam = float(np.abs(z - z.mean()).max()) or 1.0
+    miss = abs(np.sin(np.angle(z[j] - z[i]) - theta - psi[lines.spin]))
+    return bool(miss * abs(z[j] - z[i]) <= CONSISTENCY_TOL * diam)
 
 
 @dataclass
