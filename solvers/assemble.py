@@ -122,9 +122,27 @@ def lock_rows(rows, n: int):
     return W, src, edges
 
 
-def collinear_rows(reduction, directions, n: int):
+def collinear_rows(reduction, directions, n: int, sparse: bool = False):
     """(n,K) complex W with Re(W^H z) = 0 for every hard line: Im(e^{-i psi}(z_j - z_0)) = 0
-    for each vertex j of the chain after its first (columns of unit norm)."""
+    for each vertex j of the chain after its first (columns of unit norm); a scipy.sparse
+    csc matrix with `sparse` (two entries per column)."""
+    if sparse:
+        import scipy.sparse as sp
+        rows, cols, vals = [], [], []
+        k = 0
+        for name, path, _ in reduction.collinear:
+            path = np.asarray(path, dtype=np.int64)
+            q = 1j * np.exp(1j * directions[name]) / np.sqrt(2)
+            m = len(path) - 1
+            col = k + np.arange(m)
+            rows += [path[1:], np.full(m, path[0])]
+            cols += [col, col]
+            vals += [np.full(m, q), np.full(m, -q)]
+            k += m
+        cat = (lambda parts, dt: np.concatenate(parts).astype(dt) if parts else
+               np.zeros(0, dtype=dt))
+        return sp.csc_matrix((cat(vals, np.complex128), (cat(rows, np.int64),
+                                                         cat(cols, np.int64))), shape=(n, k))
     cols = []
     for name, path, _ in reduction.collinear:
         q = 1j * np.exp(1j * directions[name]) / np.sqrt(2)

@@ -109,7 +109,14 @@ class ConstrainedQuadratic:
         self.Hff = rows[:, self.fi].tocsc()
         self.Hfb = rows[:, self.bi].tocsc()
         C = sp.csr_matrix((0, self.N), dtype=np.complex128) if C is None else sp.csr_matrix(C)
-        W = np.zeros((self.N, 0), dtype=np.complex128) if W is None else np.asarray(W)
+        if W is None:
+            W = np.zeros((self.N, 0), dtype=np.complex128)
+        elif sp.issparse(W):
+            # a line's row touches two vertices: sparse columns keep the (N, kr) dense
+            # block out of every product (0.6 GB at 200k vertices and 183 rows)
+            W = sp.csr_matrix(W, dtype=np.complex128)
+        else:
+            W = np.asarray(W)
         self.C, self.W = C, W
         self.Cf = C[:, self.fi].tocsc()
         self.Cb = C[:, self.bi].tocsc()
@@ -174,8 +181,8 @@ class ConstrainedQuadratic:
         Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
         T = el.T.tocsc()
         Th = T.conj().T.tocsr()
-        K = (Th @ (Hs @ T)).tocsc()
         self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
+        K = (Th @ (_structural(Hs) @ T)).tocsc()
         K = ((K + K.conj().T) * 0.5).tocsc()
         previous = self._reduced_arg
         self._reduced = factor_positive_definite(K) if previous is None else \
@@ -204,19 +211,21 @@ class ConstrainedQuadratic:
     def _schur_setup(self, schur_max_rows):
         """The pinned-only factor plus the rows by a dense Schur complement, or the complex
         rows by a regularised KKT matrix (many rows) with the real ones on top."""
+        import scipy.sparse as sp
         K = 2 * self.k + self.kr
         nf = len(self.fi)
         limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
         self.use_kkt = 2 * self.k > limit
         self._check_dense(self.kr if self.use_kkt else K)
         factor = self.factor
+        Wf = self.Wf.toarray() if sp.issparse(self.Wf) else self.Wf
         if self.use_kkt:
             self._kkt_setup()
-            Wa = self.Wf
+            Wa = Wf
             inner = self._kkt_solve_columns
         else:
             Cd = np.asarray(self.Cf.conj().T.toarray())
-            Wa = np.hstack([Cd, 1j * Cd, self.Wf])
+            Wa = np.hstack([Cd, 1j * Cd, Wf])
             inner = factor.solve
         self.Wa = Wa
         if Wa.shape[1]:
@@ -417,10 +426,31 @@ class ConstrainedQuadratic:
         rows as solved (`line_rows`: e^{i psi} of each row's group)."""
         dd = np.zeros(self.k) if d is None else np.asarray(d)
         ee = np.zeros(self.kr) if e is None else np.asarray(e)
-        W = self.W if phases is None else self.W * np.asarray(phases)[None, :]
+        wz = self.W.conj().T @ z           # (kr,) without copying W (it may be sparse)
+        if phases is not None:
+            wz = np.conj(np.asarray(phases)) * wz
         rc = np.abs(self.C @ z - dd)
-        rw = np.abs(np.real(W.conj().T @ z) - ee)
+        rw = np.abs(np.real(wz) - ee)
         return np.concatenate([rc, rw])
+
+
+# Explicit zeros of H take this fraction of its largest entry in the reduced product (below).
+STRUCTURAL_ZERO = 2.0 ** -600
+
+
+def _structural(H):
+    """H with its explicit zeros set to STRUCTURAL_ZERO of its largest entry, for the
+    product T^H H T: sparse products drop the entries that sum to zero, so the reduced
+    matrix of an energy with exact zeros (LSCM's area terms cancel on interior edges for
+    unit weights, not after reweighting) would change pattern between reweighting rounds
+    and CHOLMOD would analyse it again. The value is absorbed exactly by every non-zero
+    above 2^-547 of the largest (rounding), so only the zeros change."""
+    zero = H.data == 0
+    if not zero.any():
+        return H
+    H = H.copy()
+    H.data[zero] = STRUCTURAL_ZERO * float(np.abs(H.data).max())
+    return H
 
 
 class _FreeLineRows(LineRows):

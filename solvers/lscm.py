@@ -362,7 +362,10 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     lines = _line_setup(p.rows, geom.n, p.n_user_pins)
     rows = _choose_branches(replace(p.rows, locks=tuple(lines.rotation_locks)), z_unc)
     C, src, hard, weight = constraint_rows(rows, geom.n, geom.F)
-    Wl = np.hstack([collinear_rows(rows, lines.directions, geom.n), lines.W_lock])
+    from .substitution import sparse_columns
+    import scipy.sparse as sp
+    Wl = sp.hstack([collinear_rows(rows, lines.directions, geom.n, sparse=True),
+                    sparse_columns(lines.W_lock)], format="csc")
     Hs = H
     soft = bool((~hard).any())
     if soft:
@@ -373,7 +376,9 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     zc = p.zc
     turning = _turning_groups(lines)
     z, psi, quad = None, {}, None
-    if len(turning) <= 1 and (not turning or (lines.wgroup == turning[0]).all()):
+    rotated = not turning or (len(turning) == 1 and (lines.wgroup == turning[0]).all()
+                              and (geom.n - len(p.b)) * Wl.shape[1] >= ROTATED_MIN_WORK)
+    if rotated:
         # every real row fixed, or all in one free group: substituted at the directions
         # given, the free group's direction by `_rotated_solution` (one factorization)
         quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, sources, factor=factor,
@@ -408,6 +413,14 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     timings["constraints"] = time.perf_counter() - t0
     _degeneration_notes(geom.F[:p.m_real], z_unc, z, warnings)
     return z
+
+
+# Free vertices times real rows from which one free group is solved by `_rotated_solution`
+# rather than on the Schur complement: below it (a line on a 99-vertex grid) both cost the
+# same (measured 0.031 against 0.039 CPU s per solve) and the Schur path's joint descent
+# (`line_rows.LineRows`) stays the one exercised on small meshes; above it the Schur path
+# pays one back-substitution per row (2 x 183 at 200k vertices, ~11 ms each).
+ROTATED_MIN_WORK = 1e4
 
 
 def _turning_groups(lines) -> list:

@@ -152,9 +152,11 @@ def eliminate(A, max_work: float | None = None):
 
 def sparse_columns(W):
     """(n,k) scipy.sparse csc of the dense columns W (n,k) that touch few rows (lines,
-    locks): the rows are found first by one vectorised pass over the block (np.nonzero over
+    locks; W itself when already sparse): the rows are found first by one vectorised pass over the block (np.nonzero over
     all of it took 0.8 s for 183 columns at 200k vertices)."""
     import scipy.sparse as sp
+    if sp.issparse(W):
+        return sp.csc_matrix(W)
     W = np.asarray(W)
     touched = np.flatnonzero((W != 0).any(axis=1))
     part = sp.coo_matrix(W[touched])
