@@ -179,11 +179,13 @@ class ConstrainedQuadratic:
         if el is None or el.T.shape[1] == 0:
             return False           # too big, or nothing left to solve for (multipliers)
         Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
-        T = el.T.tocsc()
+        T = sp.csr_matrix(el.T)
         Th = T.conj().T.tocsr()
         self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
-        K = (Th @ (_structural(Hs) @ T)).tocsc()
-        K = ((K + K.conj().T) * 0.5).tocsc()
+        # csr products throughout; K is Hermitian to rounding and CHOLMOD reads one
+        # triangle, so its conjugate transpose (a csc view, no copy) is handed over as it
+        # is: symmetrising and converting had cost a third of the setup at 200k vertices
+        K = (Th @ (_structural(Hs) @ T)).conj().T
         previous = self._reduced_arg
         self._reduced = factor_positive_definite(K) if previous is None else \
             previous.refactor(K)
