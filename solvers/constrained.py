@@ -187,9 +187,27 @@ class ConstrainedQuadratic:
         # is: symmetrising and converting had cost a third of the setup at 200k vertices
         K = (Th @ (_structural(Hs) @ T)).conj().T
         previous = self._reduced_arg
-        self._reduced = factor_positive_definite(K) if previous is None else \
-            previous.refactor(K)
+        if previous is not None and previous.n == K.shape[0]:
+            self._reduced = previous.refactor(K)
+        else:
+            self._reduced = factor_positive_definite(K, ordering=self._reduced_ordering(
+                el, real))
         return True
+
+    def _reduced_ordering(self, el, real):
+        """The elimination order of the reduced unknowns from the free vertices' graph
+        (`substitution.reduced_order`) for CHOLMOD, or None (its own AMD; SuperLU keeps
+        its minimum degree ordering)."""
+        import scipy.sparse as sp
+        from .linalg import backend
+        from .substitution import reduced_order, vertex_order
+        if backend() != "cholmod" or len(self.fi) < 2:
+            return None
+        order = vertex_order(self.Hff)
+        if order is None:
+            return None
+        dependents = np.diff(sp.csc_matrix(el.T).indptr) - 1
+        return reduced_order(order, el.kept, len(self.fi), real, dependents)
 
     @property
     def reduced_factor(self):

@@ -153,6 +153,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
                                   opt.schur_max_rows)
         z_unc = z
+        problem.z_free = z_unc
         local = []
         z = solve_constrained(problem, H, z_unc, local, timings, plain.factor)
         if opt.reweight_iterations:
@@ -298,11 +299,14 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        # same pattern every round: one symbolic analysis for all of them
-        plain = ConstrainedQuadratic(
-            H, problem.b, factor=None if factor is None else refactored(factor))
-        factor = plain.factor
-        z_w = plain.unconstrained(zc=problem.zc)
+        if problem.z_free is None or _needs_reweighted_free(problem):
+            # same pattern every round: one symbolic analysis for all of them
+            plain = ConstrainedQuadratic(
+                H, problem.b, factor=None if factor is None else refactored(factor))
+            factor = plain.factor
+            z_w = plain.unconstrained(zc=problem.zc)
+        else:
+            z_w = problem.z_free
         local: list[str] = []
         try:
             z = solve_constrained(problem, H, z_w, local, timings, factor)
@@ -317,6 +321,24 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             break
     timings["reweighting"] = time.perf_counter() - t0
     return best[1], best[2], objectives
+
+
+def _needs_reweighted_free(problem) -> bool:
+    """Whether a reweighting round needs the free layout of its own weights (one more
+    factorization) rather than the plain solve's (`ConstrainedLSCM.z_free`).
+
+    The free layout serves three things: the branch of relations defined modulo pi
+    (flippable relations, several locks) is the one nearer to it, so it follows the
+    weights; with soft rows each round keeps its own free layout as before (the soft
+    compromise is judged against the layout of the same weights); otherwise it is only the
+    reference of the collapse check (a hard constraint below 1e-6 of its free size) and
+    of the degeneration notes (the island below 1e-2 of its free area, flips the free
+    layout does not have): weights clamped to REWEIGHT_CLAMP of the median change a
+    region's free size by far less than those factors, and the flips compared are then
+    plain LSCM's, the layout a user compares with."""
+    rows = problem.rows
+    soft = any(not rows.hard[name] for name in rows.names if name in rows.hard)
+    return bool(rows.flippable) or len(rows.locks) > 1 or soft
 
 
 @dataclass
@@ -342,6 +364,9 @@ class ConstrainedLSCM:
     # the factor of the substituted reduced matrix of the last solve (same pattern next
     # round: `ConstrainedQuadratic`'s reduced_factor)
     reduced_factor: object = None
+    # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
+    # unless `_needs_reweighted_free`; None: every round solves its own
+    z_free: object = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):

@@ -182,3 +182,41 @@ def real_matrix(H):
     if not np.iscomplexobj(H.data):
         return sp.block_diag([H, H], format="csr")
     return sp.bmat([[H.real, -H.imag], [H.imag, H.real]], format="csr")
+
+
+def vertex_order(H):
+    """(n,) int an approximate minimum degree elimination order of the graph of H (n,n)
+    (cvxopt's AMD), or None without cvxopt."""
+    try:
+        import cvxopt
+        import cvxopt.amd
+    except ImportError:
+        return None
+    import scipy.sparse as sp
+    low = sp.tril(sp.csr_matrix(H), format="coo")
+    n = H.shape[0]
+    A = cvxopt.spmatrix(1.0, low.row.astype(np.int64), low.col.astype(np.int64), (n, n))
+    return np.asarray(cvxopt.amd.order(A, uplo="L"), dtype=np.int64).ravel()
+
+
+# A kept unknown on which more eliminated ones depend than this (a line's offset, a rigid
+# group's two pivots) couples them all: it is eliminated last (as AMD does with dense rows).
+DENSE_DEPENDENTS = 16
+
+
+def reduced_order(order, kept, nf: int, real: bool, dependents=None) -> np.ndarray:
+    """(p,) elimination order of the kept unknowns of an `Elimination` from the vertex
+    order `order` (nf,): on x = [u; v] (real) both unknowns of a vertex in its place, one
+    after the other; on z one per vertex; `dependents` (p,) the eliminated unknowns that
+    depend on each kept one (columns of T less the identity): those above
+    DENSE_DEPENDENTS last. The reduced matrix's graph is the vertex graph
+    with each vertex doubled (plus the few couplings of the rows), so the vertex order
+    serves it: ordering the doubled graph itself cost twice the vertex graph's AMD
+    (face-200k: 0.7 s against 0.31 s), the rest of the analysis being the same."""
+    rank = np.empty(nf, dtype=np.int64)
+    rank[order] = np.arange(nf)
+    kept = np.asarray(kept, dtype=np.int64)
+    key = 2 * rank[kept % nf] + kept // nf if real else rank[kept]
+    if dependents is not None:
+        key = np.where(np.asarray(dependents) > DENSE_DEPENDENTS, key + 2 * nf, key)
+    return np.argsort(key, kind="stable")
