@@ -5,9 +5,9 @@ boundary part), by substitution against the multiplier path and the free system.
 Per face-ladder size (`meshes.face_ladder`), on the cotangent Laplacian with one pin:
 
 - ``free``: `ConstrainedQuadratic(L, pin)` (factor of L_ff) and 5 solves;
-- ``substitution``: the same with the line's rows (direction 0.3 rad) and the kept part's
-  rows eliminated (`solvers.substitution`): setup (elimination + one factorization) and
-  5 solves;
+- ``substitution``: the same with the line's rows (direction 0.3 rad, sparse columns unless
+  ``--dense-columns``) and the kept part's rows eliminated (`solvers.substitution`): setup
+  (elimination, the reduced matrix, its ordering and one factorization) and 5 solves;
 - ``multipliers``: the path before substitution (Schur complement, or KKT beyond
   `constrained.SCHUR_MAX_ROWS`), forced by refusing every component.
 
@@ -40,7 +40,7 @@ def _clock(f):
     return out, time.perf_counter() - t, time.process_time() - c
 
 
-def measure(label, V, F, multipliers: bool = True) -> list[dict]:
+def measure(label, V, F, multipliers: bool = True, dense: bool = False) -> list[dict]:
     from arap_bench import constraint_set
     from constrained_unwrap.constraints.compile import compile_island
     from constrained_unwrap.solvers import substitution
@@ -51,7 +51,9 @@ def measure(label, V, F, multipliers: bool = True) -> list[dict]:
     rows = compile_island(V, F, constraint_set(V, F))
     n = len(V)
     C, src, hard, _ = constraint_rows(rows, n, F)
-    W = collinear_rows(rows, {nm: 0.3 for nm, _, _ in rows.collinear}, n)
+    # the line rows as sparse columns (two entries each), as constrained LSCM passes them;
+    # --dense-columns: the (n, K) dense block, as ARAP's global rows still do
+    W = collinear_rows(rows, {nm: 0.3 for nm, _, _ in rows.collinear}, n, sparse=not dense)
     src = list(src[hard]) + [nm for nm, p, _ in rows.collinear for _ in p[1:]]
     L = geom.edge_matrix(geom.cotangent_edge_weights())
     r = np.random.default_rng(0).standard_normal(n) * (1 + 1j)
@@ -105,11 +107,13 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[50000, 200000])
     parser.add_argument("--no-multipliers", action="store_true",
                         help="skip the multiplier path (minutes at 200k)")
+    parser.add_argument("--dense-columns", action="store_true",
+                        help="pass the line rows as a dense (n, K) block")
     args = parser.parse_args(argv)
     from meshes import face_ladder
     rows = []
     for label, (V, F) in face_ladder(args.sizes).items():
-        part = measure(label, V, F, not args.no_multipliers)
+        part = measure(label, V, F, not args.no_multipliers, args.dense_columns)
         rows += part
         if "difference" in part[1]:
             print(f"{label}: substitution - multipliers = {part[1]['difference']:.1e} of the "
