@@ -303,13 +303,16 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             # same pattern every round: one symbolic analysis for all of them
             plain = ConstrainedQuadratic(
                 H, problem.b, factor=None if factor is None else refactored(factor))
-            factor = plain.factor
+            factor = round_factor = plain.factor
             z_w = plain.unconstrained(zc=problem.zc)
         else:
+            # H_ff of this round's weights is refactored only if the solve asks for it
+            # (the Schur path); the substituted path factors its reduced matrix alone
             z_w = problem.z_free
+            round_factor = None if factor is None else refactored(factor)
         local: list[str] = []
         try:
-            z = solve_constrained(problem, H, z_w, local, timings, factor)
+            z = solve_constrained(problem, H, z_w, local, timings, round_factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
         q = conformal_objective(geom, z, m_real)
@@ -377,7 +380,8 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     Hard lines and hard direction locks are real rows (`collinear_rows`, `lock_rows`) whose
     free directions are chosen by energy (`line_rows.LineRows`); soft locks without a hard
     one are set by a final rotation. Then the checks (`constrained.check_solution`) and the
-    degeneration notes. `factor` is the factorization of the unconstrained H_ff, reused
+    degeneration notes. `factor` is the factorization of the unconstrained H_ff, or a
+    callable making it (`constrained.refactored`: only the Schur path calls it), reused
     when there are no soft rows. Returns z (N,) complex.
     """
     from .constrained import ConstrainedQuadratic, check_solution, soft_penalty
