@@ -127,3 +127,25 @@ def test_several_free_groups_stay_on_the_schur_path(monkeypatch):
                         lambda *a: called.append(1) or (_ for _ in ()).throw(AssertionError))
     UV, info = solve_island("LSCM", V, F, constraints=cons)
     assert not called and all(r.satisfied for r in info.residuals)
+
+
+@pytest.mark.parametrize("case", ["camelhead line", "grid 20 lines"])
+def test_rounds_on_the_plain_free_layout_change_only_the_factorizations(monkeypatch, case):
+    """Reweighting rounds that take the plain solve's free layout as their reference
+    (`lscm._needs_reweighted_free` false) give the layout of rounds that each solve their
+    own, to 1e-9 of the extent (the free layout only feeds the checks and notes): on the
+    substituted path (camelhead, one line) and on the Schur path (20 free lines, whose
+    rounds must factor their own weights' H_ff)."""
+    if case == "camelhead line":
+        V, F = real_mesh("camelhead.off")
+        cons = [Constraint("line", "spine", vertices=Walker(V, F).chord(18))]
+    else:
+        V, F, idx = _curved_grid(10, 8)
+        cons = [Constraint("line", f"L{i}", vertices=p) for i, p in
+                enumerate([idx[r, :] for r in range(idx.shape[0])] +
+                          [idx[:, c] for c in range(idx.shape[1])])]
+    UV, info = solve_island("LSCM", V, F, constraints=cons)
+    monkeypatch.setattr(lscm_module, "_needs_reweighted_free", lambda problem: True)
+    ref, info_ref = solve_island("LSCM", V, F, constraints=cons)
+    assert info.reweight_rounds == info_ref.reweight_rounds >= 1
+    assert np.abs(UV - ref).max() <= 1e-9 * np.ptp(ref)
