@@ -86,16 +86,13 @@ class ConstrainedQuadratic:
         every row then stays on the Schur complement (or the KKT matrix). Otherwise (the
         default) the rows are eliminated by substitution (`substitution.eliminate`): one
         factorization of the reduced system, none of H_ff unless `unconstrained` is called
-    reduced_factor : a `linalg.Factor` of an earlier reduced matrix T^H H T of the same
-        rows on the same mesh (a reweighting round): refactored, reusing its symbolic
-        analysis when the pattern is the same (it must not be used after), or None
 
     Attributes callers read: substituted (the rows eliminated), use_kkt (the complex rows
     in a KKT matrix, not among `line_rows`' columns), k, kr, fi, bi, free, factor.
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, turning=False, reduced_factor=None):
+                 schur_max_rows=None, turning=False):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -125,7 +122,8 @@ class ConstrainedQuadratic:
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
         self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
-        self._reduced_arg, self._reduced = reduced_factor, None
+        # an earlier reduced factor to refactor (`refactoring`), else None
+        self._reduced_arg, self._reduced = getattr(self, "_reduced_arg", None), None
         self.use_kkt = False
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
@@ -151,6 +149,17 @@ class ConstrainedQuadratic:
             self._schur_setup(schur_max_rows)
         # leading columns of `line_rows` that never turn (the complex rows on the Schur path)
         self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
+
+    @classmethod
+    def refactoring(cls, reduced_factor, *args, **kwargs) -> "ConstrainedQuadratic":
+        """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
+        refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
+        same rows on the same mesh: a reweighting round), reusing its symbolic analysis
+        when the pattern is the same; it must not be used after. None: factored anew."""
+        quad = cls.__new__(cls)
+        quad._reduced_arg = reduced_factor
+        quad.__init__(*args, **kwargs)
+        return quad
 
     @property
     def factor(self):
@@ -212,7 +221,7 @@ class ConstrainedQuadratic:
     @property
     def reduced_factor(self):
         """The factor of the substituted reduced matrix (`linalg.Factor`), None without
-        substitution: the next round's ``reduced_factor``."""
+        substitution: the next round's `refactoring` argument."""
         return self._reduced
 
     def _check_dense(self, dense_cols: int) -> None:

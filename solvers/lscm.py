@@ -365,7 +365,7 @@ class ConstrainedLSCM:
     # refactors it instead of analysing it again
     soft_factor: object = None
     # the factor of the substituted reduced matrix of the last solve (same pattern next
-    # round: `ConstrainedQuadratic`'s reduced_factor)
+    # round: `ConstrainedQuadratic.refactoring`)
     reduced_factor: object = None
     # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
     # unless `_needs_reweighted_free`; None: every round solves its own
@@ -410,9 +410,9 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     if rotated:
         # every real row fixed, or all in one free group: substituted at the directions
         # given, the free group's direction by `_rotated_solution` (one factorization)
-        quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, sources, factor=factor,
-                                    schur_max_rows=p.schur_max_rows,
-                                    reduced_factor=p.reduced_factor)
+        quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
+                                                sources, factor=factor,
+                                                schur_max_rows=p.schur_max_rows)
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
         if turning:
