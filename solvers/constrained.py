@@ -106,7 +106,14 @@ class ConstrainedQuadratic:
         self.Hff = rows[:, self.fi].tocsc()
         self.Hfb = rows[:, self.bi].tocsc()
         C = sp.csr_matrix((0, self.N), dtype=np.complex128) if C is None else sp.csr_matrix(C)
-        W = np.zeros((self.N, 0), dtype=np.complex128) if W is None else np.asarray(W)
+        if W is None:
+            W = np.zeros((self.N, 0), dtype=np.complex128)
+        elif sp.issparse(W):
+            # a line's row touches two vertices: sparse columns keep the (N, kr) dense
+            # block out of every product (0.6 GB at 200k vertices and 183 rows)
+            W = sp.csr_matrix(W, dtype=np.complex128)
+        else:
+            W = np.asarray(W)
         self.C, self.W = C, W
         self.Cf = C[:, self.fi].tocsc()
         self.Cb = C[:, self.bi].tocsc()
@@ -115,6 +122,8 @@ class ConstrainedQuadratic:
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
         self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
+        # an earlier reduced factor to refactor (`refactoring`), else None
+        self._reduced_arg, self._reduced = getattr(self, "_reduced_arg", None), None
         self.use_kkt = False
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
@@ -140,6 +149,17 @@ class ConstrainedQuadratic:
             self._schur_setup(schur_max_rows)
         # leading columns of `line_rows` that never turn (the complex rows on the Schur path)
         self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
+
+    @classmethod
+    def refactoring(cls, reduced_factor, *args, **kwargs) -> "ConstrainedQuadratic":
+        """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
+        refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
+        same rows on the same mesh: a reweighting round), reusing its symbolic analysis
+        when the pattern is the same; it must not be used after. None: factored anew."""
+        quad = cls.__new__(cls)
+        quad._reduced_arg = reduced_factor
+        quad.__init__(*args, **kwargs)
+        return quad
 
     @property
     def factor(self):
@@ -168,12 +188,41 @@ class ConstrainedQuadratic:
         if el is None or el.T.shape[1] == 0:
             return False           # too big, or nothing left to solve for (multipliers)
         Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
-        T = el.T.tocsc()
+        T = sp.csr_matrix(el.T)
         Th = T.conj().T.tocsr()
-        K = (Th @ (Hs @ T)).tocsc()
         self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
-        self._reduced = factor_positive_definite(((K + K.conj().T) * 0.5).tocsc())
+        # csr products throughout; K is Hermitian to rounding and CHOLMOD reads one
+        # triangle, so its conjugate transpose (a csc view, no copy) is handed over as it
+        # is: symmetrising and converting had cost a third of the setup at 200k vertices
+        K = (Th @ (_structural(Hs) @ T)).conj().T
+        previous = self._reduced_arg
+        if previous is not None and previous.n == K.shape[0]:
+            self._reduced = previous.refactor(K)
+        else:
+            self._reduced = factor_positive_definite(K, ordering=self._reduced_ordering(
+                el, real))
         return True
+
+    def _reduced_ordering(self, el, real):
+        """The elimination order of the reduced unknowns from the free vertices' graph
+        (`substitution.reduced_order`) for CHOLMOD, or None (its own AMD; SuperLU keeps
+        its minimum degree ordering)."""
+        import scipy.sparse as sp
+        from .linalg import backend
+        from .substitution import reduced_order, vertex_order
+        if backend() != "cholmod" or len(self.fi) < 2:
+            return None
+        order = vertex_order(self.Hff)
+        if order is None:
+            return None
+        dependents = np.diff(sp.csc_matrix(el.T).indptr) - 1
+        return reduced_order(order, el.kept, len(self.fi), real, dependents)
+
+    @property
+    def reduced_factor(self):
+        """The factor of the substituted reduced matrix (`linalg.Factor`), None without
+        substitution: the next round's `refactoring` argument."""
+        return self._reduced
 
     def _check_dense(self, dense_cols: int) -> None:
         """ConstraintError when the dense Schur blocks (Wa, Y and a product, complex, one
@@ -191,19 +240,21 @@ class ConstrainedQuadratic:
     def _schur_setup(self, schur_max_rows):
         """The pinned-only factor plus the rows by a dense Schur complement, or the complex
         rows by a regularised KKT matrix (many rows) with the real ones on top."""
+        import scipy.sparse as sp
         K = 2 * self.k + self.kr
         nf = len(self.fi)
         limit = SCHUR_MAX_ROWS if schur_max_rows is None else schur_max_rows
         self.use_kkt = 2 * self.k > limit
         self._check_dense(self.kr if self.use_kkt else K)
         factor = self.factor
+        Wf = self.Wf.toarray() if sp.issparse(self.Wf) else self.Wf
         if self.use_kkt:
             self._kkt_setup()
-            Wa = self.Wf
+            Wa = Wf
             inner = self._kkt_solve_columns
         else:
             Cd = np.asarray(self.Cf.conj().T.toarray())
-            Wa = np.hstack([Cd, 1j * Cd, self.Wf])
+            Wa = np.hstack([Cd, 1j * Cd, Wf])
             inner = factor.solve
         self.Wa = Wa
         if Wa.shape[1]:
@@ -404,10 +455,31 @@ class ConstrainedQuadratic:
         rows as solved (`line_rows`: e^{i psi} of each row's group)."""
         dd = np.zeros(self.k) if d is None else np.asarray(d)
         ee = np.zeros(self.kr) if e is None else np.asarray(e)
-        W = self.W if phases is None else self.W * np.asarray(phases)[None, :]
+        wz = self.W.conj().T @ z           # (kr,) without copying W (it may be sparse)
+        if phases is not None:
+            wz = np.conj(np.asarray(phases)) * wz
         rc = np.abs(self.C @ z - dd)
-        rw = np.abs(np.real(W.conj().T @ z) - ee)
+        rw = np.abs(np.real(wz) - ee)
         return np.concatenate([rc, rw])
+
+
+# Explicit zeros of H take this fraction of its largest entry in the reduced product (below).
+STRUCTURAL_ZERO = 2.0 ** -600
+
+
+def _structural(H):
+    """H with its explicit zeros set to STRUCTURAL_ZERO of its largest entry, for the
+    product T^H H T: sparse products drop the entries that sum to zero, so the reduced
+    matrix of an energy with exact zeros (LSCM's area terms cancel on interior edges for
+    unit weights, not after reweighting) would change pattern between reweighting rounds
+    and CHOLMOD would analyse it again. The value is absorbed exactly by every non-zero
+    above 2^-547 of the largest (rounding), so only the zeros change."""
+    zero = H.data == 0
+    if not zero.any():
+        return H
+    H = H.copy()
+    H.data[zero] = STRUCTURAL_ZERO * float(np.abs(H.data).max())
+    return H
 
 
 class _FreeLineRows(LineRows):
