@@ -157,6 +157,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
                                   opt.schur_max_rows)
         z_unc = z
+        problem.z_free = z_unc
         local = []
         z = solve_constrained(problem, H, z_unc, local, timings, plain.factor)
         if opt.reweight_iterations:
@@ -302,14 +303,20 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
         H = conformal_energy_matrix(geom, w)
-        # same pattern every round: one symbolic analysis for all of them
-        plain = ConstrainedQuadratic(
-            H, problem.b, factor=None if factor is None else refactored(factor))
-        factor = plain.factor
-        z_w = plain.unconstrained(zc=problem.zc)
+        if problem.z_free is None or _needs_reweighted_free(problem):
+            # same pattern every round: one symbolic analysis for all of them
+            plain = ConstrainedQuadratic(
+                H, problem.b, factor=None if factor is None else refactored(factor))
+            factor = round_factor = plain.factor
+            z_w = plain.unconstrained(zc=problem.zc)
+        else:
+            # H_ff of this round's weights is refactored only if the solve asks for it
+            # (the Schur path); the substituted path factors its reduced matrix alone
+            z_w = problem.z_free
+            round_factor = None if factor is None else refactored(factor)
         local: list[str] = []
         try:
-            z = solve_constrained(problem, H, z_w, local, timings, factor)
+            z = solve_constrained(problem, H, z_w, local, timings, round_factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
         q = conformal_objective(geom, z, m_real)
@@ -321,6 +328,24 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             break
     timings["reweighting"] = time.perf_counter() - t0
     return best[1], best[2], objectives
+
+
+def _needs_reweighted_free(problem) -> bool:
+    """Whether a reweighting round needs the free layout of its own weights (one more
+    factorization) rather than the plain solve's (`ConstrainedLSCM.z_free`).
+
+    The free layout serves three things: the branch of relations defined modulo pi
+    (flippable relations, several locks) is the one nearer to it, so it follows the
+    weights; with soft rows each round keeps its own free layout as before (the soft
+    compromise is judged against the layout of the same weights); otherwise it is only the
+    reference of the collapse check (a hard constraint below 1e-6 of its free size) and
+    of the degeneration notes (the island below 1e-2 of its free area, flips the free
+    layout does not have): weights clamped to REWEIGHT_CLAMP of the median change a
+    region's free size by far less than those factors, and the flips compared are then
+    plain LSCM's, the layout a user compares with."""
+    rows = problem.rows
+    soft = any(not rows.hard[name] for name in rows.names if name in rows.hard)
+    return bool(rows.flippable) or len(rows.locks) > 1 or soft
 
 
 @dataclass
@@ -343,6 +368,12 @@ class ConstrainedLSCM:
     # the factor of H + soft penalties of the last solve: the next round (same pattern)
     # refactors it instead of analysing it again
     soft_factor: object = None
+    # the factor of the substituted reduced matrix of the last solve (same pattern next
+    # round: `ConstrainedQuadratic.refactoring`)
+    reduced_factor: object = None
+    # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
+    # unless `_needs_reweighted_free`; None: every round solves its own
+    z_free: object = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
@@ -353,7 +384,8 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     Hard lines and hard direction locks are real rows (`collinear_rows`, `lock_rows`) whose
     free directions are chosen by energy (`line_rows.LineRows`); soft locks without a hard
     one are set by a final rotation. Then the checks (`constrained.check_solution`) and the
-    degeneration notes. `factor` is the factorization of the unconstrained H_ff, reused
+    degeneration notes. `factor` is the factorization of the unconstrained H_ff, or a
+    callable making it (`constrained.refactored`: only the Schur path calls it), reused
     when there are no soft rows. Returns z (N,) complex.
     """
     from .constrained import ConstrainedQuadratic, check_solution, soft_penalty
@@ -363,31 +395,48 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     lines = _line_setup(p.rows, geom.n, p.n_user_pins)
     rows = _choose_branches(replace(p.rows, locks=tuple(lines.rotation_locks)), z_unc)
     C, src, hard, weight = constraint_rows(rows, geom.n, geom.F)
-    Wl = np.hstack([collinear_rows(rows, lines.directions, geom.n), lines.W_lock])
+    from .substitution import sparse_columns
+    import scipy.sparse as sp
+    Wl = sp.hstack([collinear_rows(rows, lines.directions, geom.n, sparse=True),
+                    sparse_columns(lines.W_lock)], format="csc")
     Hs = H
     soft = bool((~hard).any())
     if soft:
         mu = float(np.abs(H.diagonal()).mean())
         Hs = (H + soft_penalty(C[~hard], weight[~hard], mu)).tocsr()
         factor = None if p.soft_factor is None else refactored(p.soft_factor)
-    quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, list(src[hard]) + list(lines.wsrc),
-                                factor=factor, schur_max_rows=p.schur_max_rows,
-                                turning=True)
+    sources = list(src[hard]) + list(lines.wsrc)
+    zc = p.zc
+    turning = _turning_groups(lines)
+    z, psi, quad = None, {}, None
+    rotated = not turning or (len(turning) == 1 and (lines.wgroup == turning[0]).all()
+                              and (geom.n - len(p.b)) * Wl.shape[1] >= ROTATED_MIN_WORK)
+    if rotated:
+        # every real row fixed, or all in one free group: substituted at the directions
+        # given, the free group's direction by `_rotated_solution` (one factorization)
+        quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
+                                                sources, factor=factor,
+                                                schur_max_rows=p.schur_max_rows)
+        if quad.substituted:
+            p.reduced_factor = quad.reduced_factor
+        if turning:
+            z, psi = _rotated_solution(quad, Hs, zc, turning[0])
+            if not _locks_hold(z, lines, psi):
+                z, psi = None, {}          # the pins set the locked feature: `_line_solution`
+        else:
+            z = quad.solve(zc=zc)
+    if z is None:
+        quad = ConstrainedQuadratic(Hs, p.b, C[hard], Wl, sources, factor=factor,
+                                    schur_max_rows=p.schur_max_rows, turning=True)
+        line_rows = quad.line_rows(lines.wgroup, zc)
+        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
+        zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
+                                 lines.lock_edges, z_unc.copy(), quad.fi)
+        z = quad.full(zf, zc)
     if soft and not quad.substituted:
         # the soft matrix's factor (made by the Schur path) is refactored next round; the
         # substituted path factors its reduced matrix instead and never makes this one
         p.soft_factor = quad.factor
-    zc = p.zc
-    z = z_unc.copy()
-    psi = {}
-    if Wl.shape[1]:
-        line_rows = quad.line_rows(lines.wgroup, zc)
-        is_lock = np.r_[np.zeros(quad.fixed_columns, dtype=bool), lines.is_lock]
-        zf, psi = _line_solution(line_rows, lines.free_groups, lines.spin, is_lock,
-                                 lines.lock_edges, z, quad.fi)
-        z = quad.full(zf, zc)
-    else:
-        z = quad.solve(zc=zc)
     phases = np.ones(Wl.shape[1], dtype=np.complex128)
     for g, ang in psi.items():     # the rows as solved: free groups rotated by their psi
         phases[lines.wgroup == g] = np.exp(1j * ang)
@@ -397,6 +446,56 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     timings["constraints"] = time.perf_counter() - t0
     _degeneration_notes(geom.F[:p.m_real], z_unc, z, warnings)
     return z
+
+
+# Free vertices times real rows from which one free group is solved by `_rotated_solution`
+# rather than on the Schur complement: below it (a line on a 99-vertex grid) both cost the
+# same (measured 0.031 against 0.039 CPU s per solve) and the Schur path's joint descent
+# (`line_rows.LineRows`) stays the one exercised on small meshes; above it the Schur path
+# pays one back-substitution per row (2 x 183 at 200k vertices, ~11 ms each).
+ROTATED_MIN_WORK = 1e4
+
+
+def _turning_groups(lines) -> list:
+    """The free direction groups that have real rows (sorted)."""
+    present = set(int(g) for g in lines.wgroup if g >= 0)
+    return sorted(present & set(lines.free_groups))
+
+
+def _rotated_solution(quad, H, zc, group):
+    """(z (N,), {group: psi}): the constrained minimiser when every real row belongs to one
+    free group, from one factorization.
+
+    Turning the group by psi turns its rows Re(e^{-i psi} w_k^H z) = 0 (ch. 4.2). With
+    z = e^{i psi} x the rows become Re(w_k^H x) = 0, the complex rows C x = 0 (homogeneous)
+    and x^H H x = z^H H z, while the pins become x_b = e^{-i psi} zc: the problem at psi is
+    the one at psi = 0 with the pins turned back. Its minimiser is real-linear in the pins,
+    so x(psi) = cos(psi) x1 + sin(psi) x2 with x1, x2 the solves for the pins zc and -i zc
+    (`quad` substitutes the rows at psi = 0), and the energy is the quadratic form
+    E(psi) = [c s] E [c s]^T with E_jk = Re(x_j^H H x_k): its least value on the unit circle
+    is the smallest eigenvalue of the 2 x 2 E, at its eigenvector (c, s). Exact and global,
+    where the Schur path needs one back-substitution per row and a descent over psi.
+    H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
+    """
+    x = [quad.solve(zc=zc), quad.solve(zc=-1j * np.asarray(zc))]
+    Hx = [H @ v for v in x]
+    E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
+    _, vec = np.linalg.eigh((E + E.T) / 2)
+    c, s = vec[:, 0]
+    psi = float(np.arctan2(s, c))
+    return np.exp(1j * psi) * (c * x[0] + s * x[1]), {group: psi}
+
+
+def _locks_hold(z, lines, psi) -> bool:
+    """Whether the spin group's first hard lock holds in z (`_line_solution`: with fewer
+    than two user pins the pins can set the locked feature's direction by themselves, and
+    then no choice of energy finds the rotation)."""
+    if lines.spin is None or not lines.is_lock.any() or lines.spin not in psi:
+        return True
+    i, j, theta = lines.lock_edges[0]
+    diam = float(np.abs(z - z.mean()).max()) or 1.0
+    miss = abs(np.sin(np.angle(z[j] - z[i]) - theta - psi[lines.spin]))
+    return bool(miss * abs(z[j] - z[i]) <= CONSISTENCY_TOL * diam)
 
 
 @dataclass
