@@ -61,6 +61,16 @@ CONFORMAL_START_ITERATIONS = 100
 # much farther from the 3D metric than the conformal start, and the Laplacian proxy moves the
 # boundary slowly.
 SLIT_START_ITERATIONS = 200
+# Refinement iterations after the continuation start (`continuation_start`): it ends on the
+# rows with the distortion the continuation left, the refinement then spreads it.
+CONTINUATION_ITERATIONS = 30
+# Iterations of the continuation itself (`refine.descend_onto_rows`, reweighted proxy; it
+# goes on descending once on the rows)
+CONTINUATION_STEPS = 60
+# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every this
+# many iterations (each rebuild one factorization): lion, camelhead with the whole chain
+# (measured) reach the same energies as with a rebuild every iteration.
+PROXY_UPDATE = 5
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -116,6 +126,7 @@ class ARAPSolver:
         self.E = geom.flat_edges
         self.weight = np.ones(geom.m)
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
+        self._base_weight = self.weight.copy()  # overlap prevention changes self.weight
         # the flat triangles are counter-clockwise; virtual faces never count as flipped
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
@@ -274,6 +285,18 @@ class ARAPSolver:
         flip_notes = []
         if refine and not soft and self.flipped(z).any():
             t3 = time.perf_counter()
+            z_start, note = self.continuation_start(z)
+            timings["continuation start"] = time.perf_counter() - t3
+            if z_start is not None:
+                self.warnings.append(
+                    f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
+                    "next to the constraints: the distortion refinement started from the free "
+                    "map carried onto the constraints without flips instead")
+                z, refine_iterations = z_start, CONTINUATION_ITERATIONS
+            else:
+                flip_notes.append(note)
+        if refine and not soft and self.flipped(z).any():
+            t3 = time.perf_counter()
             z_arap = z
             z = self.conformal_start(z)
             timings["conformal start"] = time.perf_counter() - t3
@@ -359,6 +382,105 @@ class ARAPSolver:
             return ""
         return ("; the straightened line is crushed there (" + ", ".join(worst) +
                 " of its 3D edge length), which reweighting cannot unfold")
+
+    def free_layout(self, iterations: int = 10) -> np.ndarray | None:
+        """(n,) complex ARAP map of the island without its rows (the pins kept), as the
+        unconstrained solve makes it: the rotation field without rows, the local-global
+        iterations on the factor of the unweighted Laplacian
+        (`ConstrainedQuadratic.unconstrained`), overlap prevention with only the pins held
+        (`prevent_overlaps`' inexact rounds, then exact ones if flips remain); None when
+        flips remain."""
+        system, weight = self._system, self._base_weight
+        r = rotation_field(self.geom)
+        z = system.unconstrained(self.core.divergence(r, weight), self.zc)
+        for _ in range(iterations):
+            r = self.local_phase(z)
+            z = system.unconstrained(self.core.divergence(r, weight), self.zc)
+        frozen = np.zeros(self.geom.n, dtype=bool)
+        frozen[self.b] = True
+        factor = system.factor if np.array_equal(system.free, ~frozen) else None
+        for round_cg in (self.round_cg, 0):
+            if not self.flipped(z).any():
+                return z
+            settings = OverlapSettings(rounds=30, stiffen=2.0, cg_tolerance=1e-5,
+                                       round_cg=round_cg)
+            z_try = prevent_overlaps(self.core, z, r, weight.copy(), frozen, settings,
+                                     factor).z
+            if not self.flipped(z_try).any():
+                return z_try
+        return None
+
+    def _slit_layout(self) -> np.ndarray | None:
+        """(n,) complex flip-free layout with the island's first hard line straight where
+        its rows put it (`slit_embedding`, as `slit_start` builds it), the other rows
+        not held; None without UV pins-free lines or when the embedding does not apply."""
+        from .slit_embedding import slit_embedding
+        red = self.reduction
+        if self.n_user_pins or not red.collinear:
+            return None
+        name, path, _ = self.rows.reduction.collinear[0]
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.V[path], axis=0), axis=1))]
+        try:
+            w = slit_embedding(self.geom, path,
+                               red.scale[name] * arc if name in red.exact else arc)
+        except MeshError:
+            return None
+        w = (w - w[path[0]]) * np.exp(1j * self.rows.directions[name])
+        w = w - w[self.b[0]] + self.zc[0]
+        return None if self.flipped(w).any() else w
+
+    def _turned_to_rows(self, w: np.ndarray) -> np.ndarray:
+        """w turned about its pins' centre (its centroid without UV pins) so its hard lines
+        point the way their rows ask (`GlobalRows.directions`, modulo pi for similar lines):
+        the chord-length-weighted mean of the turns each line needs. Unchanged with UV pins
+        or without lines."""
+        red, rows = self.reduction, self.rows
+        if self.n_user_pins or not red.collinear:
+            return w
+        turns = []
+        directed = any(name in red.exact for name, _, _ in red.collinear)
+        for name, path, _ in red.collinear:
+            if directed and name not in red.exact:
+                continue
+            chord = w[path[-1]] - w[path[0]]
+            turn = np.exp(1j * rows.directions[name]) * np.conj(chord) / (abs(chord) or 1.0)
+            turns.append(abs(chord) * (turn if directed else turn * turn))
+        mean = np.sum(turns)
+        if abs(mean) == 0:
+            return w
+        turn = mean / abs(mean) if directed else np.sqrt(mean / abs(mean))
+        c = w.mean()
+        w = c + turn * (w - c)
+        return w - w[self.b[0]] + self.zc[0]
+
+    def continuation_start(self, z: np.ndarray):
+        """A flip-free start that satisfies every hard row, by construction: the island's
+        free ARAP map (`free_layout`, flip-free), turned to the lines' directions, carried
+        onto the rows by the flip-free penalty continuation of the symmetric Dirichlet
+        energy (`refine.descend_onto_rows`, each step the constrained proxy step that
+        restores the rows at t = 1). Returns (z, "") or (None, the reason)."""
+        from .refine import descend_onto_rows, move_toward
+        if self.rows is None or self.rows.penalty is not None:
+            return None, "the continuation start needs hard rows only"
+        w = self._slit_layout()
+        if w is not None:
+            # both satisfy the line's rows, so the segment does: the other rows' misfit
+            # shrinks along it, and the Tutte layout's distortion with it
+            w = move_toward(self.geom, w, z, self.m_real)
+        if w is None:
+            w = self.free_layout()
+            if w is None:
+                return None, "the island's free ARAP map flips too"
+            w = self._turned_to_rows(w)
+        z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
+                                    iterations=CONTINUATION_STEPS)
+        self.continuation = info
+        diam = float(np.abs(z - z.mean()).max()) or 1.0
+        res = self._system.row_residuals(z, self.rows.d).max(initial=0.0) / diam
+        if self.flipped(z).any() or res > CONSISTENCY_TOL:
+            return None, (f"the row continuation from the free map stopped after "
+                          f"{info.iterations} steps with the rows missing by {res:.2g}")
+        return z, ""
 
     def slit_start(self, z: np.ndarray):
         """A flip-free start that satisfies the rows when the island's only constraint is
@@ -573,6 +695,42 @@ class ARAPSolver:
         diam = float(np.abs(z - c).max()) or 1.0
         res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
+
+
+class _RowsProxy:
+    """The proxy metric of `refine.descend_onto_rows` for an ARAPSolver's island: the
+    cotangent Laplacian with per-face weights w_T = 1 + 3 (s1^-4 + s2^-4) / 2 from the
+    current singular values (the scalar part of the symmetric Dirichlet Hessian,
+    f''(s) = 2 + 6 s^-4 per direction, halved), on the island's rows and pins."""
+
+    def __init__(self, solver, every: int = PROXY_UPDATE):
+        self.solver = solver
+        self.system = None
+        self.every, self.calls = every, 0
+
+    def update(self, a, b):
+        """New weights from the derivatives a, b (m_real,) on every `every`-th call (each
+        is one factorization of the reduced system)."""
+        from .constrained import ConstrainedQuadratic
+        self.calls += 1
+        if self.system is not None and (self.calls - 1) % self.every:
+            return
+        sv = self.solver
+        s1, s2 = np.abs(a) + np.abs(b), np.abs(a) - np.abs(b)
+        weight = sv._base_weight.copy()
+        weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
+        rows = sv.rows
+        self.system = ConstrainedQuadratic(sv.core.laplacian(weight), sv.b, rows.C, rows.W,
+                                           rows.sources)
+
+    def descent(self, g):
+        return self.system.solve(r=-np.asarray(g))
+
+    def restore(self, x):
+        rows, system = self.solver.rows, self.system
+        p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
+                         d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
+        return p, float(np.linalg.norm(system.row_residuals(x, rows.d)))
 
 
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):

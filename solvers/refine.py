@@ -430,3 +430,135 @@ def move_toward(geom: MeshGeometry, z: np.ndarray, target: np.ndarray,
             break
         z, a, b = z + t * p, a + t * da, b + t * db
     return z
+
+
+_DEBUG = False
+# the penalty weight of `descend_onto_rows` grows by at most this factor over its start
+_MAX_GROWTH = 1e12
+# iterations within which `descend_onto_rows` must reach the rows (measured: lion with the
+# bench set 1, camelhead with a 98-edge line 1)
+_REACH_BY = 50
+
+
+class _PenaltyLine(_Line):
+    """`_Line` plus the penalty mu/2 |A x(t) - c|^2 of rows that the step p satisfies at
+    t = 1 (A (x + p) = c): the misfit is (1 - t) times the one at t = 0, so the penalty is
+    mu/2 (1 - t)^2 R0^2 with R0^2 = |A x - c|^2."""
+
+    def __init__(self, area, a, b, da, db, penalty: float):
+        super().__init__(area, a, b, da, db)
+        self.penalty = penalty                    # mu R0^2
+
+    def energy(self, t: float) -> float:
+        return super().energy(t) + 0.5 * self.penalty * (1.0 - t) ** 2
+
+    def slope(self, t: float) -> float:
+        return super().slope(t) - self.penalty * (1.0 - t)
+
+
+@dataclass
+class RowsInfo:
+    """History of `descend_onto_rows`: energies (symmetric Dirichlet, area units) and the
+    relative row misfits |A x - c| / diameter after every iterate (index 0 the start), the
+    step lengths t (t = 1: the rows hold), iterations run, and whether the rows hold."""
+    energies: list[float] = field(default_factory=list)
+    misfits: list[float] = field(default_factory=list)
+    steps: list[float] = field(default_factory=list)
+    iterations: int = 0
+    reached: bool = False
+
+
+def descend_onto_rows(geom: MeshGeometry, z: np.ndarray, proxy, m_real: int | None = None,
+                      iterations: int = 200, growth: float = 2.0, tolerance: float = 1e-12,
+                      refine_tolerance: float = 5e-4) -> tuple[np.ndarray, RowsInfo]:
+    """Carry a flip-free map that misses the island's hard rows A x = c onto them without
+    flipping a face: a penalty continuation of the symmetric Dirichlet energy,
+
+        minimise  E_SD(x) + mu_k / 2 |A x - c|^2,   mu_k = growth^k E_SD(x_0) / R_0^2
+
+    (R = |A x - c|; the growth capped at `_MAX_GROWTH`). Each iteration takes two
+    flip-free line searches (t below 0.9 of the Smith-Schaefer bound, so E_SD, a barrier,
+    stays finite and no face flips), both in the proxy metric p^H L_w p of a Laplacian
+    whose face weights follow the current map (`proxy.update`, the caller's choice):
+    1. a descent step of E_SD that keeps the misfit (the proxy step of
+       `refine_symmetric_dirichlet` with homogeneous rows): it relaxes what the last
+       restoring step squeezed;
+    2. the restoring step, the least-L_w move onto the rows
+       p_r = argmin 1/2 p^H L_w p subject to A (x + p) = c, on t in (0, min(1, 0.9 t_flip)]:
+       along it the misfit is (1 - t) R, so the penalty is exact on the line
+       (`_PenaltyLine`) and t = 1 ends on the rows.
+    Once the misfit is below `tolerance` of the map's diameter only the descent steps go on
+(the refinement, in the same metric), until the last `_WINDOW` iterations lowered E_SD by
+less than `refine_tolerance` of it per iteration on average, or `iterations`.
+
+    Parameters
+    ----------
+    geom : MeshGeometry; z : (n,) complex flip-free start; m_real : real faces (default all)
+    proxy : object with update(a, b) (the faces' derivatives (m_real,) complex: set the
+        metric), descent(g) -> p (homogeneous rows, g the gradient (n,) complex) and
+        restore(x) -> (p_r (n,) complex, R = |A x - c| absolute)
+    iterations : maximum iterations; growth : penalty factor per iteration;
+    tolerance : relative misfit that counts as on the rows
+
+    Returns
+    -------
+    (n,) complex flip-free map (on the rows to `tolerance` when info.reached), RowsInfo.
+
+    Raises MeshError if the start is flipped or degenerate.
+    """
+    faces = _Faces(geom, geom.m if m_real is None else m_real)
+    z = np.array(z, dtype=np.complex128)
+    a, b = faces.derivatives(z)
+    e = faces.energy(a, b)
+    if not np.isfinite(e):
+        raise MeshError("the row continuation needs a flip-free start")
+
+    def relative(x, r):
+        return r / (float(np.abs(x - x.mean()).max()) or 1.0)
+
+    def search(p, penalty):
+        da, db = faces.derivatives(p)
+        line = _PenaltyLine(faces.area, a, b, da, db, penalty)
+        t_max = _MAX_STEP_FRACTION * line.max_step()
+        if penalty:
+            t_max = min(1.0, t_max)
+        slope = line.slope(0.0)
+        if not slope < -_STATIONARY * e:
+            return 0.0, da, db
+        return _line_minimum(line, e + 0.5 * penalty, slope, t_max)[0], da, db
+
+    proxy.update(a, b)
+    proxy.update(a, b)
+    p_r, res = proxy.restore(z)
+    mu0 = e / max(res * res, 1e-300)
+    info = RowsInfo(energies=[e], misfits=[relative(z, res)])
+    reach_by = _REACH_BY
+    for it in range(1, iterations + 1):
+        info.iterations = it
+        on_rows = info.misfits[-1] <= tolerance
+        p = proxy.descent(faces.gradient(a, b))
+        t, da, db = search(p, 0.0)
+        if t:
+            z, a, b = z + t * p, a + t * da, b + t * db
+            e = faces.energy(a, b)
+        t_r = 0.0
+        if not on_rows:
+            t_r, da_r, db_r = search(p_r, mu0 * min(growth ** it, _MAX_GROWTH) * res * res)
+            z, a, b = z + t_r * p_r, a + t_r * da_r, b + t_r * db_r
+            e = faces.energy(a, b)
+        if t == 0.0 and t_r == 0.0:
+            break
+        if not on_rows and it >= reach_by:
+            break                           # not converging onto the rows: give up
+        proxy.update(a, b)
+        p_r, res = proxy.restore(z)
+        info.energies.append(e)
+        info.misfits.append(relative(z, res))
+        info.steps.append(t_r)
+        if _DEBUG:
+            print(it, "t", t, "t_r", t_r, "E", e, "misfit", info.misfits[-1])
+        if (on_rows and len(info.energies) > _WINDOW
+                and info.energies[-_WINDOW - 1] - e <= _WINDOW * refine_tolerance * e):
+            break
+    info.reached = info.misfits[-1] <= tolerance
+    return z, info
