@@ -33,8 +33,9 @@ multiplied and the phase is solved again, until none is flipped or a bound is hi
 `arap_core.prevent_overlaps`).
 Boundary self-overlap (a region spilling over a concave boundary) is detected and reported.
 Then a flip-free descent of the symmetric Dirichlet energy (`refine.py`) brings the
-distortion to SLIM's level; where flips held by constrained vertices remain, it starts from
-the constrained conformal map instead (`conformal_start`), or, when that flips too and the
+distortion to SLIM's level; where flips remain, it starts from a flip-free layout carried
+onto the rows without flips (`continuation_start`), or else from
+the constrained conformal map (`conformal_start`), or, when that flips too and the
 island's one constraint is a hard line, from a flip-free layout with the line already
 straight (`slit_start`, `slit_embedding.py`). Flips that remain are reported naming the
 constraints next to them and why no flip-free start was taken.
@@ -147,6 +148,8 @@ class ARAPSolver:
         self.rows = None
         self._system = None
         self.round_cg = ROUND_CG
+        self.continuation = None        # `refine.RowsInfo` of the continuation start
+        self.continuation_from = ""
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -290,8 +293,9 @@ class ARAPSolver:
             if z_start is not None:
                 self.warnings.append(
                     f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
-                    "next to the constraints: the distortion refinement started from the free "
-                    "map carried onto the constraints without flips instead")
+                    f"next to the constraints: the distortion refinement started from "
+                    f"{self.continuation_from}, carried onto the constraints without flips, "
+                    "instead")
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
             else:
                 flip_notes.append(note)
@@ -454,15 +458,22 @@ class ARAPSolver:
         return w - w[self.b[0]] + self.zc[0]
 
     def continuation_start(self, z: np.ndarray):
-        """A flip-free start that satisfies every hard row, by construction: the island's
-        free ARAP map (`free_layout`, flip-free), turned to the lines' directions, carried
-        onto the rows by the flip-free penalty continuation of the symmetric Dirichlet
-        energy (`refine.descend_onto_rows`, each step the constrained proxy step that
-        restores the rows at t = 1). Returns (z, "") or (None, the reason)."""
+        """A flip-free start that satisfies every hard row, for an island whose constrained
+        ARAP map z folds: a flip-free layout that misses some rows, carried onto them by the
+        flip-free penalty continuation of the symmetric Dirichlet energy
+        (`refine.descend_onto_rows`, in the reweighted metric of `_RowsProxy`; it goes on
+        descending once on the rows). The layout: with a hard line and no UV pins, the slit
+        embedding of the first line (`_slit_layout`; that line's rows hold) moved towards z
+        as far as that stays flip-free (`refine.move_toward`: both hold the line's rows, so
+        the other rows' misfit shrinks along the segment); otherwise the free ARAP map
+        (`free_layout`) turned to the lines' directions. Accepted only flip-free with
+        every row to CONSISTENCY_TOL of the diameter. Returns (z_start, "") or (None, the
+        reason)."""
         from .refine import descend_onto_rows, move_toward
         if self.rows is None or self.rows.penalty is not None:
             return None, "the continuation start needs hard rows only"
         w = self._slit_layout()
+        self.continuation_from = "a flip-free layout with the line straight"
         if w is not None:
             # both satisfy the line's rows, so the segment does: the other rows' misfit
             # shrinks along it, and the Tutte layout's distortion with it
@@ -472,13 +483,14 @@ class ARAPSolver:
             if w is None:
                 return None, "the island's free ARAP map flips too"
             w = self._turned_to_rows(w)
+            self.continuation_from = "the free ARAP map"
         z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
                                     iterations=CONTINUATION_STEPS)
         self.continuation = info
         diam = float(np.abs(z - z.mean()).max()) or 1.0
         res = self._system.row_residuals(z, self.rows.d).max(initial=0.0) / diam
         if self.flipped(z).any() or res > CONSISTENCY_TOL:
-            return None, (f"the row continuation from the free map stopped after "
+            return None, (f"the row continuation from {self.continuation_from} stopped after "
                           f"{info.iterations} steps with the rows missing by {res:.2g}")
         return z, ""
 

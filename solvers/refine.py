@@ -432,7 +432,6 @@ def move_toward(geom: MeshGeometry, z: np.ndarray, target: np.ndarray,
     return z
 
 
-_DEBUG = False
 # the penalty weight of `descend_onto_rows` grows by at most this factor over its start
 _MAX_GROWTH = 1e12
 # iterations within which `descend_onto_rows` must reach the rows (measured: lion with the
@@ -555,8 +554,6 @@ less than `refine_tolerance` of it per iteration on average, or `iterations`.
         info.energies.append(e)
         info.misfits.append(relative(z, res))
         info.steps.append(t_r)
-        if _DEBUG:
-            print(it, "t", t, "t_r", t_r, "E", e, "misfit", info.misfits[-1])
         if (on_rows and len(info.energies) > _WINDOW
                 and info.energies[-_WINDOW - 1] - e <= _WINDOW * refine_tolerance * e):
             break
