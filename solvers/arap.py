@@ -149,7 +149,6 @@ class ARAPSolver:
         self._system = None
         self.round_cg = ROUND_CG
         self.continuation = None        # `refine.RowsInfo` of the continuation start
-        self.continuation_from = ""
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -293,9 +292,9 @@ class ARAPSolver:
             if z_start is not None:
                 self.warnings.append(
                     f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
-                    f"next to the constraints: the distortion refinement started from "
-                    f"{self.continuation_from}, carried onto the constraints without flips, "
-                    "instead")
+                    "next to the constraints: the distortion refinement started from a "
+                    "flip-free layout with the line straight, carried onto the constraints "
+                    "without flips, instead")
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
             else:
                 flip_notes.append(note)
@@ -387,37 +386,11 @@ class ARAPSolver:
         return ("; the straightened line is crushed there (" + ", ".join(worst) +
                 " of its 3D edge length), which reweighting cannot unfold")
 
-    def free_layout(self, iterations: int = 10) -> np.ndarray | None:
-        """(n,) complex ARAP map of the island without its rows (the pins kept), as the
-        unconstrained solve makes it: the rotation field without rows, the local-global
-        iterations on the factor of the unweighted Laplacian
-        (`ConstrainedQuadratic.unconstrained`), overlap prevention with only the pins held
-        (`prevent_overlaps`' inexact rounds, then exact ones if flips remain); None when
-        flips remain."""
-        system, weight = self._system, self._base_weight
-        r = rotation_field(self.geom)
-        z = system.unconstrained(self.core.divergence(r, weight), self.zc)
-        for _ in range(iterations):
-            r = self.local_phase(z)
-            z = system.unconstrained(self.core.divergence(r, weight), self.zc)
-        frozen = np.zeros(self.geom.n, dtype=bool)
-        frozen[self.b] = True
-        factor = system.factor if np.array_equal(system.free, ~frozen) else None
-        for round_cg in (self.round_cg, 0):
-            if not self.flipped(z).any():
-                return z
-            settings = OverlapSettings(rounds=30, stiffen=2.0, cg_tolerance=1e-5,
-                                       round_cg=round_cg)
-            z_try = prevent_overlaps(self.core, z, r, weight.copy(), frozen, settings,
-                                     factor).z
-            if not self.flipped(z_try).any():
-                return z_try
-        return None
-
     def _slit_layout(self) -> np.ndarray | None:
         """(n,) complex flip-free layout with the island's first hard line straight where
         its rows put it (`slit_embedding`, as `slit_start` builds it), the other rows
-        not held; None without UV pins-free lines or when the embedding does not apply."""
+        not held; None with UV pins, without a hard line, or when the embedding does not
+        apply or flips."""
         from .slit_embedding import slit_embedding
         red = self.reduction
         if self.n_user_pins or not red.collinear:
@@ -433,64 +406,39 @@ class ARAPSolver:
         w = w - w[self.b[0]] + self.zc[0]
         return None if self.flipped(w).any() else w
 
-    def _turned_to_rows(self, w: np.ndarray) -> np.ndarray:
-        """w turned about its pins' centre (its centroid without UV pins) so its hard lines
-        point the way their rows ask (`GlobalRows.directions`, modulo pi for similar lines):
-        the chord-length-weighted mean of the turns each line needs. Unchanged with UV pins
-        or without lines."""
-        red, rows = self.reduction, self.rows
-        if self.n_user_pins or not red.collinear:
-            return w
-        turns = []
-        directed = any(name in red.exact for name, _, _ in red.collinear)
-        for name, path, _ in red.collinear:
-            if directed and name not in red.exact:
-                continue
-            chord = w[path[-1]] - w[path[0]]
-            turn = np.exp(1j * rows.directions[name]) * np.conj(chord) / (abs(chord) or 1.0)
-            turns.append(abs(chord) * (turn if directed else turn * turn))
-        mean = np.sum(turns)
-        if abs(mean) == 0:
-            return w
-        turn = mean / abs(mean) if directed else np.sqrt(mean / abs(mean))
-        c = w.mean()
-        w = c + turn * (w - c)
-        return w - w[self.b[0]] + self.zc[0]
-
     def continuation_start(self, z: np.ndarray):
-        """A flip-free start that satisfies every hard row, for an island whose constrained
-        ARAP map z folds: a flip-free layout that misses some rows, carried onto them by the
-        flip-free penalty continuation of the symmetric Dirichlet energy
-        (`refine.descend_onto_rows`, in the reweighted metric of `_RowsProxy`; it goes on
-        descending once on the rows). The layout: with a hard line and no UV pins, the slit
-        embedding of the first line (`_slit_layout`; that line's rows hold) moved towards z
-        as far as that stays flip-free (`refine.move_toward`: both hold the line's rows, so
-        the other rows' misfit shrinks along the segment); otherwise the free ARAP map
-        (`free_layout`) turned to the lines' directions. Accepted only flip-free with
-        every row to CONSISTENCY_TOL of the diameter. Returns (z_start, "") or (None, the
-        reason)."""
+        """A flip-free start that satisfies every hard row, for an island with a hard line
+        (no UV pins) whose constrained ARAP map z folds: the slit embedding of its first
+        hard line (`_slit_layout`: flip-free, that line's rows hold), moved towards z as far
+        as that stays flip-free (`refine.move_toward`), then carried onto the other rows
+        by the flip-free penalty continuation of the symmetric Dirichlet energy
+        (`refine.descend_onto_rows` in the reweighted metric of `_RowsProxy`; it goes on
+        descending once on the rows). Accepted only flip-free with every row to
+        CONSISTENCY_TOL of the diameter. (Started from the free ARAP map instead, the
+        continuation stalls: lion with the bench set kept 77 % of its misfit after 200
+        iterations, camelhead's 33-edge line 22 %, as `slit_embedding`'s docstring found
+        for plain proxy steps.) Returns (z_start, "") or (None, the reason)."""
         from .refine import descend_onto_rows, move_toward
         if self.rows is None or self.rows.penalty is not None:
             return None, "the continuation start needs hard rows only"
         w = self._slit_layout()
-        self.continuation_from = "a flip-free layout with the line straight"
-        if w is not None:
-            # both satisfy the line's rows, so the segment does: the other rows' misfit
-            # shrinks along it, and the Tutte layout's distortion with it
-            w = move_toward(self.geom, w, z, self.m_real)
         if w is None:
-            w = self.free_layout()
-            if w is None:
-                return None, "the island's free ARAP map flips too"
-            w = self._turned_to_rows(w)
-            self.continuation_from = "the free ARAP map"
-        z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
-                                    iterations=CONTINUATION_STEPS)
+            return None, ("no flip-free layout with a hard line straight to start from (the "
+                          "slit embedding needs a hard line and no UV pins)")
+        # both hold the line's rows, so the segment does: the other rows' misfit shrinks
+        # along it, and the Tutte layout's distortion with it
+        w = move_toward(self.geom, w, z, self.m_real)
+        try:
+            z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
+                                        iterations=CONTINUATION_STEPS)
+        except MeshError as exc:
+            # a metric too ill-conditioned to factor (weights ~ s2^-4 next to a sliver)
+            return None, f"the row continuation from the straight-line layout failed: {exc}"
         self.continuation = info
         diam = float(np.abs(z - z.mean()).max()) or 1.0
         res = self._system.row_residuals(z, self.rows.d).max(initial=0.0) / diam
         if self.flipped(z).any() or res > CONSISTENCY_TOL:
-            return None, (f"the row continuation from {self.continuation_from} stopped after "
+            return None, (f"the row continuation from the straight-line layout stopped after "
                           f"{info.iterations} steps with the rows missing by {res:.2g}")
         return z, ""
 

@@ -28,6 +28,12 @@ also projects on the island's linear constraints. Each iteration
    E(s z) = s^2 D + s^-2 I is least at s^4 = I / D. ARAP (with or without overlap prevention)
    ends far from the SD-optimal scale on curved meshes, and a proxy step cannot fix the scale
    while a few near-degenerate triangles limit its length.
+Onto hard rows from a layout that misses some (`descend_onto_rows`): a penalty continuation
+SD + mu/2 |A x - c|^2 with mu raised geometrically, alternating a descent step that keeps
+the misfit with the least-L_w step onto the rows (the misfit falls by (1 - t) along it, so
+t = 1 lands on them), both under the same flip-free step bound, in a Laplacian reweighted
+by the caller from the current singular values (a fixed L puts the whole correction next to
+the rows and meets det J = 0 after a tiny fraction of each step).
 No acceleration: the accelerated variant (Nesterov momentum with adaptive restart) reached
 higher energies in 30 iterations on the shared meshes (measured), its extrapolated points
 landing next to det J = 0, which forces restarts and tiny steps. The energies never

@@ -13,7 +13,7 @@ Bounds: rows 1e-9 of the UV diameter (`constrained.CONSISTENCY_TOL`, the solver'
 acceptance; measured 1e-15). SD: the constrained map must stay within SD_FACTOR of the free
 ARAP map's symmetric Dirichlet mean on the same mesh: every step of the continuation and the
 refinement is a flip-free descent, and the constraints cost what they cost (measured 1.96
-against the free map's 1.68, ratio 1.17); 2.0 leaves room for the reweighting cadence while
+against the free map's 1.66, ratio 1.18); 2.0 leaves room for the reweighting cadence while
 still failing a sliver layout (SD in the thousands and up).
 """
 import sys
