@@ -49,7 +49,8 @@ def _touching(A, vertices) -> np.ndarray:
     return mask
 
 
-def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray) -> np.ndarray:
+def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
+               cost: np.ndarray | None = None) -> np.ndarray:
     """Shortest hop path (q1, ..., p) from `start` (an end of the cut) to an outer-boundary
     vertex p: q1 a neighbour of `start` touching no other cut vertex, the rest touching no
     cut vertex at all (so the extended cut has no edge between non-consecutive vertices).
@@ -74,8 +75,15 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray) -> np.nd
     keep = np.flatnonzero(allowed)
     index = np.full(A.shape[0], -1)
     index[keep] = np.arange(len(keep))
-    dist, pred, source = dijkstra(A[keep][:, keep], unweighted=True, indices=index[first],
-                                  min_only=True, return_predecessors=True)
+    G = A[keep][:, keep]
+    if cost is None:
+        dist, pred, source = dijkstra(G, unweighted=True, indices=index[first],
+                                      min_only=True, return_predecessors=True)
+    else:
+        import scipy.sparse as sp
+        G = sp.csr_matrix(G.multiply(cost[keep][None, :]))    # entering v costs cost[v]
+        dist, pred, source = dijkstra(G, directed=True, indices=index[first],
+                                      min_only=True, return_predecessors=True)
     hit = np.flatnonzero(on_boundary[keep] & np.isfinite(dist))
     if len(hit) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
@@ -85,6 +93,31 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray) -> np.nd
         v = int(pred[v])
         out.append(v)
     return keep[np.array(out[::-1], dtype=np.int64)]
+
+
+# `_away_cost`: vertices closer than this share of the chain's edge count (in hops) to the
+# chain's far part cost `_AWAY_PENALTY` hops each
+_AWAY_SHARE = 0.25
+_AWAY_PENALTY = 100.0
+
+
+def _away_cost(A, path: np.ndarray, start: int) -> np.ndarray:
+    """(n,) cost of entering each vertex on the extension from the chain's end `start`:
+    1, or `_AWAY_PENALTY` within D = max(2, `_AWAY_SHARE` x edges) hops of the chain's
+    vertices more than D edges from `start`. A shortest hop path to the nearest boundary
+    can turn back along the chain; the strip between the two then lies on both sides of
+    the diameter's end in the Tutte map, and its triangles are crushed flat (measured:
+    camelhead with the middle third of its interior chain, smallest det J 2.6e-10)."""
+    from scipy.sparse.csgraph import dijkstra
+    path = np.asarray(path)
+    D = max(2, int(_AWAY_SHARE * (len(path) - 1)))
+    k = int(np.flatnonzero(path == start)[0])
+    far = path[np.abs(np.arange(len(path)) - k) > D]
+    cost = np.ones(A.shape[0])
+    if len(far):
+        near = dijkstra(A, unweighted=True, indices=far, min_only=True, limit=D)
+        cost[np.isfinite(near)] = _AWAY_PENALTY
+    return cost
 
 
 def _chain_is_induced(A, cut: np.ndarray) -> bool:
@@ -128,8 +161,10 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     A = _adjacency(geom)
     if not _chain_is_induced(A, path):
         raise MeshError("an edge joins two vertices of the line that are not consecutive")
-    head = _extension(A, int(path[0]), path, on_boundary)
-    tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary)
+    head = _extension(A, int(path[0]), path, on_boundary,
+                      _away_cost(A, path, int(path[0])))
+    tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary,
+                      _away_cost(A, path, int(path[-1])))
     cut = np.r_[head[::-1], path, tail]
     if not _chain_is_induced(A, cut):
         raise MeshError("the line's extensions to the boundary touch each other")
