@@ -1,0 +1,71 @@
+"""Hard lines that ARAP's straightening crushes end flip-free (paper ch. 6.2-6.3).
+
+Two cases where the constrained global phase straightens a line by crushing part of it and
+overlap prevention leaves flips (measured before the continuation start: lion 24 flipped,
+camelhead 5 flipped and, from the old slit start, 62 crushed):
+- lion with the benchmark's set (`arap_bench.constraint_set`: a 48-edge interior shortest
+  path made a straight line, a fifth of the boundary kept);
+- camelhead with the `make demo` line (`tools/demo_constraints.py`: the middle third, 33
+  edges, of its interior chain).
+The continuation start (`ARAPSolver.continuation_start`: the slit layout of the line,
+moved towards the ARAP map, carried onto the other rows by a flip-free penalty continuation
+of the symmetric Dirichlet energy) replaces the folded map, so the stored layout has no
+flipped and no crushed triangle (`verify.crushed_triangles`), the rows hold and the island
+is `ok`.
+
+Bounds: rows 1e-9 of the UV diameter (`constrained.CONSISTENCY_TOL`, the solver's own
+acceptance; measured 2e-15). SD: at most SD_FACTOR times the free ARAP map's symmetric
+Dirichlet mean on the same mesh. A hard line costs distortion that has no a-priori bound,
+but a layout with slivers is far above any such factor (the crushed layouts measured before:
+SD means 1.3e7 on camelhead, 1.9e3 on face-50k), while the flip-free results measured are
+1.14x (lion, 1.89 / 1.66) and 2.0x (camelhead, 3.94 / 1.94): 3 separates the two by orders
+of magnitude with room for rounding and ordering effects.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from constrained_unwrap.constraints.verify import check_island, crushed_triangles
+from constrained_unwrap.solve import solve_island
+from constrained_unwrap.solvers.metrics import distortion
+
+from meshgen import real_mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tools"))
+import arap_bench  # noqa: E402
+
+SD_FACTOR = 3.0
+
+
+def _lion():
+    V, F = real_mesh("lion.off")
+    return V, F, arap_bench.constraint_set(V, F)
+
+
+def _camelhead_demo_line():
+    from demo_constraints import demo_constraints, read_demo_mesh
+    V, F = read_demo_mesh()
+    return V, F, demo_constraints(V, F)[:1]
+
+
+@pytest.mark.parametrize("case", [_lion, _camelhead_demo_line], ids=["lion", "camelhead-33"])
+def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
+    V, F, cons = case()
+    UV_free, _ = solve_island("ARAP", V, F)
+    UV, info = solve_island("ARAP", V, F, constraints=cons)
+    m = distortion(V, F, UV)
+    assert m["flipped"] == 0 and info.flipped == 0
+    assert crushed_triangles(V, F, UV) == 0
+    diam = float(np.abs(UV - UV.mean(axis=0)).max())
+    for r in info.residuals:
+        assert r.satisfied and abs(r.residual) <= 1e-9 * diam, (r.name, r.residual)
+    assert any("carried onto the constraints without flips" in w for w in info.warnings)
+    sd_free = distortion(V, F, UV_free)["symmetric_dirichlet_mean"]
+    assert m["symmetric_dirichlet_mean"] <= SD_FACTOR * sd_free, (
+        m["symmetric_dirichlet_mean"], sd_free)
+    check = check_island(V, F, UV[F.ravel()].astype(np.float32), F.ravel(), cons)
+    assert check.status == "ok", check.problems
