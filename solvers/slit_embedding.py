@@ -161,14 +161,33 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     A = _adjacency(geom)
     if not _chain_is_induced(A, path):
         raise MeshError("an edge joins two vertices of the line that are not consecutive")
-    head = _extension(A, int(path[0]), path, on_boundary,
-                      _away_cost(A, path, int(path[0])))
-    tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary,
-                      _away_cost(A, path, int(path[-1])))
-    cut = np.r_[head[::-1], path, tail]
-    if not _chain_is_induced(A, cut):
-        raise MeshError("the line's extensions to the boundary touch each other")
-    return _tutte_with_cut(geom, loop, cut, _cut_positions(geom.V, head, tail, along))
+    best, best_det, error = None, 0.0, None
+    # two choices of extension (`_away_cost`, and plain shortest hop paths): the layout
+    # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
+    # The paths that avoid the chain gave an orientation-reversed layout on face-200k's
+    # bench line (not understood; measured), the plain ones crush camelhead's 33-edge line.
+    for away in (True, False):
+        try:
+            head = _extension(A, int(path[0]), path, on_boundary,
+                              _away_cost(A, path, int(path[0])) if away else None)
+            tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary,
+                              _away_cost(A, path, int(path[-1])) if away else None)
+        except MeshError as exc:
+            error = exc
+            continue
+        cut = np.r_[head[::-1], path, tail]
+        if not _chain_is_induced(A, cut):
+            error = MeshError("the line's extensions to the boundary touch each other")
+            continue
+        z = _tutte_with_cut(geom, loop, cut, _cut_positions(geom.V, head, tail, along))
+        a, b = geom.complex_derivatives(z)
+        det = float((np.abs(a) ** 2 - np.abs(b) ** 2).min())
+        if det > best_det:
+            best, best_det = z, det
+    if best is None:
+        raise error if error is not None else MeshError(
+            "the slit embedding flips (its extensions to the boundary cross)")
+    return best
 
 
 def _cut_positions(V, head, tail, along):
