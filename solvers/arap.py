@@ -68,6 +68,12 @@ CONTINUATION_ITERATIONS = 30
 # Iterations of the continuation itself (`refine.descend_onto_rows`, reweighted proxy; it
 # goes on descending once on the rows)
 CONTINUATION_STEPS = 60
+# The continuation start is not tried from a straight-line layout whose thinnest triangle
+# has det J (3D to UV) below this: its slivers outlast the continuation's iterations
+# (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
+# face-50k 6.0e-6 ends flip-free with 17 slivers; face-200k's 1.5e-10 (before the move)
+# ended with 1338 slivers after 164 CPU s, against 405 flips in 74 s without it).
+CONTINUATION_MIN_DET = 1e-8
 # The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every this
 # many iterations (each rebuild one factorization): lion, camelhead with the whole chain
 # (measured) reach the same energies as with a rebuild every iteration.
@@ -428,6 +434,11 @@ class ARAPSolver:
         # both hold the line's rows, so the segment does: the other rows' misfit shrinks
         # along it, and the Tutte layout's distortion with it
         w = move_toward(self.geom, w, z, self.m_real)
+        a, b = self.geom.complex_derivatives(w)
+        thinnest = float((np.abs(a) ** 2 - np.abs(b) ** 2)[: self.m_real].min())
+        if thinnest < CONTINUATION_MIN_DET:
+            return None, (f"the straight-line layout is too crushed to start from (smallest "
+                          f"det J {thinnest:.2g})")
         try:
             z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
                                         iterations=CONTINUATION_STEPS)
