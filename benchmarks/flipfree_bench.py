@@ -4,7 +4,8 @@ crushed (the flip-free homotopy start of `solvers/arap.py`).
 Cases: lion and face-50k / face-200k with `arap_bench.constraint_set` (an interior shortest
 path as a hard line + a kept fifth of the boundary), camelhead with the middle third of its
 interior chain as a hard line (`tools/demo_constraints.py`'s line, alone and with the demo's
-circle and rectangle) and with the whole chain. Per case: wall and CPU seconds
+circle and rectangle) and with the whole chain (alone, and with the circle and rectangle:
+camelhead-98-demo). Per case: wall and CPU seconds
 (time.process_time) of `solve_island("ARAP", ...)`, flipped triangles
 (`metrics.distortion`), crushed ones (`verify.crushed_triangles`), the symmetric Dirichlet
 mean, the largest constraint residual the solve reports, `check_island`'s status, and the
@@ -44,6 +45,9 @@ def cases(names):
                 cons = demo_constraints(V, F)[:1]
             elif name == "camelhead-demo":
                 cons = demo_constraints(V, F)
+            elif name == "camelhead-98-demo":
+                cons = [Constraint("line", "line", vertices=interior_chain(V, F))]
+                cons += demo_constraints(V, F)[1:]
             else:
                 cons = [Constraint("line", "line", vertices=interior_chain(V, F))]
             out[name] = (V, F, cons)
