@@ -33,8 +33,9 @@ multiplied and the phase is solved again, until none is flipped or a bound is hi
 `arap_core.prevent_overlaps`).
 Boundary self-overlap (a region spilling over a concave boundary) is detected and reported.
 Then a flip-free descent of the symmetric Dirichlet energy (`refine.py`) brings the
-distortion to SLIM's level; where flips held by constrained vertices remain, it starts from
-the constrained conformal map instead (`conformal_start`), or, when that flips too and the
+distortion to SLIM's level; where flips remain, it starts from a flip-free layout carried
+onto the rows without flips (`continuation_start`), or else from
+the constrained conformal map (`conformal_start`), or, when that flips too and the
 island's one constraint is a hard line, from a flip-free layout with the line already
 straight (`slit_start`, `slit_embedding.py`). Flips that remain are reported naming the
 constraints next to them and why no flip-free start was taken.
@@ -61,6 +62,22 @@ CONFORMAL_START_ITERATIONS = 100
 # much farther from the 3D metric than the conformal start, and the Laplacian proxy moves the
 # boundary slowly.
 SLIT_START_ITERATIONS = 200
+# Refinement iterations after the continuation start (`continuation_start`): it ends on the
+# rows with the distortion the continuation left, the refinement then spreads it.
+CONTINUATION_ITERATIONS = 30
+# Iterations of the continuation itself (`refine.descend_onto_rows`, reweighted proxy; it
+# goes on descending once on the rows)
+CONTINUATION_STEPS = 60
+# The continuation start is not tried from a straight-line layout whose thinnest triangle
+# has det J (3D to UV) below this: its slivers outlast the continuation's iterations
+# (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
+# face-50k 6.0e-6 ends flip-free with 17 slivers; face-200k's 1.5e-10 (before the move)
+# ended with 1338 slivers after 164 CPU s, against 405 flips in 74 s without it).
+CONTINUATION_MIN_DET = 1e-8
+# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every this
+# many iterations (each rebuild one factorization): lion, camelhead with the whole chain
+# (measured) reach the same energies as with a rebuild every iteration.
+PROXY_UPDATE = 5
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -116,6 +133,7 @@ class ARAPSolver:
         self.E = geom.flat_edges
         self.weight = np.ones(geom.m)
         self.weight[self.m_real:] = mean_area / geom.areas[self.m_real:]
+        self._base_weight = self.weight.copy()  # overlap prevention changes self.weight
         # the flat triangles are counter-clockwise; virtual faces never count as flipped
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
@@ -136,6 +154,7 @@ class ARAPSolver:
         self.rows = None
         self._system = None
         self.round_cg = ROUND_CG
+        self.continuation = None        # `refine.RowsInfo` of the continuation start
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -274,6 +293,19 @@ class ARAPSolver:
         flip_notes = []
         if refine and not soft and self.flipped(z).any():
             t3 = time.perf_counter()
+            z_start, note = self.continuation_start(z)
+            timings["continuation start"] = time.perf_counter() - t3
+            if z_start is not None:
+                self.warnings.append(
+                    f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
+                    "next to the constraints: the distortion refinement started from a "
+                    "flip-free layout with the line straight, carried onto the constraints "
+                    "without flips, instead")
+                z, refine_iterations = z_start, CONTINUATION_ITERATIONS
+            else:
+                flip_notes.append(note)
+        if refine and not soft and self.flipped(z).any():
+            t3 = time.perf_counter()
             z_arap = z
             z = self.conformal_start(z)
             timings["conformal start"] = time.perf_counter() - t3
@@ -359,6 +391,67 @@ class ARAPSolver:
             return ""
         return ("; the straightened line is crushed there (" + ", ".join(worst) +
                 " of its 3D edge length), which reweighting cannot unfold")
+
+    def _slit_layout(self) -> np.ndarray | None:
+        """(n,) complex flip-free layout with the island's first hard line straight where
+        its rows put it (`slit_embedding`, as `slit_start` builds it), the other rows
+        not held; None with UV pins, without a hard line, or when the embedding does not
+        apply or flips."""
+        from .slit_embedding import slit_embedding
+        red = self.reduction
+        if self.n_user_pins or not red.collinear:
+            return None
+        name, path, _ = self.rows.reduction.collinear[0]
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.V[path], axis=0), axis=1))]
+        try:
+            w = slit_embedding(self.geom, path,
+                               red.scale[name] * arc if name in red.exact else arc)
+        except MeshError:
+            return None
+        w = (w - w[path[0]]) * np.exp(1j * self.rows.directions[name])
+        w = w - w[self.b[0]] + self.zc[0]
+        return None if self.flipped(w).any() else w
+
+    def continuation_start(self, z: np.ndarray):
+        """A flip-free start that satisfies every hard row, for an island with a hard line
+        (no UV pins) whose constrained ARAP map z folds: the slit embedding of its first
+        hard line (`_slit_layout`: flip-free, that line's rows hold), moved towards z as far
+        as that stays flip-free (`refine.move_toward`), then carried onto the other rows
+        by the flip-free penalty continuation of the symmetric Dirichlet energy
+        (`refine.descend_onto_rows` in the reweighted metric of `_RowsProxy`; it goes on
+        descending once on the rows). Accepted only flip-free with every row to
+        CONSISTENCY_TOL of the diameter. (Started from the free ARAP map instead, the
+        continuation stalls: lion with the bench set kept 77 % of its misfit after 200
+        iterations, camelhead's 33-edge line 22 %, as `slit_embedding`'s docstring found
+        for plain proxy steps.) Returns (z_start, "") or (None, the reason)."""
+        from .refine import descend_onto_rows, move_toward
+        if self.rows is None or self.rows.penalty is not None:
+            return None, "the continuation start needs hard rows only"
+        w = self._slit_layout()
+        if w is None:
+            return None, ("no flip-free layout with a hard line straight to start from (the "
+                          "slit embedding needs a hard line and no UV pins)")
+        # both hold the line's rows, so the segment does: the other rows' misfit shrinks
+        # along it, and the Tutte layout's distortion with it
+        w = move_toward(self.geom, w, z, self.m_real)
+        a, b = self.geom.complex_derivatives(w)
+        thinnest = float((np.abs(a) ** 2 - np.abs(b) ** 2)[: self.m_real].min())
+        if thinnest < CONTINUATION_MIN_DET:
+            return None, (f"the straight-line layout is too crushed to start from (smallest "
+                          f"det J {thinnest:.2g})")
+        try:
+            z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
+                                        iterations=CONTINUATION_STEPS)
+        except MeshError as exc:
+            # a metric too ill-conditioned to factor (weights ~ s2^-4 next to a sliver)
+            return None, f"the row continuation from the straight-line layout failed: {exc}"
+        self.continuation = info
+        diam = float(np.abs(z - z.mean()).max()) or 1.0
+        res = self._system.row_residuals(z, self.rows.d).max(initial=0.0) / diam
+        if self.flipped(z).any() or res > CONSISTENCY_TOL:
+            return None, (f"the row continuation from the straight-line layout stopped after "
+                          f"{info.iterations} steps with the rows missing by {res:.2g}")
+        return z, ""
 
     def slit_start(self, z: np.ndarray):
         """A flip-free start that satisfies the rows when the island's only constraint is
@@ -573,6 +666,42 @@ class ARAPSolver:
         diam = float(np.abs(z - c).max()) or 1.0
         res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
+
+
+class _RowsProxy:
+    """The proxy metric of `refine.descend_onto_rows` for an ARAPSolver's island: the
+    cotangent Laplacian with per-face weights w_T = 1 + 3 (s1^-4 + s2^-4) / 2 from the
+    current singular values (the scalar part of the symmetric Dirichlet Hessian,
+    f''(s) = 2 + 6 s^-4 per direction, halved), on the island's rows and pins."""
+
+    def __init__(self, solver, every: int = PROXY_UPDATE):
+        self.solver = solver
+        self.system = None
+        self.every, self.calls = every, 0
+
+    def update(self, a, b):
+        """New weights from the derivatives a, b (m_real,) on every `every`-th call (each
+        is one factorization of the reduced system)."""
+        from .constrained import ConstrainedQuadratic
+        self.calls += 1
+        if self.system is not None and (self.calls - 1) % self.every:
+            return
+        sv = self.solver
+        s1, s2 = np.abs(a) + np.abs(b), np.abs(a) - np.abs(b)
+        weight = sv._base_weight.copy()
+        weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
+        rows = sv.rows
+        self.system = ConstrainedQuadratic(sv.core.laplacian(weight), sv.b, rows.C, rows.W,
+                                           rows.sources)
+
+    def descent(self, g):
+        return self.system.solve(r=-np.asarray(g))
+
+    def restore(self, x):
+        rows, system = self.solver.rows, self.system
+        p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
+                         d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
+        return p, float(np.linalg.norm(system.row_residuals(x, rows.d)))
 
 
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
