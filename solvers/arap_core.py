@@ -254,22 +254,20 @@ _CG_STEPS = 200
 
 class _HeldPhase:
     """The global phase with the `frozen` vertices held at their current positions, for
-    changing face weights: L_w = D^T diag(edge weights) D with D the signed edge-vertex incidence, so
-    products with it cost two sparse products and no matrix is assembled per round."""
+    changing face weights. L_w = D^T diag(edge weights) D with D the signed edge-vertex
+    incidence, so each entry of its free-free and free-held blocks is a signed sum of edge
+    weights: both blocks are kept assembled with a fixed pattern and their values
+    recomputed per round by one sparse product with the edge weights (`_block_gather`);
+    a product with the assembled real block costs a third of the two incidence products
+    D^T (w * (D x)) it replaces."""
 
     def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, factor, settings):
-        import scipy.sparse as sp
         import scipy.sparse.linalg as spla
         geom = energy.geom
         self.energy, self.settings = energy, settings
         self.mi, self.hold = np.flatnonzero(~frozen), np.flatnonzero(frozen)
-        E = geom.edges
-        ne = len(E)
-        D = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)],
-                           (np.r_[np.arange(ne), np.arange(ne)], np.r_[E[:, 0], E[:, 1]])),
-                          shape=(ne, geom.n))
-        self.Dm, self.Dh = D[:, self.mi].tocsr(), D[:, self.hold].tocsr()
-        self.DmT = self.Dm.T.tocsr()
+        self.free_block = _block_gather(geom.edges, self.mi, self.mi, geom.n)
+        self.held_block = _block_gather(geom.edges, self.mi, self.hold, geom.n)
         nm = len(self.mi)
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
@@ -294,7 +292,7 @@ class _HeldPhase:
             ew = self.ew + self.energy.edge_weight_change(
                 changed, weight[changed] - self._weight[changed])
         self.ew, self._weight = ew, weight.copy()
-        self.held = _real_times_complex(self.DmT, ew * _real_times_complex(self.Dh, z_hold))
+        self.held = _real_times_complex(_assembled(self.held_block, ew), z_hold)
         mi = self.mi
         if self.settings.refactor:
             L = self.energy.laplacian(weight).tocsr()
@@ -305,10 +303,10 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
+        Lff = _assembled(self.free_block, ew)
         self.A = spla.LinearOperator(
             (nm, nm), dtype=np.complex128,
-            matvec=lambda x: _real_times_complex(
-                self.DmT, ew * _real_times_complex(self.Dm, np.ravel(x))))
+            matvec=lambda x: _real_times_complex(Lff, np.ravel(x)))
 
     def solve(self, z: np.ndarray, r: np.ndarray, maxiter: int = _CG_STEPS,
               tolerance: float | None = None) -> np.ndarray:
@@ -345,6 +343,43 @@ class _HeldPhase:
                                                           w[changed] - cached[1][changed])
         self._divergence = (r, w.copy(), d)
         return d
+
+
+def _block_gather(edges: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int):
+    """The block L_w[rows][:, cols] of an edge-weighted Laplacian as a fixed pattern and a
+    gather: (indptr, indices, G, shape) with G (nnz, E) sparse such that `G @ ew` is the
+    block's csr data for the edge weights ew (E,). Entry (a, b) of L_w is -ew_e for the
+    edge e = {a, b} and (a, a) the sum of ew over a's edges, so every entry of the block is a
+    signed sum of edge weights. rows, cols : sorted vertex indices (disjoint or equal)."""
+    import scipy.sparse as sp
+    rmap = np.full(n, -1, dtype=np.int64)
+    cmap = np.full(n, -1, dtype=np.int64)
+    rmap[rows] = np.arange(len(rows))
+    cmap[cols] = np.arange(len(cols))
+    a, b = edges[:, 0], edges[:, 1]
+    e = np.arange(len(edges))
+    # (row vertex, column vertex, edge, sign): the two off-diagonal and two diagonal entries
+    rv = np.concatenate([a, b, a, b])
+    cv = np.concatenate([b, a, a, b])
+    ev = np.concatenate([e, e, e, e])
+    sv = np.concatenate([-np.ones(2 * len(e)), np.ones(2 * len(e))])
+    keep = (rmap[rv] >= 0) & (cmap[cv] >= 0)
+    r, c, ev, sv = rmap[rv[keep]], cmap[cv[keep]], ev[keep], sv[keep]
+    key = r * max(len(cols), 1) + c
+    unique = np.unique(key)
+    pos = np.searchsorted(unique, key)
+    G = sp.csr_matrix((sv, (pos, ev)), shape=(len(unique), len(edges)))
+    ur, uc = np.divmod(unique, max(len(cols), 1))
+    indptr = np.zeros(len(rows) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(ur, minlength=len(rows)), out=indptr[1:])
+    return indptr, uc.astype(np.int64), G, (len(rows), len(cols))
+
+
+def _assembled(block, ew: np.ndarray):
+    """The csr block of `_block_gather` for edge weights ew (E,)."""
+    import scipy.sparse as sp
+    indptr, indices, G, shape = block
+    return sp.csr_matrix((G @ ew, indices, indptr), shape=shape)
 
 
 def _converged(energies: list, tolerance: float) -> bool:
