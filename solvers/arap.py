@@ -120,7 +120,8 @@ class ARAPSolver:
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
         self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation,
-                               holomorphic=lambda z: geom.complex_derivatives(z)[0])
+                               holomorphic=lambda z: geom.complex_derivatives(z)[0],
+                               derivatives=geom.complex_derivatives)
         self.warnings: list[str] = []
         from .pins import island_pins
         self._user_pins = (b, bc)               # as given (the conformal start re-solves)

@@ -72,20 +72,27 @@ class ARAPEnergy:
         degenerate faces: S_T is a positive multiple of it, so the local phase takes its
         argument; the 3D mesh has that operator anyway (flip tests, refinement) and it saves
         building a second one
+    derivatives : optional callable z (n,) -> (dz/dw, dz/dw_bar) (m,) each, for a reference
+        without degenerate faces (`MeshGeometry.complex_derivatives` of the flat 3D faces):
+        then `face_energies` is A_T ||J_T - R_T||_F^2 = 2 A_T (|a - r_T|^2 + |b|^2) from two
+        products with (m, n) operators of 3 entries a row, instead of the 3m edge
+        differences
 
     Face weights are arguments of the methods, not state: overlap prevention changes them
     and the callers keep them.
     """
 
     def __init__(self, geom, E: np.ndarray, cotangents: np.ndarray, orientation: np.ndarray,
-                 holomorphic=None):
+                 holomorphic=None, derivatives=None):
         self.geom = geom
         self._holomorphic = holomorphic
+        self._derivatives = derivatives
         self.F = geom.F
         self.n, self.m = geom.n, geom.m
         self.E = np.asarray(E, dtype=np.complex128)
         self.cotangents = np.asarray(cotangents, dtype=np.float64)
         self.orientation = np.asarray(orientation, dtype=np.float64)
+        self._divergence_cache = None           # (weights, B_w) of the last `divergence`
 
     # ------------------------------------------------------------------ matrices
     def edge_weights(self, weight: np.ndarray) -> np.ndarray:
@@ -136,6 +143,12 @@ class ARAPEnergy:
         return S, self._half_cotangents * self.E
 
     @cached_property
+    def _areas(self) -> np.ndarray:
+        """(m,) reference areas |E_1 x E_2| / 2."""
+        E = self.E
+        return 0.5 * np.abs(np.imag(np.conj(E[:, 1]) * E[:, 2]))
+
+    @cached_property
     def _half_cotangents(self) -> np.ndarray:
         """(m,3) c_k = cot_k / 2."""
         return 0.5 * self.cotangents
@@ -169,10 +182,38 @@ class ARAPEnergy:
 
     # ------------------------------------------------------------------ phases
     def divergence(self, r: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """(n,) complex B_w r, the right-hand side of the global phase for rotations r (m,),
-        without assembling B_w (its weights change every overlap round)."""
-        S, cE = self._scatter
-        return _real_times_complex(S, ((weight * r)[:, None] * cE).ravel())
+        """(n,) complex B_w r, the right-hand side of the global phase for rotations r (m,).
+        B_w is assembled from a fixed pattern and kept for the last weights seen: the
+        local/global iterations solve many times with one set of weights (overlap rounds
+        update their right-hand side on the changed faces, `divergence_change`)."""
+        cached = self._divergence_cache
+        if cached is None or not np.array_equal(cached[0], weight):
+            indptr, indices, order = self._divergence_pattern
+            coefficients = (weight[:, None] * self._vertex_terms).ravel()[order]
+            import scipy.sparse as sp
+            B = sp.csr_matrix((coefficients, indices, indptr), shape=(self.n, self.m))
+            cached = self._divergence_cache = (np.array(weight, dtype=np.float64), B)
+        return cached[1] @ np.asarray(r, dtype=np.complex128)
+
+    @cached_property
+    def _vertex_terms(self) -> np.ndarray:
+        """(m,3) complex: the share of corner j in face T's column of B_1. The target edge
+        term t_k = c_k E_k goes to corner k+2 with + and to corner k+1 with -, so corner j
+        receives t_{j+1} - t_{j+2}."""
+        cE = self._scatter[1]
+        return cE[:, [1, 2, 0]] - cE[:, [2, 0, 1]]
+
+    @cached_property
+    def _divergence_pattern(self):
+        """(indptr, indices, order): the csr pattern of B (n, m), entry (F[T, j], T), and
+        where each (T, j) of `_vertex_terms` goes in its data (no entry repeats: a face
+        has three different corners)."""
+        import scipy.sparse as sp
+        m = self.m
+        M = sp.coo_matrix((np.arange(3 * m, dtype=np.float64),
+                           (self.F.ravel(), np.repeat(np.arange(m), 3))),
+                          shape=(self.n, m)).tocsr()
+        return M.indptr, M.indices, M.data.astype(np.int64)
 
     def local_phase(self, z: np.ndarray) -> np.ndarray:
         """(m,) unit complex rotations minimising E for the layout z (n,) (faces whose S_T
@@ -184,7 +225,15 @@ class ARAPEnergy:
 
     def face_energies(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(m,) unweighted sum_k c_k |z_{k+2} - z_{k+1} - r_T E_k|^2 per face, each term
-        formed from differences (no cancellation: exactly 0 at the reference)."""
+        formed from differences (no cancellation: exactly 0 at the reference), or with
+        `derivatives` from the Jacobian's parts a, b: sum_k c_k |dz_k|^2 is the Dirichlet
+        energy A_T ||J||_F^2 of the linear map, and ||J - R||_F^2 = 2 (|a - r|^2 + |b|^2)
+        for J h = a h + b conj(h), R h = r h."""
+        if self._derivatives is not None:
+            a, b = self._derivatives(np.asarray(z, dtype=np.complex128))
+            d = a - r
+            return (2.0 * self._areas) * (d.real * d.real + d.imag * d.imag
+                                          + b.real * b.real + b.imag * b.imag)
         dz = _real_times_complex(self.edge_operator, np.asarray(z)).reshape(-1, 3)
         d = dz - r[:, None] * self.E
         return ((d.real ** 2 + d.imag ** 2) * self._half_cotangents).sum(axis=1)
@@ -257,7 +306,7 @@ class _HeldPhase:
     changing face weights. L_w = D^T diag(edge weights) D with D the signed edge-vertex
     incidence, so each entry of its free-free and free-held blocks is a signed sum of edge
     weights: both blocks are kept assembled with a fixed pattern and their values
-    recomputed per round by one sparse product with the edge weights (`_block_gather`);
+    recomputed per round by one gather from the edge weights (`_BlockGather`);
     a product with the assembled real block costs a third of the two incidence products
     D^T (w * (D x)) it replaces."""
 
@@ -266,8 +315,8 @@ class _HeldPhase:
         geom = energy.geom
         self.energy, self.settings = energy, settings
         self.mi, self.hold = np.flatnonzero(~frozen), np.flatnonzero(frozen)
-        self.free_block = _block_gather(geom.edges, self.mi, self.mi, geom.n)
-        self.held_block = _block_gather(geom.edges, self.mi, self.hold, geom.n)
+        self.free_block = _BlockGather(geom.edges, self.mi, self.mi, geom.n)
+        self.held_block = _BlockGather(geom.edges, self.mi, self.hold, geom.n)
         nm = len(self.mi)
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
@@ -292,7 +341,7 @@ class _HeldPhase:
             ew = self.ew + self.energy.edge_weight_change(
                 changed, weight[changed] - self._weight[changed])
         self.ew, self._weight = ew, weight.copy()
-        self.held = _real_times_complex(_assembled(self.held_block, ew), z_hold)
+        self.held = _real_times_complex(self.held_block.assembled(ew), z_hold)
         mi = self.mi
         if self.settings.refactor:
             L = self.energy.laplacian(weight).tocsr()
@@ -303,7 +352,7 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
-        Lff = _assembled(self.free_block, ew)
+        Lff = self.free_block.assembled(ew)
         self.A = spla.LinearOperator(
             (nm, nm), dtype=np.complex128,
             matvec=lambda x: _real_times_complex(Lff, np.ravel(x)))
@@ -345,41 +394,42 @@ class _HeldPhase:
         return d
 
 
-def _block_gather(edges: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int):
-    """The block L_w[rows][:, cols] of an edge-weighted Laplacian as a fixed pattern and a
-    gather: (indptr, indices, G, shape) with G (nnz, E) sparse such that `G @ ew` is the
-    block's csr data for the edge weights ew (E,). Entry (a, b) of L_w is -ew_e for the
-    edge e = {a, b} and (a, a) the sum of ew over a's edges, so every entry of the block is a
-    signed sum of edge weights. rows, cols : sorted vertex indices (disjoint or equal)."""
-    import scipy.sparse as sp
-    rmap = np.full(n, -1, dtype=np.int64)
-    cmap = np.full(n, -1, dtype=np.int64)
-    rmap[rows] = np.arange(len(rows))
-    cmap[cols] = np.arange(len(cols))
-    a, b = edges[:, 0], edges[:, 1]
-    e = np.arange(len(edges))
-    # (row vertex, column vertex, edge, sign): the two off-diagonal and two diagonal entries
-    rv = np.concatenate([a, b, a, b])
-    cv = np.concatenate([b, a, a, b])
-    ev = np.concatenate([e, e, e, e])
-    sv = np.concatenate([-np.ones(2 * len(e)), np.ones(2 * len(e))])
-    keep = (rmap[rv] >= 0) & (cmap[cv] >= 0)
-    r, c, ev, sv = rmap[rv[keep]], cmap[cv[keep]], ev[keep], sv[keep]
-    key = r * max(len(cols), 1) + c
-    unique = np.unique(key)
-    pos = np.searchsorted(unique, key)
-    G = sp.csr_matrix((sv, (pos, ev)), shape=(len(unique), len(edges)))
-    ur, uc = np.divmod(unique, max(len(cols), 1))
-    indptr = np.zeros(len(rows) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(ur, minlength=len(rows)), out=indptr[1:])
-    return indptr, uc.astype(np.int64), G, (len(rows), len(cols))
+class _BlockGather:
+    """The block L_w[rows][:, cols] of an edge-weighted Laplacian as a fixed csr pattern
+    whose values are gathered from the edge weights: entry (a, b) is -ew_e for the edge
+    e = {a, b} and (a, a) the sum of ew over a's edges. No entry repeats, so the pattern
+    comes from one counting-sort conversion and a round costs one gather of its values.
+    rows, cols : sorted vertex indices (disjoint or equal)."""
 
+    def __init__(self, edges: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int):
+        import scipy.sparse as sp
+        rmap = np.full(n, -1, dtype=np.int64)
+        cmap = np.full(n, -1, dtype=np.int64)
+        rmap[rows] = np.arange(len(rows))
+        cmap[cols] = np.arange(len(cols))
+        e = np.arange(len(edges))
+        rv = np.concatenate([edges[:, 0], edges[:, 1]])
+        cv = np.concatenate([edges[:, 1], edges[:, 0]])
+        keep = (rmap[rv] >= 0) & (cmap[cv] >= 0)
+        self.edges, self.n = edges, n
+        self.off = np.concatenate([e, e])[keep]           # edge of each off-diagonal entry
+        self.diag = rows[cmap[rows] >= 0]                 # vertex of each diagonal entry
+        R = np.concatenate([rmap[rv[keep]], rmap[self.diag]])
+        C = np.concatenate([cmap[cv[keep]], cmap[self.diag]])
+        # entry numbers as values: their order in the csr data is the gather
+        M = sp.coo_matrix((np.arange(len(R), dtype=np.float64), (R, C)),
+                          shape=(len(rows), len(cols))).tocsr()
+        self.order = M.data.astype(np.int64)
+        self.indptr, self.indices, self.shape = M.indptr, M.indices, M.shape
 
-def _assembled(block, ew: np.ndarray):
-    """The csr block of `_block_gather` for edge weights ew (E,)."""
-    import scipy.sparse as sp
-    indptr, indices, G, shape = block
-    return sp.csr_matrix((G @ ew, indices, indptr), shape=shape)
+    def assembled(self, ew: np.ndarray):
+        """(len(rows), len(cols)) csr block for the edge weights ew (E,)."""
+        import scipy.sparse as sp
+        values = -ew[self.off]
+        if len(self.diag):
+            sums = np.bincount(self.edges.ravel(), weights=np.repeat(ew, 2), minlength=self.n)
+            values = np.concatenate([values, sums[self.diag]])
+        return sp.csr_matrix((values[self.order], self.indices, self.indptr), shape=self.shape)
 
 
 def _converged(energies: list, tolerance: float) -> bool:

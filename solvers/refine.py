@@ -44,9 +44,16 @@ import numpy as np
 from .errors import MeshError
 from .mesh import MeshGeometry
 
-# fraction of the largest flip-free step the line search may start from (Smith and Schaefer
-# 2015 use 0.8-0.9): keeps the first trial off the singularity det J = 0
-_MAX_STEP_FRACTION = 0.9
+# fraction of the largest flip-free step a refinement step may take. Along the step det J is
+# quadratic in t with its first root at t_max; stopping at half of it keeps every triangle's
+# det J at about half its value or more, so no triangle ends a step next to the barrier
+# det J = 0, where its gradient would dominate (and shorten) the next proxy step. Smith and
+# Schaefer (2015) start their search at 0.8-0.9; with 0.9 the descent alternated long and
+# tiny steps and ended higher after more iterations (README, ARAP: face-200k SD 1.846 after
+# 30 iterations against 1.760 after 21)
+_MAX_STEP_FRACTION = 0.5
+# the same bound for `move_toward`'s line searches towards a fixed target
+_MOVE_STEP_FRACTION = 0.9
 _ARMIJO = 1e-4
 # strong-Wolfe fraction: 0.1 and 0.5 reach the same energies after 30 iterations on lion,
 # camelhead and face (within 3 %), 0.5 with half the line-search evaluations
@@ -425,7 +432,7 @@ def move_toward(geom: MeshGeometry, z: np.ndarray, target: np.ndarray,
         if not slope < -_STATIONARY * e:
             break
         # t = 1 reaches the target: no point searching beyond it
-        t, _ = _line_minimum(line, e, slope, min(_MAX_STEP_FRACTION * line.max_step(), 1.0))
+        t, _ = _line_minimum(line, e, slope, min(_MOVE_STEP_FRACTION * line.max_step(), 1.0))
         if t == 0.0:
             break
         z, a, b = z + t * p, a + t * da, b + t * db

@@ -17,6 +17,8 @@ inner loop and the field closes around holes too.
 """
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from .linalg import factor_positive_definite
@@ -25,6 +27,12 @@ from .mesh import MeshGeometry
 
 def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _halfedge_angles(geom: MeshGeometry) -> np.ndarray:
+    """(3m,) direction of each halfedge (block k: corner k+1 -> corner k+2 of every face) in
+    its face's flat frame: the angle of the flat edge E_k = w_{k+2} - w_{k+1}."""
+    return np.angle(geom.flat_edges.T.ravel())
 
 
 def dual_edges(geom: MeshGeometry):
@@ -42,16 +50,11 @@ def dual_edges(geom: MeshGeometry):
     _, inverse, counts = geom._undirected
     m = geom.m
     face_of = np.tile(np.arange(m), 3)
-    corner = np.repeat(np.arange(3), m)
     interior = counts[inverse] == 2
     idx = np.flatnonzero(interior)
     order = idx[np.argsort(inverse[idx], kind="stable")]
     first, second = order[0::2], order[1::2]          # the two halfedges of each edge
-    # direction of halfedge (corner k: from corner k+1 to corner k+2) in its face's flat frame
-    W = geom.local_coordinates
-    k = corner
-    vec = W[face_of, (k + 2) % 3] - W[face_of, (k + 1) % 3]
-    ang = np.angle(vec)
+    ang = _halfedge_angles(geom)
     f, g = face_of[first], face_of[second]
     # the edge runs tail->head in f and head->tail in g, so its direction in g is ang+pi
     delta = _wrap(ang[first] - (ang[second] + np.pi))
@@ -70,7 +73,8 @@ class InitRow:
 
 
 class _DualGraph:
-    """Faces as nodes, interior edges as dual edges; lookups the constraint rows need."""
+    """Faces as nodes, interior edges as dual edges; lookups the constraint rows need (their
+    halfedge tables are built at the first lookup: a free island makes none)."""
 
     def __init__(self, geom: MeshGeometry):
         import scipy.sparse as sp
@@ -81,16 +85,24 @@ class _DualGraph:
         self.adj = sp.csr_matrix((np.concatenate([ids, -ids]),
                                   (np.concatenate([self.f, self.g]),
                                    np.concatenate([self.g, self.f]))), shape=(geom.m,) * 2)
-        H = geom.halfedges
-        n = geom.n
-        self.hkey = H[:, 0].astype(np.int64) * n + H[:, 1]
-        self.horder = np.argsort(self.hkey)
-        W = geom.local_coordinates
-        m = geom.m
-        face_of = np.tile(np.arange(m), 3)
-        corner = np.repeat(np.arange(3), m)
-        vec = W[face_of, (corner + 2) % 3] - W[face_of, (corner + 1) % 3]
-        self.hface, self.hangle = face_of, np.angle(vec)
+
+    @cached_property
+    def hkey(self) -> np.ndarray:
+        """(3m,) int64 tail * n + head of every halfedge."""
+        H = self.geom.halfedges
+        return H[:, 0].astype(np.int64) * self.geom.n + H[:, 1]
+
+    @cached_property
+    def horder(self) -> np.ndarray:
+        return np.argsort(self.hkey)
+
+    @cached_property
+    def hface(self) -> np.ndarray:
+        return np.tile(np.arange(self.geom.m), 3)
+
+    @cached_property
+    def hangle(self) -> np.ndarray:
+        return _halfedge_angles(self.geom)
 
     def halfedge(self, a: int, b: int):
         """(face, local angle of a -> b in that face) for the face holding a -> b, or the

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from constrained_unwrap.solvers.arap import ARAPSolver
-from constrained_unwrap.solvers.arap_core import _assembled, _block_gather
+from constrained_unwrap.solvers.arap_core import _BlockGather
 
 from meshgen import real_mesh
 
@@ -21,7 +21,7 @@ def lion():
 
 def test_assembled_blocks_equal_the_sliced_weighted_laplacian(lion):
     """Overlap prevention keeps L_w[free][:, free] and L_w[free][:, held] assembled with a
-    fixed pattern (`_block_gather`) and refills their values from the edge weights each
+    fixed pattern (`_BlockGather`) and refills their values from the edge weights each
     round: they must equal the slices of the assembled Laplacian for any face weights."""
     core = lion.core
     rng = np.random.default_rng(3)
@@ -33,5 +33,38 @@ def test_assembled_blocks_equal_the_sliced_weighted_laplacian(lion):
     ew = core.edge_weights(weight)
     scale = np.abs(L.data).max()
     for rows, cols in ((free, free), (free, held)):
-        block = _assembled(_block_gather(core.geom.edges, rows, cols, n), ew)
+        block = _BlockGather(core.geom.edges, rows, cols, n).assembled(ew)
         assert abs(block - L[rows][:, cols]).max() <= ROUNDING * scale
+
+
+def test_face_energies_from_the_jacobian_equal_the_edge_form(lion):
+    """With the flat 3D faces as reference, ARAP's per-face energy is computed from the
+    Jacobian's parts a, b (2 A (|a - r|^2 + |b|^2)); it must equal the cotangent-weighted
+    edge differences sum_k c_k |dz_k - r E_k|^2 to rounding, for any layout and rotations."""
+    from constrained_unwrap.solvers.arap_core import ARAPEnergy
+    s = lion
+    plain = ARAPEnergy(s.geom, s.E, s.geom.cotangents, s.core.orientation)
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=s.geom.n) + 1j * rng.normal(size=s.geom.n)
+    r = np.exp(1j * rng.uniform(-np.pi, np.pi, size=s.geom.m))
+    for zz, rr in ((z, r), (s.global_phase(s.initial_rotations()), s.initial_rotations())):
+        fast, ref = s.core.face_energies(zz, rr), plain.face_energies(zz, rr)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=ROUNDING * ref.max())
+
+
+def test_divergence_from_its_kept_matrix_equals_the_scatter(lion):
+    """The global phase's right-hand side B_w r comes from an assembled B_w kept for the
+    last weights: it must equal the scatter of the rotated target edges
+    sum_T w_T r_T sum_k c_k E_k (e_{k+2} - e_{k+1}) to rounding, also after the weights
+    change (the kept matrix must not be reused for other weights)."""
+    core = lion.core
+    S, cE = core._scatter
+    rng = np.random.default_rng(7)
+    r = np.exp(1j * rng.uniform(-np.pi, np.pi, size=core.m))
+    weight = np.ones(core.m)
+    for _ in range(3):
+        ref = S @ ((weight * r)[:, None] * cE).ravel()
+        got = core.divergence(r, weight)
+        assert np.abs(got - ref).max() <= ROUNDING * np.abs(ref).max()
+        weight = weight.copy()
+        weight[rng.choice(core.m, size=50, replace=False)] *= 2.0
