@@ -55,9 +55,13 @@ _MAX_STEP_FRACTION = 0.5
 # the same bound for `move_toward`'s line searches towards a fixed target
 _MOVE_STEP_FRACTION = 0.9
 _ARMIJO = 1e-4
-# strong-Wolfe fraction: 0.1 and 0.5 reach the same energies after 30 iterations on lion,
-# camelhead and face (within 3 %), 0.5 with half the line-search evaluations
-_CURVATURE = 0.5
+# strong-Wolfe fraction: the accepted point is then the line minimum to about 1 % of the
+# initial slope, a smooth function of the data. With a loose test (0.5) it is the first of
+# the bisection's points to pass, and which one passes flips on a near-tie, so relabelling
+# the mesh moved the refined layout by up to 8e-7 of its size (halftunnel) instead of 1e-13.
+# Most steps end at the step bound anyway (the energy still descends there), so the
+# tighter test costs evaluations only on the few interior minima
+_CURVATURE = 0.01
 _LINE_EVALS = 40
 _WINDOW = 5
 # |dE/dt| / E below this is rounding: the map is stationary
