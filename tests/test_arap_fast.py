@@ -68,3 +68,26 @@ def test_divergence_from_its_kept_matrix_equals_the_scatter(lion):
         assert np.abs(got - ref).max() <= ROUNDING * np.abs(ref).max()
         weight = weight.copy()
         weight[rng.choice(core.m, size=50, replace=False)] *= 2.0
+
+
+# Blender's MINIMUM_STRETCH (SLIM) on face.obj, symmetric Dirichlet mean (README, ARAP
+# benchmark); the bar for ours is SLIM + 10 %
+SLIM_FACE_SD = 1.757
+
+
+@pytest.mark.slow
+def test_the_refinement_is_not_throttled_by_the_flip_barrier():
+    """Each refinement step stops at half the largest flip-free step (`_MAX_STEP_FRACTION`),
+    so no triangle ends a step next to det J = 0 and the descent converges: on face.obj
+    the refinement meets its stopping rule (mean decrease below 5e-4 per iteration over 5
+    iterations) before its 30 iterations, flip-free, with SD within SLIM + 10 %."""
+    from constrained_unwrap.solvers.arap import arap
+    from constrained_unwrap.solvers.metrics import distortion
+    V, F = real_mesh("face.obj")
+    UV, info = arap(V, F)
+    m = distortion(V, F, UV)
+    assert info.refine.converged and info.refine.iterations < 30
+    e = np.array(info.refine.energies)
+    assert (np.diff(e) <= 0).all()
+    assert m["flipped"] == 0
+    assert m["symmetric_dirichlet_mean"] <= 1.10 * SLIM_FACE_SD
