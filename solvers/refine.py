@@ -55,13 +55,14 @@ _MAX_STEP_FRACTION = 0.5
 # the same bound for `move_toward`'s line searches towards a fixed target
 _MOVE_STEP_FRACTION = 0.9
 _ARMIJO = 1e-4
-# strong-Wolfe fraction: the accepted point is then the line minimum to about 1 % of the
-# initial slope, a smooth function of the data. With a loose test (0.5) it is the first of
-# the bisection's points to pass, and which one passes flips on a near-tie, so relabelling
-# the mesh moved the refined layout by up to 8e-7 of its size (halftunnel) instead of 1e-13.
-# Most steps end at the step bound anyway (the energy still descends there), so the
-# tighter test costs evaluations only on the few interior minima
-_CURVATURE = 0.01
+# strong-Wolfe fraction: the accepted point is then close to the line minimum (|dE/dt| at
+# most a tenth of its start), nearly a smooth function of the data. With a loose test (0.5)
+# it is the first of the bisection's points to pass, and which one passes flips on a
+# near-tie: relabelling the mesh moved the refined layout by up to 8e-7 of its size
+# (halftunnel) instead of 4e-14. A tighter test (0.01) converged slower on a pinned height
+# field (exact line minima zigzag). Most steps end at the step bound anyway (the energy still
+# descends there), so the test costs evaluations only at the few interior minima
+_CURVATURE = 0.1
 _LINE_EVALS = 40
 _WINDOW = 5
 # |dE/dt| / E below this is rounding: the map is stationary
