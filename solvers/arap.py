@@ -86,6 +86,16 @@ COLLAPSE_GATE = 1e-2
 COMPRESSION_NOTE = 0.25
 # conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
 ROUND_CG = 3
+# Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
+# stops after a block that did not halve the flip count when the flips sit next to a hard
+# line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
+# multiplies a face that stays flipped by stiffen^5 = 32; folds that stiffening removes go
+# at that rate, and the ones a crushed line holds stay at any weight. Flips after rounds
+# 0, 5, ..., 30 (measured): lion + bench set 466 44 20 24 24 24 24, camelhead demo line +
+# circle + rectangle 645 57 51 8 8 8 8, face-50k + bench set 8172 1661 699 320 280 307 311:
+# no block after the first < 2x fall got closer to zero, so the rounds after it only cost
+# time before the flip-free starts.
+WATCH_ROUNDS = 5
 
 
 @dataclass
@@ -155,6 +165,8 @@ class ARAPSolver:
         self._system = None
         self.round_cg = ROUND_CG
         self.continuation = None        # `refine.RowsInfo` of the continuation start
+        self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
+        self.stalled = False            # `_watched_rounds` stopped early
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -351,6 +363,8 @@ class ARAPSolver:
         held = self._frozen()[faces].all(axis=1)
         near = [self.reduction.labels[name] for name in self._near(faces)]
         text = f"{len(faces)} triangles still flipped after {rounds} reweighting rounds"
+        if self.stalled:
+            text += " (stopped when the flip count no longer halved per 5 rounds)"
         if near:
             text += " next to " + ", ".join(near)
         if held.any():
@@ -502,7 +516,7 @@ class ARAPSolver:
         if rows is not None:
             frozen[np.unique(rows.C.tocoo().col)] = True
             if rows.W.shape[1]:
-                frozen[np.flatnonzero(np.abs(rows.W).sum(axis=1))] = True
+                frozen[np.flatnonzero(np.asarray(abs(rows.W).sum(axis=1)).ravel())] = True
             if rows.penalty is not None:
                 frozen[np.unique(rows.penalty.tocoo().col)] = True
         if not frozen.any():
@@ -550,6 +564,8 @@ class ARAPSolver:
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
                                    cg_tolerance=cg_tolerance,
                                    round_cg=self.round_cg if self.rows is None else 0)
+        if self.rows is not None:
+            return self._watched_rounds(z, r, frozen, settings, factor)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
@@ -560,6 +576,42 @@ class ARAPSolver:
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
         self.weight[:] = res.weight
         return res.z, rounds, cg_its
+
+    def _watched_rounds(self, z: np.ndarray, r: np.ndarray, frozen: np.ndarray,
+                        settings: OverlapSettings, factor):
+        """`arap_core.prevent_overlaps` in blocks of WATCH_ROUNDS rounds (the same rounds as
+        one call: each block starts from the last one's layout and weights, on one
+        preconditioner), stopped early after a block that did not halve the flip count
+        when `_compression_note` finds a crushed hard line next to the flips (WATCH_ROUNDS).
+        The flip count after every block is kept in `self.flip_counts`. Returns
+        (z, rounds, cg_iterations); the weights reached are left in `self.weight`."""
+        from .linalg import factor_positive_definite
+        if factor is None:
+            # the preconditioner one call would factor: the unweighted held problem
+            mi = np.flatnonzero(~frozen)
+            factor = factor_positive_definite(
+                self.core.laplacian(self.weight).tocsr()[mi][:, mi].tocsc())
+        weight = self.weight.copy()
+        rounds = cg_its = 0
+        counts = [int(self.flipped(z).sum())]
+        self.stalled = False
+        while rounds < settings.rounds:
+            block = min(WATCH_ROUNDS, settings.rounds - rounds)
+            res = prevent_overlaps(self.core, z, r, weight, frozen,
+                                   replace(settings, rounds=block), factor)
+            z, weight = res.z, res.weight
+            rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
+            bad = res.flipped[: self.m_real]
+            counts.append(int(bad.sum()))
+            if not bad.any() or res.rounds < block:
+                break
+            if 2 * counts[-1] > counts[-2] and self._compression_note(z, self.geom.F[
+                    : self.m_real][bad]):
+                self.stalled = True
+                break
+        self.flip_counts = counts
+        self.weight[:] = weight
+        return z, rounds, cg_its
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:
         """A flip-free start for the refinement when overlap prevention leaves flips held

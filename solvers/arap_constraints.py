@@ -251,7 +251,9 @@ class GlobalRows:
                 uv = r[face] * np.conj(rot) * tvec
                 add_row([j, i], [1.0, -1.0], reduction.scale[name] * abs(tvec) * uv / abs(uv),
                         name)
-        Wl = collinear_rows(similar_lines, self.directions, n)
+        # sparse columns (two entries each): a dense (N, kr) block is 0.6 GB at 200k
+        # vertices and a 183-edge line, copied by every system built on these rows
+        Wl = collinear_rows(similar_lines, self.directions, n, sparse=True)
         wsrc = [nm for nm, p, _ in similar_lines.collinear for _ in p[1:]]
         lock_cols = []
         lines = {nm for nm, _, _ in reduction.collinear}
@@ -262,12 +264,11 @@ class GlobalRows:
             if name in lines or not reduction.hard[name]:
                 continue           # hard lines carry their direction in their own rows
             q = 1j * np.exp(1j * theta) / np.sqrt(2)
-            col = np.zeros(n, dtype=np.complex128)
-            col[j], col[i] = q, -q
-            lock_cols.append(col)
+            lock_cols.append(sp.csc_matrix((np.array([q, -q]), ([j, i], [0, 0])),
+                                           shape=(n, 1)))
             wsrc.append(name)
         if lock_cols:
-            Wl = np.column_stack([Wl] + lock_cols)
+            Wl = sp.hstack([Wl] + lock_cols, format="csc")
         Ch = C[hard]
         self.C = sp.vstack([Ch] + extra_rows).tocsr() if extra_rows else Ch.tocsr()
         self.d = np.concatenate([np.zeros(Ch.shape[0], dtype=np.complex128),
