@@ -74,10 +74,17 @@ CONTINUATION_STEPS = 60
 # face-50k 6.0e-6 ends flip-free with 17 slivers; face-200k's 1.5e-10 (before the move)
 # ended with 1338 slivers after 164 CPU s, against 405 flips in 74 s without it).
 CONTINUATION_MIN_DET = 1e-8
-# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every this
-# many iterations (each rebuild one factorization): lion, camelhead with the whole chain
-# (measured) reach the same energies as with a rebuild every iteration.
+# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
+# PROXY_UPDATE iterations while it moves onto the rows, every PROXY_UPDATE_ON_ROWS once they
+# hold (each rebuild one numeric refactorization, the symbolic analysis kept). On the rows,
+# the energy fell mostly in the iteration after a rebuild (face-50k: x 0.5-0.7, then x 0.99
+# on the stale metric): after 60 iterations SD 4.4e5 (area units) and 25 crushed with a
+# rebuild every 5, 1.9e4 and 4 crushed with one every iteration, for 12.9 instead of 8.9
+# CPU s. Moving onto the rows, the fresh metric stalls (camelhead, demo line + circle +
+# rectangle: misfit 3.4e-3 of the diameter after 50 iterations, energy rising 1e5-fold)
+# where every 5 reaches them in 30 (as on lion and camelhead with the whole chain).
 PROXY_UPDATE = 5
+PROXY_UPDATE_ON_ROWS = 1
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -726,25 +733,32 @@ class _RowsProxy:
     current singular values (the scalar part of the symmetric Dirichlet Hessian,
     f''(s) = 2 + 6 s^-4 per direction, halved), on the island's rows and pins."""
 
-    def __init__(self, solver, every: int = PROXY_UPDATE):
+    def __init__(self, solver, every: int = PROXY_UPDATE,
+                 every_on_rows: int = PROXY_UPDATE_ON_ROWS):
         self.solver = solver
         self.system = None
-        self.every, self.calls = every, 0
+        self.every, self.every_on_rows, self.calls = every, every_on_rows, 0
+        self.on_rows = False            # the last `restore` found the rows holding
 
     def update(self, a, b):
-        """New weights from the derivatives a, b (m_real,) on every `every`-th call (each
-        is one factorization of the reduced system)."""
+        """New weights from the derivatives a, b (m_real,) on every `every`-th call, or
+        every `every_on_rows`-th once the rows hold (each one refactorization of the
+        reduced system)."""
         from .constrained import ConstrainedQuadratic
         self.calls += 1
-        if self.system is not None and (self.calls - 1) % self.every:
+        every = self.every_on_rows if self.on_rows else self.every
+        if self.system is not None and (self.calls - 1) % every:
             return
         sv = self.solver
         s1, s2 = np.abs(a) + np.abs(b), np.abs(a) - np.abs(b)
         weight = sv._base_weight.copy()
         weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
         rows = sv.rows
-        self.system = ConstrainedQuadratic(sv.core.laplacian(weight), sv.b, rows.C, rows.W,
-                                           rows.sources)
+        # the same rows and pattern every time: refactor the last reduced factor (its
+        # symbolic analysis kept); the old system is not used after
+        previous = None if self.system is None else self.system.reduced_factor
+        self.system = ConstrainedQuadratic.refactoring(
+            previous, sv.core.laplacian(weight), sv.b, rows.C, rows.W, rows.sources)
 
     def descent(self, g):
         return self.system.solve(r=-np.asarray(g))
@@ -753,7 +767,10 @@ class _RowsProxy:
         rows, system = self.solver.rows, self.system
         p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
                          d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
-        return p, float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        # descend_onto_rows' default tolerance for being on the rows
+        self.on_rows = res <= 1e-12 * (float(np.abs(x - x.mean()).max()) or 1.0)
+        return p, res
 
 
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
