@@ -9,7 +9,8 @@ camelhead-98-demo). Per case: wall and CPU seconds
 (time.process_time) of `solve_island("ARAP", ...)`, flipped triangles
 (`metrics.distortion`), crushed ones (`verify.crushed_triangles`), the symmetric Dirichlet
 mean, the largest constraint residual the solve reports, `check_island`'s status, and the
-fallback the solver took (its timings' keys).
+fallback the solver took (its timings' keys); overlap prevention's rounds, and the wall
+seconds of prevention and of the continuation start (the solver's timings).
 """
 from __future__ import annotations
 
@@ -72,18 +73,22 @@ def measure(name, V, F, cons) -> dict:
                 crushed=crushed_triangles(V, F, UV), sd=d["symmetric_dirichlet_mean"],
                 conformal=d["conformal_mean"],
                 residual=max(abs(r.residual) for r in info.residuals),
+                rounds=info.reweight_rounds,
+                prevention=info.timings.get("overlap prevention", 0.0),
+                continuation=info.timings.get("continuation start", 0.0),
                 status=check.status, path=",".join(k for k in info.timings
                                                    if k.endswith("start")) or "-")
 
 
 def main(argv):
     names = argv or ["lion", "camelhead-33", "camelhead-98", "camelhead-demo", "face-50k"]
-    print("| case | n | wall s | CPU s | flipped | crushed | SD mean | conformal mean | "
-          "max residual | status | start |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| case | n | wall s | CPU s | rounds | prevention s | continuation s | flipped | "
+          "crushed | SD mean | conformal mean | max residual | status | start |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (V, F, cons) in cases(names).items():
         r = measure(name, V, F, cons)
-        print(f"| {r['case']} | {r['n']} | {r['wall']:.2f} | {r['cpu']:.2f} | {r['flipped']} | "
+        print(f"| {r['case']} | {r['n']} | {r['wall']:.2f} | {r['cpu']:.2f} | {r['rounds']} | "
+              f"{r['prevention']:.2f} | {r['continuation']:.2f} | {r['flipped']} | "
               f"{r['crushed']} | {r['sd']:.4g} | {r['conformal']:.4g} | {r['residual']:.2g} | "
               f"{r['status']} | {r['path']} |", flush=True)
 

@@ -69,3 +69,58 @@ def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
         m["symmetric_dirichlet_mean"], sd_free)
     check = check_island(V, F, UV[F.ravel()].astype(np.float32), F.ravel(), cons)
     assert check.status == "ok", check.problems
+
+
+def _prevention_start(V, F, cons):
+    """An ARAPSolver on (V, F, cons) after its 10 local-global iterations, the layout and
+    rotations overlap prevention starts from (as `ARAPSolver.solve` runs them)."""
+    from constrained_unwrap.constraints.compile import compile_island
+    from constrained_unwrap.solvers.arap import ARAPSolver
+    solver = ARAPSolver(V, F, rows=compile_island(V, F, cons))
+    r = solver.initial_rotations()
+    z = solver.global_phase(r)
+    for _ in range(10):
+        r = solver.local_phase(z)
+        z = solver.global_phase(r)
+    return solver, z, r
+
+
+def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
+    """Blocks of WATCH_ROUNDS rounds continue one another: with the stop rule off, the 30
+    rounds in blocks give the single call's layout and weights (the same CG iterates on the
+    same preconditioner; only the edge weights are summed anew per block, rounding 1e-16,
+    amplified by at most the CG tolerance 1e-5 relative to the layout's size)."""
+    from constrained_unwrap.solvers import arap_core
+    V, F, cons = _lion()
+    solver, z, r = _prevention_start(V, F, cons)
+    weight0 = solver.weight.copy()
+    frozen = solver._frozen()
+    settings = arap_core.OverlapSettings(rounds=30, cg_tolerance=1e-5, round_cg=0)
+    one = arap_core.prevent_overlaps(solver.core, z, r, weight0, frozen, settings)
+    solver._compression_note = lambda z, faces: ""          # never stalls
+    z_blocks, rounds, _ = solver._watched_rounds(z, r, frozen, settings, None)
+    assert rounds == one.rounds == 30 and not solver.stalled
+    assert len(solver.flip_counts) == 30 // 5 + 1
+    size = float(np.abs(one.z - one.z.mean()).max())
+    assert np.abs(z_blocks - one.z).max() <= 1e-5 * size
+    assert np.array_equal(solver.weight, one.weight)
+
+
+def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
+    """Lion with the bench set: flips after rounds 0, 5, 10, 15 measured 466, 44, 20, 24 next
+    to the line crushed to < 25 % (`_compression_note`): the block 10-15 does not halve the
+    count, so prevention stops after 15 rounds, and the solve still ends ok from the
+    continuation start (the first test). A free island never takes the watched path."""
+    V, F, cons = _lion()
+    solver, z, r = _prevention_start(V, F, cons)
+    _, rounds, _ = solver.prevent_overlaps(z, r)
+    counts = solver.flip_counts
+    assert solver.stalled and rounds < 30 and rounds % 5 == 0
+    assert 2 * counts[-1] > counts[-2] > 0 and all(
+        2 * b <= a for a, b in zip(counts[:-2], counts[1:-1]))
+    _, info = solve_island("ARAP", V, F, constraints=cons)
+    assert info.reweight_rounds == rounds
+    from constrained_unwrap.solvers.arap import ARAPSolver
+    free = ARAPSolver(V, F)
+    UV, free_info = free.solve()
+    assert not free.stalled and free.flip_counts == [] and free_info.flipped == 0
