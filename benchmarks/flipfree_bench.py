@@ -1,5 +1,6 @@
 """`python benchmarks/flipfree_bench.py [cases...]`: constrained ARAP where a hard line is
-crushed (the flip-free homotopy start of `solvers/arap.py`).
+crushed (the flip-free homotopy start of `solvers/arap.py`). `--rows [cases...]` (default
+face-200k): the global rows with dense against sparse line columns instead.
 
 Cases: lion and face-50k / face-200k with `arap_bench.constraint_set` (an interior shortest
 path as a hard line + a kept fifth of the boundary), camelhead with the middle third of its
@@ -80,7 +81,40 @@ def measure(name, V, F, cons) -> dict:
                                                    if k.endswith("start")) or "-")
 
 
+def rows_cost(name, V, F, cons) -> None:
+    """The global rows with dense and with sparse line columns, same run: CPU and wall s of
+    `ARAPSolver.initial_rotations` (builds `GlobalRows`) and of the first global phase
+    (factors the system), and the bytes of the W block."""
+    from constrained_unwrap.constraints.compile import compile_island
+    from constrained_unwrap.solvers import assemble
+    from constrained_unwrap.solvers.arap import ARAPSolver
+    rows = compile_island(V, F, cons)
+    shipped = assemble.collinear_rows
+    for mode in ("dense", "sparse"):
+        assemble.collinear_rows = (lambda red, dirs, n, sparse=False: shipped(
+            red, dirs, n, mode == "sparse"))
+        try:
+            solver = ARAPSolver(V, F, rows=rows)
+            t0, c0 = time.perf_counter(), time.process_time()
+            r = solver.initial_rotations()
+            t1, c1 = time.perf_counter(), time.process_time()
+            solver.global_phase(r)
+            t2, c2 = time.perf_counter(), time.process_time()
+        finally:
+            assemble.collinear_rows = shipped
+        W = solver.rows.W
+        size = (W.data.nbytes + W.indices.nbytes + W.indptr.nbytes) if hasattr(W, "data") \
+            and not isinstance(W, np.ndarray) else W.nbytes
+        print(f"| {name} rows {mode} | rows {c1 - c0:.2f} CPU s / {t1 - t0:.2f} s | system "
+              f"{c2 - c1:.2f} CPU s / {t2 - t1:.2f} s | W {size / 2 ** 20:.1f} MiB |",
+              flush=True)
+
+
 def main(argv):
+    if argv and argv[0] == "--rows":
+        for name, (V, F, cons) in cases(argv[1:] or ["face-200k"]).items():
+            rows_cost(name, V, F, cons)
+        return
     names = argv or ["lion", "camelhead-33", "camelhead-98", "camelhead-demo", "face-50k"]
     print("| case | n | wall s | CPU s | rounds | prevention s | continuation s | flipped | "
           "crushed | SD mean | conformal mean | max residual | status | start |")

@@ -18,8 +18,9 @@ acceptance; measured 2e-15). SD: at most SD_FACTOR times the free ARAP map's sym
 Dirichlet mean on the same mesh. A hard line costs distortion that has no a-priori bound,
 but a layout with slivers is far above any such factor (the crushed layouts measured before:
 SD means 1.3e7 on camelhead, 1.9e3 on face-50k), while the flip-free results measured are
-1.18x (lion, 1.96 / 1.66) and 2.0x (camelhead, 3.94 / 1.94): 3 separates the two by orders
-of magnitude with room for rounding and ordering effects.
+1.08x (lion, 1.80 / 1.66) and 0.97x (camelhead, 1.89 / 1.94; 1.18x and 2.0x before the
+continuation's metric was rebuilt every iteration on the rows): 3 separates the two by
+orders of magnitude with room for rounding and ordering effects.
 """
 import sys
 from pathlib import Path
