@@ -71,8 +71,10 @@ CONTINUATION_STEPS = 60
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations
 # (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
-# face-50k 6.0e-6 ends flip-free with 17 slivers; face-200k's 1.5e-10 (before the move)
-# ended with 1338 slivers after 164 CPU s, against 405 flips in 74 s without it).
+# face-50k 6.0e-6 ends flip-free with 4 slivers; face-200k's 1.1e-10 (after the move)
+# ended with 1338 slivers after 164 CPU s, and with the metric rebuilt every iteration on
+# the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 432 flips in 45 s
+# without it).
 CONTINUATION_MIN_DET = 1e-8
 # The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
 # PROXY_UPDATE iterations while it moves onto the rows, every PROXY_UPDATE_ON_ROWS once they
@@ -96,13 +98,16 @@ ROUND_CG = 3
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
 # stops after a block that did not halve the flip count when the flips sit next to a hard
 # line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
-# multiplies a face that stays flipped by stiffen^5 = 32; folds that stiffening removes go
-# at that rate, and the ones a crushed line holds stay at any weight. Flips after rounds
-# 0, 5, ..., 30 (measured): lion + bench set 466 44 20 24 24 24 24, camelhead demo line +
-# circle + rectangle 645 57 51 8 8 8 8, face-50k + bench set 8172 1661 699 320 280 307 311:
-# no block after the first < 2x fall got closer to zero, so the rounds after it only cost
-# time before the flip-free starts.
-WATCH_ROUNDS = 5
+# multiplies a face that stays flipped by stiffen^3 = 8; folds that stiffening removes go
+# at that rate, the ones a crushed line holds stay at any weight. Flips after rounds
+# 0, 3, ..., 30 (measured, every round run): lion + bench set 466 101 25 22 23 24 24 24 24
+# 24 24, camelhead demo line + circle + rectangle 645 75 57 51 19 8 8 8 8 8 8, face-50k +
+# bench set 8172 3543 1210 781 430 320 294 290 299 307 311, face-200k 25389 9507 2169 905
+# 554 432 385 393 422 414 415: none reaches zero in 30 rounds, and the rounds after the
+# stop (9, 6, 9, 12) only cost time before the flip-free starts (blocks of 5, stopping at
+# 15, 10, 20, 15: face-50k 24.8 against 17.0 CPU s, the same 3-4 crushed; camelhead's whole
+# chain + circle + rectangle 227 flips against 0 from the continuation start).
+WATCH_ROUNDS = 3
 
 
 @dataclass
@@ -371,7 +376,8 @@ class ARAPSolver:
         near = [self.reduction.labels[name] for name in self._near(faces)]
         text = f"{len(faces)} triangles still flipped after {rounds} reweighting rounds"
         if self.stalled:
-            text += " (stopped when the flip count no longer halved per 5 rounds)"
+            text += (f" (stopped when the flip count no longer halved per {WATCH_ROUNDS} "
+                     "rounds)")
         if near:
             text += " next to " + ", ".join(near)
         if held.any():

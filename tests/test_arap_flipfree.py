@@ -92,6 +92,7 @@ def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
     same preconditioner; only the edge weights are summed anew per block, rounding 1e-16,
     amplified by at most the CG tolerance 1e-5 relative to the layout's size)."""
     from constrained_unwrap.solvers import arap_core
+    from constrained_unwrap.solvers.arap import WATCH_ROUNDS
     V, F, cons = _lion()
     solver, z, r = _prevention_start(V, F, cons)
     weight0 = solver.weight.copy()
@@ -101,22 +102,23 @@ def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
     solver._compression_note = lambda z, faces: ""          # never stalls
     z_blocks, rounds, _ = solver._watched_rounds(z, r, frozen, settings, None)
     assert rounds == one.rounds == 30 and not solver.stalled
-    assert len(solver.flip_counts) == 30 // 5 + 1
+    assert len(solver.flip_counts) == 30 // WATCH_ROUNDS + 1
     size = float(np.abs(one.z - one.z.mean()).max())
     assert np.abs(z_blocks - one.z).max() <= 1e-5 * size
     assert np.array_equal(solver.weight, one.weight)
 
 
 def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
-    """Lion with the bench set: flips after rounds 0, 5, 10, 15 measured 466, 44, 20, 24 next
-    to the line crushed to < 25 % (`_compression_note`): the block 10-15 does not halve the
-    count, so prevention stops after 15 rounds, and the solve still ends ok from the
+    """Lion with the bench set: flips after rounds 0, 3, 6, 9 measured 466, 101, 25, 22 next
+    to the line crushed to < 25 % (`_compression_note`): the block 6-9 does not halve the
+    count, so prevention stops after 9 rounds, and the solve still ends ok from the
     continuation start (the first test). A free island never takes the watched path."""
+    from constrained_unwrap.solvers.arap import WATCH_ROUNDS
     V, F, cons = _lion()
     solver, z, r = _prevention_start(V, F, cons)
     _, rounds, _ = solver.prevent_overlaps(z, r)
     counts = solver.flip_counts
-    assert solver.stalled and rounds < 30 and rounds % 5 == 0
+    assert solver.stalled and rounds < 30 and rounds % WATCH_ROUNDS == 0
     assert 2 * counts[-1] > counts[-2] > 0 and all(
         2 * b <= a for a, b in zip(counts[:-2], counts[1:-1]))
     _, info = solve_island("ARAP", V, F, constraints=cons)
