@@ -73,7 +73,7 @@ CONTINUATION_STEPS = 60
 # (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
 # face-50k 6.0e-6 ends flip-free with 4 slivers; face-200k's 1.1e-10 (after the move)
 # ended with 1338 slivers after 164 CPU s, and with the metric rebuilt every iteration on
-# the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 432 flips in 45 s
+# the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 554 flips in 37 s
 # without it).
 CONTINUATION_MIN_DET = 1e-8
 # The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
