@@ -71,13 +71,22 @@ CONTINUATION_STEPS = 60
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations
 # (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
-# face-50k 6.0e-6 ends flip-free with 17 slivers; face-200k's 1.5e-10 (before the move)
-# ended with 1338 slivers after 164 CPU s, against 405 flips in 74 s without it).
+# face-50k 6.0e-6 ends flip-free with 4 slivers; face-200k's 1.1e-10 (after the move)
+# ended with 1338 slivers after 164 CPU s, and with the metric rebuilt every iteration on
+# the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 554 flips in 37 s
+# without it).
 CONTINUATION_MIN_DET = 1e-8
-# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every this
-# many iterations (each rebuild one factorization): lion, camelhead with the whole chain
-# (measured) reach the same energies as with a rebuild every iteration.
+# The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
+# PROXY_UPDATE iterations while it moves onto the rows, every PROXY_UPDATE_ON_ROWS once they
+# hold (each rebuild one numeric refactorization, the symbolic analysis kept). On the rows,
+# the energy fell mostly in the iteration after a rebuild (face-50k: x 0.5-0.7, then x 0.99
+# on the stale metric): after 60 iterations SD 4.4e5 (area units) and 25 crushed with a
+# rebuild every 5, 1.9e4 and 4 crushed with one every iteration, for 12.9 instead of 8.9
+# CPU s. Moving onto the rows, the fresh metric stalls (camelhead, demo line + circle +
+# rectangle: misfit 3.4e-3 of the diameter after 50 iterations, energy rising 1e5-fold)
+# where every 5 reaches them in 30 (as on lion and camelhead with the whole chain).
 PROXY_UPDATE = 5
+PROXY_UPDATE_ON_ROWS = 1
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -86,6 +95,19 @@ COLLAPSE_GATE = 1e-2
 COMPRESSION_NOTE = 0.25
 # conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
 ROUND_CG = 3
+# Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
+# stops after a block that did not halve the flip count when the flips sit next to a hard
+# line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
+# multiplies a face that stays flipped by stiffen^3 = 8; folds that stiffening removes go
+# at that rate, the ones a crushed line holds stay at any weight. Flips after rounds
+# 0, 3, ..., 30 (measured, every round run): lion + bench set 466 101 25 22 23 24 24 24 24
+# 24 24, camelhead demo line + circle + rectangle 645 75 57 51 19 8 8 8 8 8 8, face-50k +
+# bench set 8172 3543 1210 781 430 320 294 290 299 307 311, face-200k 25389 9507 2169 905
+# 554 432 385 393 422 414 415: none reaches zero in 30 rounds, and the rounds after the
+# stop (9, 6, 9, 12) only cost time before the flip-free starts (blocks of 5, stopping at
+# 15, 10, 20, 15: face-50k 24.8 against 17.0 CPU s, the same 3-4 crushed; camelhead's whole
+# chain + circle + rectangle 227 flips against 0 from the continuation start).
+WATCH_ROUNDS = 3
 
 
 @dataclass
@@ -156,6 +178,8 @@ class ARAPSolver:
         self._system = None
         self.round_cg = ROUND_CG
         self.continuation = None        # `refine.RowsInfo` of the continuation start
+        self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
+        self.stalled = False            # `_watched_rounds` stopped early
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -352,6 +376,9 @@ class ARAPSolver:
         held = self._frozen()[faces].all(axis=1)
         near = [self.reduction.labels[name] for name in self._near(faces)]
         text = f"{len(faces)} triangles still flipped after {rounds} reweighting rounds"
+        if self.stalled:
+            text += (f" (stopped when the flip count no longer halved per {WATCH_ROUNDS} "
+                     "rounds)")
         if near:
             text += " next to " + ", ".join(near)
         if held.any():
@@ -503,7 +530,7 @@ class ARAPSolver:
         if rows is not None:
             frozen[np.unique(rows.C.tocoo().col)] = True
             if rows.W.shape[1]:
-                frozen[np.flatnonzero(np.abs(rows.W).sum(axis=1))] = True
+                frozen[np.flatnonzero(np.asarray(abs(rows.W).sum(axis=1)).ravel())] = True
             if rows.penalty is not None:
                 frozen[np.unique(rows.penalty.tocoo().col)] = True
         if not frozen.any():
@@ -551,6 +578,8 @@ class ARAPSolver:
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
                                    cg_tolerance=cg_tolerance,
                                    round_cg=self.round_cg if self.rows is None else 0)
+        if self.rows is not None:
+            return self._watched_rounds(z, r, frozen, settings, factor)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
@@ -561,6 +590,42 @@ class ARAPSolver:
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
         self.weight[:] = res.weight
         return res.z, rounds, cg_its
+
+    def _watched_rounds(self, z: np.ndarray, r: np.ndarray, frozen: np.ndarray,
+                        settings: OverlapSettings, factor):
+        """`arap_core.prevent_overlaps` in blocks of WATCH_ROUNDS rounds (the same rounds as
+        one call: each block starts from the last one's layout and weights, on one
+        preconditioner), stopped early after a block that did not halve the flip count
+        when `_compression_note` finds a crushed hard line next to the flips (WATCH_ROUNDS).
+        The flip count after every block is kept in `self.flip_counts`. Returns
+        (z, rounds, cg_iterations); the weights reached are left in `self.weight`."""
+        from .linalg import factor_positive_definite
+        if factor is None:
+            # the preconditioner one call would factor: the unweighted held problem
+            mi = np.flatnonzero(~frozen)
+            factor = factor_positive_definite(
+                self.core.laplacian(self.weight).tocsr()[mi][:, mi].tocsc())
+        weight = self.weight.copy()
+        rounds = cg_its = 0
+        counts = [int(self.flipped(z).sum())]
+        self.stalled = False
+        while rounds < settings.rounds:
+            block = min(WATCH_ROUNDS, settings.rounds - rounds)
+            res = prevent_overlaps(self.core, z, r, weight, frozen,
+                                   replace(settings, rounds=block), factor)
+            z, weight = res.z, res.weight
+            rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
+            bad = res.flipped[: self.m_real]
+            counts.append(int(bad.sum()))
+            if not bad.any() or res.rounds < block:
+                break
+            if 2 * counts[-1] > counts[-2] and self._compression_note(z, self.geom.F[
+                    : self.m_real][bad]):
+                self.stalled = True
+                break
+        self.flip_counts = counts
+        self.weight[:] = weight
+        return z, rounds, cg_its
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:
         """A flip-free start for the refinement when overlap prevention leaves flips held
@@ -675,25 +740,32 @@ class _RowsProxy:
     current singular values (the scalar part of the symmetric Dirichlet Hessian,
     f''(s) = 2 + 6 s^-4 per direction, halved), on the island's rows and pins."""
 
-    def __init__(self, solver, every: int = PROXY_UPDATE):
+    def __init__(self, solver, every: int = PROXY_UPDATE,
+                 every_on_rows: int = PROXY_UPDATE_ON_ROWS):
         self.solver = solver
         self.system = None
-        self.every, self.calls = every, 0
+        self.every, self.every_on_rows, self.calls = every, every_on_rows, 0
+        self.on_rows = False            # the last `restore` found the rows holding
 
     def update(self, a, b):
-        """New weights from the derivatives a, b (m_real,) on every `every`-th call (each
-        is one factorization of the reduced system)."""
+        """New weights from the derivatives a, b (m_real,) on every `every`-th call, or
+        every `every_on_rows`-th once the rows hold (each one refactorization of the
+        reduced system)."""
         from .constrained import ConstrainedQuadratic
         self.calls += 1
-        if self.system is not None and (self.calls - 1) % self.every:
+        every = self.every_on_rows if self.on_rows else self.every
+        if self.system is not None and (self.calls - 1) % every:
             return
         sv = self.solver
         s1, s2 = np.abs(a) + np.abs(b), np.abs(a) - np.abs(b)
         weight = sv._base_weight.copy()
         weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
         rows = sv.rows
-        self.system = ConstrainedQuadratic(sv.core.laplacian(weight), sv.b, rows.C, rows.W,
-                                           rows.sources)
+        # the same rows and pattern every time: refactor the last reduced factor (its
+        # symbolic analysis kept); the old system is not used after
+        previous = None if self.system is None else self.system.reduced_factor
+        self.system = ConstrainedQuadratic.refactoring(
+            previous, sv.core.laplacian(weight), sv.b, rows.C, rows.W, rows.sources)
 
     def descent(self, g):
         return self.system.solve(r=-np.asarray(g))
@@ -702,7 +774,10 @@ class _RowsProxy:
         rows, system = self.solver.rows, self.system
         p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
                          d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
-        return p, float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        # descend_onto_rows' default tolerance for being on the rows
+        self.on_rows = res <= 1e-12 * (float(np.abs(x - x.mean()).max()) or 1.0)
+        return p, res
 
 
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
