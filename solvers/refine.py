@@ -58,8 +58,15 @@ from .mesh import MeshGeometry
 # tiny steps and ended higher after more iterations (README, ARAP: face-200k SD 1.846 after
 # 30 iterations against 1.760 after 21)
 _MAX_STEP_FRACTION = 0.5
-# the same bound for `move_toward`'s line searches towards a fixed target
-_MOVE_STEP_FRACTION = 0.9
+# the same bound for `move_toward`'s line searches towards a fixed target, and for
+# `descend_onto_rows`, whose restoring steps must cover the misfit within `_REACH_BY`
+# iterations from a thin start (a Tutte layout); its line searches accept the first point
+# with |dE/dt| at most half the start's (the values before the refinement's were tightened).
+# With the refinement's 0.5 and 0.1 instead, camelhead's 98-edge chain with a circle and a
+# rectangle stopped after 50 steps with the rows missed by 8e-3 of the diameter (291 flips
+# left), against on the rows and flip-free with 0.9 and 0.5
+_MOVE_STEP_FRACTION = _ROWS_STEP_FRACTION = 0.9
+_ROWS_CURVATURE = 0.5
 _ARMIJO = 1e-4
 # strong-Wolfe fraction: the accepted point is then close to the line minimum (|dE/dt| at
 # most a tenth of its start), nearly a smooth function of the data. With a loose test (0.5)
@@ -254,7 +261,8 @@ def laplacian_proxy(geom: MeshGeometry, ground: int = 0) -> Callable[[np.ndarray
     return proxy_solve
 
 
-def _line_minimum(line: _Line, e0: float, slope: float, t_max: float):
+def _line_minimum(line: _Line, e0: float, slope: float, t_max: float,
+                  curvature: float = _CURVATURE):
     """Approximate minimiser of phi(t) = E along `line` on (0, t_max), phi'(0) = slope < 0:
     the first t found where |phi'| is below `_CURVATURE` |slope| (a strong Wolfe point), by
     bisection (geometric while the bracket spans decades: near det J = 0 the root can lie many
@@ -275,7 +283,7 @@ def _line_minimum(line: _Line, e0: float, slope: float, t_max: float):
             else:
                 t = lo - d_lo * (hi - lo) / (d_hi - d_lo)
             d = line.slope(t)
-            if abs(d) <= _CURVATURE * -slope:
+            if abs(d) <= curvature * -slope:
                 break
             if d < 0:
                 lo, d_lo = t, d
@@ -443,7 +451,8 @@ def move_toward(geom: MeshGeometry, z: np.ndarray, target: np.ndarray,
         if not slope < -_STATIONARY * e:
             break
         # t = 1 reaches the target: no point searching beyond it
-        t, _ = _line_minimum(line, e, slope, min(_MOVE_STEP_FRACTION * line.max_step(), 1.0))
+        t, _ = _line_minimum(line, e, slope, min(_MOVE_STEP_FRACTION * line.max_step(), 1.0),
+                             _ROWS_CURVATURE)
         if t == 0.0:
             break
         z, a, b = z + t * p, a + t * da, b + t * db
@@ -536,13 +545,14 @@ less than `refine_tolerance` of it per iteration on average, or `iterations`.
     def search(p, penalty):
         da, db = faces.derivatives(p)
         line = _PenaltyLine(faces.area, a, b, da, db, penalty)
-        t_max = _MAX_STEP_FRACTION * line.max_step()
+        t_max = _ROWS_STEP_FRACTION * line.max_step()
         if penalty:
             t_max = min(1.0, t_max)
         slope = line.slope(0.0)
         if not slope < -_STATIONARY * e:
             return 0.0, da, db
-        return _line_minimum(line, e + 0.5 * penalty, slope, t_max)[0], da, db
+        return (_line_minimum(line, e + 0.5 * penalty, slope, t_max, _ROWS_CURVATURE)[0],
+                da, db)
 
     proxy.update(a, b)
     proxy.update(a, b)
