@@ -6,7 +6,9 @@ camelhead 5 flipped and, from the old slit start, 62 crushed):
 - lion with the benchmark's set (`arap_bench.constraint_set`: a 48-edge interior shortest
   path made a straight line, a fifth of the boundary kept);
 - camelhead with the `make demo` line (`tools/demo_constraints.py`: the middle third, 33
-  edges, of its interior chain).
+  edges, of its interior chain);
+- camelhead with that whole chain (98 edges) plus the demo's circle and rectangle (264 flips
+  before the continuation start; its own step settings in `refine` keep it reaching the rows).
 The continuation start (`ARAPSolver.continuation_start`: the slit layout of the line,
 moved towards the ARAP map, carried onto the other rows by a flip-free penalty continuation
 of the symmetric Dirichlet energy) replaces the folded map, so the stored layout has no
@@ -53,7 +55,19 @@ def _camelhead_demo_line():
     return V, F, demo_constraints(V, F)[:1]
 
 
-@pytest.mark.parametrize("case", [_lion, _camelhead_demo_line], ids=["lion", "camelhead-33"])
+def _camelhead_chain_circle_rectangle():
+    from demo_constraints import demo_constraints, read_demo_mesh
+    from straighten import interior_chain
+    from constrained_unwrap.constraints.model import Constraint
+    V, F = read_demo_mesh()
+    line = Constraint("line", "line", vertices=interior_chain(V, F))
+    return V, F, [line] + demo_constraints(V, F)[1:]
+
+
+@pytest.mark.parametrize("case", [
+    _lion, _camelhead_demo_line,
+    pytest.param(_camelhead_chain_circle_rectangle, marks=pytest.mark.slow)],
+    ids=["lion", "camelhead-33", "camelhead-98-circle-rectangle"])
 def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
     V, F, cons = case()
     UV_free, _ = solve_island("ARAP", V, F)
