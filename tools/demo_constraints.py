@@ -110,9 +110,8 @@ def demo_constraints(V: np.ndarray, F: np.ndarray):
     from straighten import interior_chain
     from constrained_unwrap.constraints.model import Constraint
     G = _graph(V, F)
-    # the middle third of the longest interior chain: with a longer line next to the
-    # circle and the rectangle our ARAP result keeps flipped triangles (its flip-free start
-    # exists for one line alone), and the demo shows what holds, not a contrived best case
+    # the middle third of the longest interior chain, away from the circle and the rectangle
+    # (the whole chain with both also ends flip-free: tests/test_arap_flipfree.py)
     full = interior_chain(V, F)
     chain = full[len(full) // 3: 2 * len(full) // 3]
     size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
