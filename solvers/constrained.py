@@ -463,6 +463,71 @@ class ConstrainedQuadratic:
         return np.concatenate([rc, rw])
 
 
+class PinnedQuadratic:
+    """`ConstrainedQuadratic` without rows: minimise z^H H z - 2 Re(z^H r) with z_b = zc only
+    (free LSCM, paper ch. 4.1: H_ff z_f = r_f - H_fb zc), the same numbers as
+    ``ConstrainedQuadratic(H, pinned).unconstrained(r, zc)``.
+
+    The blocks are cut from H's csr arrays by index arithmetic: H_ff goes to the factor as
+    csc (its csr arrays conjugated: H is Hermitian entry by entry) and H_fb zc is a sum over
+    the few pinned columns; no substitution, no row bookkeeping, no scipy slicing (each
+    fancy index is a few format conversions, most of the set-up on a small mesh).
+
+    H : (N,N) scipy.sparse csr (or convertible) Hermitian, positive definite on the free
+        vertices, indices sorted; pinned : (k,) int. Attributes: N, bi, fi, free, factor.
+    """
+
+    def __init__(self, H, pinned):
+        import scipy.sparse as sp
+        if not sp.isspmatrix_csr(H):
+            H = sp.csr_matrix(H)
+        H.sort_indices()
+        self.N = N = H.shape[0]
+        self.bi = np.asarray(pinned, dtype=np.int64).ravel()
+        self.free = np.ones(N, dtype=bool)
+        self.free[self.bi] = False
+        if len(np.unique(self.bi)) != len(self.bi):
+            raise ValueError("a vertex is pinned twice")
+        self.fi = np.flatnonzero(self.free)
+        nf = len(self.fi)
+        new = np.full(N, -1, dtype=np.int64)
+        new[self.fi] = np.arange(nf)
+        row = new[np.repeat(np.arange(N), np.diff(H.indptr))]
+        col = new[H.indices]
+        ff = (row >= 0) & (col >= 0)
+        indptr = np.zeros(nf + 1, dtype=H.indptr.dtype)
+        np.cumsum(np.bincount(row[ff], minlength=nf), out=indptr[1:])
+        # csr of H_ff read as csc is its transpose, conj(H_ff) for a Hermitian H
+        data = H.data[ff]
+        data = np.conj(data) if np.iscomplexobj(data) else data
+        Hff = sp.csc_matrix((data, col[ff].astype(H.indices.dtype), indptr), shape=(nf, nf))
+        Hff.has_sorted_indices = True
+        self.Hff = Hff
+        fb = (row >= 0) & (col < 0)
+        self._fb = (row[fb], H.indices[fb], H.data[fb])
+        self.factor = factor_positive_definite(Hff)
+
+    def _pinned_sum(self, zc) -> np.ndarray:
+        """(nf,) H_fb zc, summed per row in column order as a csr product does."""
+        rows, cols, data = self._fb
+        z = np.zeros(self.N, dtype=np.complex128)
+        z[self.bi] = zc
+        prod = data * z[cols]
+        nf = len(self.fi)
+        return (np.bincount(rows, weights=prod.real, minlength=nf)
+                + 1j * np.bincount(rows, weights=prod.imag, minlength=nf))
+
+    def unconstrained(self, r=None, zc=None) -> np.ndarray:
+        """(N,) complex minimiser with the pins (default 0) and linear term r (default 0)."""
+        nf = len(self.fi)
+        zc = np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
+        rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
+        z = np.empty(self.N, dtype=np.complex128)
+        z[self.fi] = self.factor.solve(rhs - self._pinned_sum(zc))
+        z[self.bi] = zc
+        return z
+
+
 # Explicit zeros of H take this fraction of its largest entry in the reduced product (below).
 STRUCTURAL_ZERO = 2.0 ** -600
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MeshError
-from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, refactored
+from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored
 from .mesh import MeshGeometry
 from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
 from .pins import geodesic_distance, island_pins, two_pins
@@ -147,7 +147,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     H = conformal_energy_matrix(geom, None if unit else weight)
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    plain = ConstrainedQuadratic(H, b)
+    # without rows the pins alone: blocks by index arithmetic, no constrained set-up
+    plain = ConstrainedQuadratic(H, b) if rows is not None else PinnedQuadratic(H, b)
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
     z = plain.unconstrained(zc=zc)
