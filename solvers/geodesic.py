@@ -83,6 +83,8 @@ def edge_path_distance(geom: MeshGeometry, sources) -> np.ndarray:
     pair of vertices, which is all `pins.two_pins` asks of a distance.
     """
     from scipy.sparse.csgraph import dijkstra
-    return dijkstra(geom.edge_graph, directed=False,
+    # the symmetric graph as a directed one: the same distances (a shortest path's
+    # length does not depend on the order edges are relaxed in), no transpose per call
+    return dijkstra(geom.edge_graph_symmetric, directed=True,
                     indices=np.atleast_1d(np.asarray(sources, dtype=np.int64)),
                     min_only=True)

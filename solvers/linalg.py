@@ -42,6 +42,9 @@ ENVIRONMENT_VARIABLE = "CU_LINALG"
 # A factorization whose estimated factor takes more than this fraction of the memory the
 # system reports available is refused: swapping makes a solve hours long instead of failing.
 MEMORY_FRACTION = 0.75
+# Factors below this many bytes are not checked against the memory available (1 MiB: an
+# island of about a thousand vertices; reading /proc/meminfo took 25-30 us per factor).
+MEMORY_CHECK_FROM = 2 ** 20
 
 
 class _State:
@@ -506,10 +509,12 @@ def _check_memory(sizes, n: int, itemsize: int) -> None:
     `factor_sizes`) would take more than MEMORY_FRACTION of the memory available."""
     if sizes is None:
         return
+    need = (sizes[0] + sizes[1]) * itemsize + 8 * (4 * n + sizes[2])
+    if need < MEMORY_CHECK_FROM:
+        return          # reading the system's memory costs more than such a factor
     available = available_memory()
     if available is None:
         return
-    need = (sizes[0] + sizes[1]) * itemsize + 8 * (4 * n + sizes[2])
     if need > MEMORY_FRACTION * available:
         raise MeshError(
             f"factoring this island's {n} x {n} system needs about {need / 2 ** 30:.1f} GiB, "

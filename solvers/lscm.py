@@ -136,7 +136,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     unit = not opt.area_weighted
     if opt.fill_holes and len(geom.boundary_loops) > 1:
         mean_area = geom.areas.mean()
-        geom = MeshGeometry(*geom.filled_holes())
+        geom = geom.filled_geometry()
         weight = np.concatenate([weight, mean_area / geom.areas[m_real:]])
         unit = False
     timings["checks"] = time.perf_counter() - t0

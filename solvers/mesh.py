@@ -346,6 +346,32 @@ class MeshGeometry:
         return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
 
     @cached_property
+    def edge_graph_symmetric(self):
+        """(n,n) scipy.sparse.csr_matrix: the edge graph in both directions, entries (i,j)
+        and (j,i) the 3D length of edge ij, no diagonal. Shortest paths on it run as a
+        directed graph: scipy's undirected sweep transposes the upper triangle on every call
+        (a third of its time on a small mesh). Written into the edge-matrix pattern
+        (`_edge_pattern`, which the energies build anyway) with its diagonal cut out."""
+        import scipy.sparse as sp
+        indptr, indices, slot = self._edge_pattern
+        n, ne = self.n, len(self.edges)
+        if "edge_graph" in self.__dict__:
+            length = self.edge_graph.data
+        else:   # as `edge_graph` computes them
+            E = self.edges
+            length = np.linalg.norm(self.V[E[:, 1]] - self.V[E[:, 0]], axis=1)
+        data = np.empty(len(indices))
+        data[slot[:ne]] = length
+        data[slot[ne:2 * ne]] = length
+        off = np.ones(len(indices), dtype=bool)
+        off[slot[2 * ne:]] = False
+        # one diagonal entry per row: row i starts i entries earlier without them
+        G = sp.csr_matrix((data[off], indices[off],
+                           indptr - np.arange(n + 1, dtype=indptr.dtype)), shape=(n, n))
+        G.has_sorted_indices = True
+        return G
+
+    @cached_property
     def halfedges(self) -> np.ndarray:
         """(3m,2) int64 directed edges (tail, head) in face orientation, corner order."""
         F = self.F
@@ -436,6 +462,27 @@ class MeshGeometry:
             # fan triangles traverse each loop edge backwards
             F.append(np.column_stack([np.roll(loop, -1), loop, np.full(len(loop), c)]))
         return np.vstack(V), np.vstack(F)
+
+    def filled_geometry(self) -> "MeshGeometry":
+        """MeshGeometry of `filled_holes()` whose per-face quantities already computed here
+        (edge vectors, normals, areas, squared edge lengths, cotangents) are this mesh's
+        followed by the fans' alone, and whose boundary vertices are the outer loop's: the
+        same numbers as computed anew (each is computed face by face), without a second pass
+        over the real faces. Self when there are no inner loops."""
+        V, F = self.filled_holes()
+        if len(F) == self.m:
+            return self
+        filled = MeshGeometry(V, F)
+        fans = MeshGeometry.__new__(MeshGeometry)
+        fans.V, fans.F = filled.V, filled.F[self.m:]
+        fans.n, fans.m, fans._factors = filled.n, len(fans.F), {}
+        for name in ("edge_vectors", "face_normals_scaled", "double_areas", "areas",
+                     "squared_edge_lengths", "cotangents"):
+            if name in self.__dict__:
+                filled.__dict__[name] = np.concatenate([self.__dict__[name],
+                                                        getattr(fans, name)])
+        filled.__dict__["boundary_vertices"] = np.sort(self.boundary_loops[self.outer_loop])
+        return filled
 
     # ------------------------------------------------------------------ checks
     def check_disc_like(self) -> None:
