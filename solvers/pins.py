@@ -97,7 +97,9 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     a, b : vertex indices; d : their distance.
     """
     bnd = geom.boundary_vertices
-    centroid = (geom.V[geom.F].mean(axis=1) * geom.areas[:, None]).sum(0) / geom.areas.sum()
+    # face centroids as sum/3 of contiguous corner arrays: what mean(V[F], axis=1) gives
+    A, B, C = geom.corner_positions
+    centroid = ((A + B + C) / 3 * geom.areas[:, None]).sum(0) / geom.areas.sum()
     start = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - centroid, axis=1))]
     a = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - geom.V[start], axis=1))]
     da = distance(geom, [a])
