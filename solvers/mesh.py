@@ -487,7 +487,7 @@ class MeshGeometry:
 
     def filled_geometry(self) -> "MeshGeometry":
         """MeshGeometry of `filled_holes()` whose per-face quantities already computed here
-        (edge vectors, normals, areas, squared edge lengths, cotangents) are this mesh's
+        (edge vectors, areas, cotangents) are this mesh's
         followed by the fans' alone, and whose boundary vertices are the outer loop's: the
         same numbers as computed anew (each is computed face by face), without a second pass
         over the real faces. Self when there are no inner loops."""
@@ -498,8 +498,9 @@ class MeshGeometry:
         fans = MeshGeometry.__new__(MeshGeometry)
         fans.V, fans.F = filled.V, filled.F[self.m:]
         fans.n, fans.m, fans._factors = filled.n, len(fans.F), {}
-        for name in ("edge_vectors", "face_normals_scaled", "double_areas", "areas",
-                     "squared_edge_lengths", "cotangents"):
+        # what the energies and pins read on the filled mesh (the rest follows from
+        # edge_vectors when asked for)
+        for name in ("edge_vectors", "double_areas", "areas", "cotangents"):
             if name in self.__dict__:
                 filled.__dict__[name] = np.concatenate([self.__dict__[name],
                                                         getattr(fans, name)])
