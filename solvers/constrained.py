@@ -479,7 +479,7 @@ class PinnedQuadratic:
 
     def __init__(self, H, pinned):
         import scipy.sparse as sp
-        if not sp.isspmatrix_csr(H):
+        if not (sp.issparse(H) and H.format == "csr"):
             H = sp.csr_matrix(H)
         H.sort_indices()
         self.N = N = H.shape[0]

@@ -405,9 +405,20 @@ class MeshGeometry:
         (a 1-D unique is an order of magnitude faster than ``np.unique(axis=0)``)."""
         H = self.halfedges
         key = np.minimum(H[:, 0], H[:, 1]) * self.n + np.maximum(H[:, 0], H[:, 1])
-        ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        # np.unique(key, return_inverse=True, return_counts=True) written out: the same
+        # stable argsort and arrays, without its second gather and its flag copies (a fifth
+        # of its time)
+        order = np.argsort(key, kind="stable")
+        ordered = key[order]
+        first = np.empty(len(key), dtype=bool)
+        first[:1] = True
+        np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+        ukey = ordered[first]
+        inverse = np.empty(len(key), dtype=np.intp)
+        inverse[order] = np.cumsum(first) - 1
+        counts = np.diff(np.append(np.flatnonzero(first), len(key)))
         uniq = np.column_stack([ukey // self.n, ukey % self.n])
-        return uniq, inverse.ravel(), counts
+        return uniq, inverse, counts
 
     @cached_property
     def edges(self) -> np.ndarray:

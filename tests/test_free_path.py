@@ -103,3 +103,16 @@ def test_small_factors_skip_the_memory_read(monkeypatch):
     with linalg.use_backend("cholmod"):
         x = linalg.factor_positive_definite(A).solve(np.ones(A.shape[0]))
     assert calls == [] and np.allclose(A @ x, 1.0, atol=1e-10)
+
+
+@pytest.mark.parametrize("mesh", ["halftunnel.off", "camelhead.off", "grid"])
+def test_undirected_edges_as_np_unique(mesh):
+    V, F = grid(3, 2) if mesh == "grid" else real_mesh(mesh)
+    geom = MeshGeometry(V, F)
+    H = geom.halfedges
+    key = np.minimum(H[:, 0], H[:, 1]) * geom.n + np.maximum(H[:, 0], H[:, 1])
+    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    uniq, inv, cnt = geom._undirected
+    assert np.array_equal(uniq, np.column_stack([ukey // geom.n, ukey % geom.n]))
+    assert np.array_equal(inv, inverse.ravel()) and inv.dtype == np.intp
+    assert np.array_equal(cnt, counts)
