@@ -96,6 +96,13 @@ def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
+def row_norms(X: np.ndarray) -> np.ndarray:
+    """(k,) Euclidean norms of the rows of X (k,3): np.linalg.norm(X, axis=1) bit for bit
+    (its sum of three squares runs in the same order), in a fifth of its time."""
+    Q = X * X
+    return np.sqrt(Q[:, 0] + Q[:, 1] + Q[:, 2])
+
+
 def _check_bowtie(out_degree: np.ndarray, in_degree: np.ndarray) -> None:
     """Raise for the first vertex with more than one boundary edge leaving or entering it.
 
@@ -162,7 +169,7 @@ class MeshGeometry:
     @cached_property
     def double_areas(self) -> np.ndarray:
         """(m,) float64: twice the area of each face."""
-        return np.linalg.norm(self.face_normals_scaled, axis=1)
+        return row_norms(self.face_normals_scaled)
 
     @cached_property
     def areas(self) -> np.ndarray:
@@ -391,7 +398,7 @@ class MeshGeometry:
     def _edge_lengths(self) -> np.ndarray:
         """(E,) float64 3D length of every edge (`edges` order)."""
         Et = np.ascontiguousarray(self.edges.T)
-        return np.linalg.norm(self.V.take(Et[1], axis=0) - self.V.take(Et[0], axis=0), axis=1)
+        return row_norms(self.V.take(Et[1], axis=0) - self.V.take(Et[0], axis=0))
 
     @cached_property
     def halfedges(self) -> np.ndarray:

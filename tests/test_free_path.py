@@ -116,3 +116,15 @@ def test_undirected_edges_as_np_unique(mesh):
     assert np.array_equal(uniq, np.column_stack([ukey // geom.n, ukey % geom.n]))
     assert np.array_equal(inv, inverse.ravel()) and inv.dtype == np.intp
     assert np.array_equal(cnt, counts)
+
+
+def test_row_norms_are_numpys():
+    from constrained_unwrap.solvers.mesh import row_norms
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((1000, 3)) * 10.0 ** rng.integers(-150, 150, (1000, 1))
+    assert np.array_equal(row_norms(X), np.linalg.norm(X, axis=1))
+    V, F = real_mesh("lion.off")
+    geom = MeshGeometry(V, F)
+    assert np.array_equal(geom.double_areas, np.linalg.norm(geom.face_normals_scaled, axis=1))
+    E = geom.edges
+    assert np.array_equal(geom.edge_graph.data, np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1))
