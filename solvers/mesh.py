@@ -369,7 +369,9 @@ class MeshGeometry:
         import scipy.sparse as sp
         E = self.edges      # sorted by (i, j): the CSR arrays directly
         length = self._edge_lengths()
-        indptr = np.searchsorted(E[:, 0], np.arange(self.n + 1))
+        # row pointer by counting (a binary search per row read the strided column)
+        indptr = np.zeros(self.n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(E[:, 0], minlength=self.n), out=indptr[1:])
         return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
 
     @cached_property
