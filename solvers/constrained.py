@@ -465,8 +465,9 @@ class ConstrainedQuadratic:
 
 class PinnedQuadratic:
     """`ConstrainedQuadratic` without rows: minimise z^H H z - 2 Re(z^H r) with z_b = zc only
-    (free LSCM, paper ch. 4.1: H_ff z_f = r_f - H_fb zc), the same numbers as
-    ``ConstrainedQuadratic(H, pinned).unconstrained(r, zc)``.
+    (free LSCM, paper ch. 4.1: H_ff z_f = r_f - H_fb zc): the factor of
+    ``ConstrainedQuadratic(H, pinned)`` (the same H_ff) and its `unconstrained(r, zc)` to
+    rounding (numpy's complex products in H_fb zc may round a last bit differently).
 
     The blocks are cut from H's csr arrays by index arithmetic: H_ff goes to the factor as
     csc (its csr arrays conjugated: H is Hermitian entry by entry) and H_fb zc is a sum over
