@@ -96,6 +96,13 @@ def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
+def row_norms(X: np.ndarray) -> np.ndarray:
+    """(k,) Euclidean norms of the rows of X (k,3): np.linalg.norm(X, axis=1) bit for bit
+    (its sum of three squares runs in the same order), in a fifth of its time."""
+    Q = X * X
+    return np.sqrt(Q[:, 0] + Q[:, 1] + Q[:, 2])
+
+
 def _check_bowtie(out_degree: np.ndarray, in_degree: np.ndarray) -> None:
     """Raise for the first vertex with more than one boundary edge leaving or entering it.
 
@@ -130,19 +137,39 @@ class MeshGeometry:
     @cached_property
     def edge_vectors(self) -> np.ndarray:
         """(m,3,3) float64: vector of the edge opposite each corner, along the orientation."""
-        P = self.V[self.F]
-        return np.stack([P[:, 2] - P[:, 1], P[:, 0] - P[:, 2], P[:, 1] - P[:, 0]], axis=1)
+        # corners gathered one column at a time by `take` into a preallocated block: the
+        # same differences, a quarter of the time of V[F] and a stack of strided slices
+        A, B, C = self.corner_positions
+        E = np.empty((self.m, 3, 3))
+        np.subtract(C, B, out=E[:, 0])
+        np.subtract(A, C, out=E[:, 1])
+        np.subtract(B, A, out=E[:, 2])
+        return E
+
+    @property
+    def corner_positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Three (m,3) float64 contiguous arrays: the positions of corners 0, 1, 2 of every
+        face (V[F[:, k]])."""
+        Ft = np.ascontiguousarray(self.F.T)
+        return tuple(self.V.take(Ft[k], axis=0) for k in range(3))
 
     @cached_property
     def face_normals_scaled(self) -> np.ndarray:
         """(m,3) float64: cross product of two edges = unit normal * 2 * area."""
         E = self.edge_vectors
-        return np.cross(E[:, 2], -E[:, 1])
+        a, b = E[:, 2], -E[:, 1]
+        # np.cross's own products and differences, component by component into one block
+        # (np.cross moves axes and allocates per component: 40 % slower on small meshes)
+        out = np.empty((self.m, 3))
+        for k in range(3):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            np.subtract(a[:, i] * b[:, j], a[:, j] * b[:, i], out=out[:, k])
+        return out
 
     @cached_property
     def double_areas(self) -> np.ndarray:
         """(m,) float64: twice the area of each face."""
-        return np.linalg.norm(self.face_normals_scaled, axis=1)
+        return row_norms(self.face_normals_scaled)
 
     @cached_property
     def areas(self) -> np.ndarray:
@@ -341,9 +368,39 @@ class MeshGeometry:
         i<j, the 3D length of edge ij (shortest paths: `geodesic.edge_path_distance`)."""
         import scipy.sparse as sp
         E = self.edges      # sorted by (i, j): the CSR arrays directly
-        length = np.linalg.norm(self.V[E[:, 1]] - self.V[E[:, 0]], axis=1)
-        indptr = np.searchsorted(E[:, 0], np.arange(self.n + 1))
+        length = self._edge_lengths()
+        # row pointer by counting (a binary search per row read the strided column)
+        indptr = np.zeros(self.n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(E[:, 0], minlength=self.n), out=indptr[1:])
         return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
+
+    @cached_property
+    def edge_graph_symmetric(self):
+        """(n,n) scipy.sparse.csr_matrix: the edge graph in both directions, entries (i,j)
+        and (j,i) the 3D length of edge ij, no diagonal. Shortest paths on it run as a
+        directed graph: scipy's undirected sweep transposes the upper triangle on every call
+        (a third of its time on a small mesh). Written into the edge-matrix pattern
+        (`_edge_pattern`, which the energies build anyway) with its diagonal cut out."""
+        import scipy.sparse as sp
+        indptr, indices, slot = self._edge_pattern
+        n, ne = self.n, len(self.edges)
+        length = self.edge_graph.data if "edge_graph" in self.__dict__ else \
+            self._edge_lengths()
+        data = np.empty(len(indices))
+        data[slot[:ne]] = length
+        data[slot[ne:2 * ne]] = length
+        off = np.ones(len(indices), dtype=bool)
+        off[slot[2 * ne:]] = False
+        # one diagonal entry per row: row i starts i entries earlier without them
+        G = sp.csr_matrix((data[off], indices[off],
+                           indptr - np.arange(n + 1, dtype=indptr.dtype)), shape=(n, n))
+        G.has_sorted_indices = True
+        return G
+
+    def _edge_lengths(self) -> np.ndarray:
+        """(E,) float64 3D length of every edge (`edges` order)."""
+        Et = np.ascontiguousarray(self.edges.T)
+        return row_norms(self.V.take(Et[1], axis=0) - self.V.take(Et[0], axis=0))
 
     @cached_property
     def halfedges(self) -> np.ndarray:
@@ -357,9 +414,20 @@ class MeshGeometry:
         (a 1-D unique is an order of magnitude faster than ``np.unique(axis=0)``)."""
         H = self.halfedges
         key = np.minimum(H[:, 0], H[:, 1]) * self.n + np.maximum(H[:, 0], H[:, 1])
-        ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        # np.unique(key, return_inverse=True, return_counts=True) written out: the same
+        # stable argsort and arrays, without its second gather and its flag copies (a fifth
+        # of its time)
+        order = np.argsort(key, kind="stable")
+        ordered = key[order]
+        first = np.empty(len(key), dtype=bool)
+        first[:1] = True
+        np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+        ukey = ordered[first]
+        inverse = np.empty(len(key), dtype=np.intp)
+        inverse[order] = np.cumsum(first) - 1
+        counts = np.diff(np.append(np.flatnonzero(first), len(key)))
         uniq = np.column_stack([ukey // self.n, ukey % self.n])
-        return uniq, inverse.ravel(), counts
+        return uniq, inverse, counts
 
     @cached_property
     def edges(self) -> np.ndarray:
@@ -436,6 +504,28 @@ class MeshGeometry:
             # fan triangles traverse each loop edge backwards
             F.append(np.column_stack([np.roll(loop, -1), loop, np.full(len(loop), c)]))
         return np.vstack(V), np.vstack(F)
+
+    def filled_geometry(self) -> "MeshGeometry":
+        """MeshGeometry of `filled_holes()` whose per-face quantities already computed here
+        (edge vectors, areas, cotangents) are this mesh's
+        followed by the fans' alone, and whose boundary vertices are the outer loop's: the
+        same numbers as computed anew (each is computed face by face), without a second pass
+        over the real faces. Self when there are no inner loops."""
+        V, F = self.filled_holes()
+        if len(F) == self.m:
+            return self
+        filled = MeshGeometry(V, F)
+        fans = MeshGeometry.__new__(MeshGeometry)
+        fans.V, fans.F = filled.V, filled.F[self.m:]
+        fans.n, fans.m, fans._factors = filled.n, len(fans.F), {}
+        # what the energies and pins read on the filled mesh (the rest follows from
+        # edge_vectors when asked for)
+        for name in ("edge_vectors", "double_areas", "areas", "cotangents"):
+            if name in self.__dict__:
+                filled.__dict__[name] = np.concatenate([self.__dict__[name],
+                                                        getattr(fans, name)])
+        filled.__dict__["boundary_vertices"] = np.sort(self.boundary_loops[self.outer_loop])
+        return filled
 
     # ------------------------------------------------------------------ checks
     def check_disc_like(self) -> None:
