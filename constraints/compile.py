@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..solvers.errors import ConstraintError
 from ..solvers.rows import MAX_SOFT_WEIGHT, IslandRows
 from .model import Constraint
 from .rectangle import is_multi_chain, side_paths
@@ -39,6 +40,7 @@ def compile_island(V, F, constraints: list[Constraint], geom=None) -> IslandRows
     F = np.asarray(F, dtype=np.int64)
     constraints = validate_constraints(constraints, len(V), len(F))
     red = reduce_island(V, F, constraints, geom)
+    check_pinned_points(F, constraints, red.fixed)
     return IslandRows(
         relations=tuple(red.relations), triangles=tuple(red.triangles),
         fixed=tuple(red.fixed), flippable=tuple(red.flippable), locks=tuple(red.locks),
@@ -69,6 +71,58 @@ def support(c: Constraint, F) -> np.ndarray:
     if c.type == "rectangle":
         return np.unique(np.concatenate(side_paths(c)))
     return np.zeros(0, dtype=np.int64)
+
+
+# UVs are written as float32 (2^-23 relative resolution): two pins closer than a few of its
+# steps, relative to max(1, |uv|), are one point in the written layout.
+PIN_COINCIDENCE = 4 * float(np.finfo(np.float32).eps)
+
+
+def check_pinned_points(F, constraints, fixed) -> None:
+    """Refuse a hard line, circle, kept shape, rectangle or kept region with two of its
+    vertices pinned to one UV point. A straight chain through one point twice folds back on
+    itself, a circle or a shape through it (a similarity of its 3D shape, ch. 3) has zero
+    size, a region's triangles collapse: the solver would return that folded map, its rows
+    satisfied.
+
+    Parameters
+    ----------
+    F : (m,3) int island triangles
+    constraints : the island's validated constraints
+    fixed : FixedVertex list (pins, multi-chain rectangles' frame vertices)
+
+    Raises
+    ------
+    ConstraintError naming the constraint and the pins (or frames) involved.
+    """
+    if len(fixed) < 2:
+        return
+    by_vertex = {}
+    for p in fixed:
+        by_vertex.setdefault(int(p.vertex), []).append(p)
+    for c in constraints:
+        if not c.hard or c.type in ("angle", "pin"):
+            continue
+        pins = [p for v in support(c, F).tolist() for p in by_vertex.get(v, ())]
+        if len(pins) < 2:
+            continue
+        uv = np.array([p.uv for p in pins], dtype=np.float64)
+        order = np.lexsort((uv[:, 1], uv[:, 0]))
+        tol = PIN_COINCIDENCE * max(1.0, float(np.abs(uv).max()))
+        # sorted by u: a coincident pair is within tol in u, so only neighbours in that
+        # window need comparing (a few pins per chain; the window is almost always one)
+        for a in range(len(order)):
+            for b in range(a + 1, len(order)):
+                i, j = pins[order[a]], pins[order[b]]
+                if uv[order[b], 0] - uv[order[a], 0] > tol:
+                    break
+                if i.vertex != j.vertex and abs(uv[order[b], 1] - uv[order[a], 1]) <= tol:
+                    names = list(dict.fromkeys([c.name, i.source, j.source]))
+                    raise ConstraintError(
+                        f"{c.type.replace('_', ' ')} {c.name!r} has vertices {i.vertex} and "
+                        f"{j.vertex} pinned to the same UV point ({i.uv[0]:.6g}, "
+                        f"{i.uv[1]:.6g}) (by {', '.join(map(repr, names[1:]))}): it would "
+                        "fold onto that point; pin one of them elsewhere or unpin it", names)
 
 
 def _lock_paths(constraints) -> dict:

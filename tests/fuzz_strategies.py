@@ -749,7 +749,7 @@ CONSTRAINT_PATHOLOGIES = (
     "loop_line", "open_circle", "contradict_pins_exact", "contradict_rect_line",
     "contradict_angles", "bad_number", "bad_rectangle", "bad_region", "bad_pin",
     "duplicate_pin", "bad_angle", "bad_document", "bad_json_text", "bad_direction",
-    "many_lines", "api_bad_values", "api_branch")
+    "many_lines", "api_bad_values", "api_branch", "coincident_pins")
 
 _BAD_NUMBERS = (float("nan"), float("inf"), -1.0, 0.0, "1", None, True, 10 ** 400, 1e308, [1.0])
 
@@ -821,6 +821,14 @@ def _bad_pins_exact(b: _Bad) -> list[dict]:
     return [{"type": "line", "vertices": b.chain, "mode": "exact", "scale": 1.0},
             {"type": "pin", "vertex": b.chain[0], "uv": [0.0, 0.0]},
             {"type": "pin", "vertex": b.chain[-1], "uv": [3.0 * length + 1.0, 0.0]}]
+
+
+def _bad_coincident_pins(b: _Bad) -> list[dict]:
+    # a hard line's two ends pinned to one UV point: the line would fold onto it
+    uv = [b.d.float(-1.0, 2.0), b.d.float(-1.0, 2.0)]
+    return [{"type": "line", "vertices": b.chain},
+            {"type": "pin", "vertex": b.chain[0], "uv": uv},
+            {"type": "pin", "vertex": b.chain[-1], "uv": list(uv)}]
 
 
 def _bad_rect_line(b: _Bad) -> list[dict]:
@@ -940,7 +948,8 @@ _BAD_ENTRIES = {
     "contradict_rect_line": _bad_rect_line, "contradict_angles": _bad_angles,
     "bad_number": _bad_number, "bad_rectangle": _bad_rectangle, "bad_region": _bad_region,
     "bad_pin": _bad_pin, "duplicate_pin": _bad_duplicate_pin, "bad_angle": _bad_angle,
-    "bad_direction": _bad_direction, "many_lines": _many_lines}
+    "bad_direction": _bad_direction, "many_lines": _many_lines,
+    "coincident_pins": _bad_coincident_pins}
 
 
 def constraint_pathology(d, mesh: Mesh, kind: str | None = None
@@ -1103,7 +1112,7 @@ _ALWAYS_INVALID_CONSTRAINT = {
     "out_of_range", "non_integer", "duplicate_index", "non_edge", "short_chain", "loop_line",
     "open_circle", "contradict_pins_exact", "contradict_rect_line", "contradict_angles",
     "bad_rectangle", "bad_region", "duplicate_pin", "bad_angle", "bad_document",
-    "bad_json_text", "api_bad_values", "api_branch"}
+    "bad_json_text", "api_bad_values", "api_branch", "coincident_pins"}
 
 
 def _usable_number(x, positive: bool = False, bound: float = 1e6) -> bool:
