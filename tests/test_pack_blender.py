@@ -12,6 +12,7 @@ from constrained_unwrap.bridge import mesh_data  # noqa: E402
 from constrained_unwrap.bridge.meshio import read_mesh  # noqa: E402
 
 from meshgen import mesh_path, stored_uv  # noqa: E402
+from test_constraint_storage import select_path  # noqa: E402
 
 # float32 storage moves a coordinate u by up to 2^-24 |u|; lengths, areas and densities
 # measured on stored UVs in [0, 1] carry a few of those relative to the island's size
@@ -84,17 +85,6 @@ def interior_path(ob, island, n: int = 12):
     while path[-1] != inner[0]:
         path.append(int(pred[path[-1]]))
     return [int(island.vert_index[v]) for v in path[::-1]]
-
-
-def select_path(ob, path):
-    import bmesh
-    bpy.ops.mesh.select_all(action='DESELECT')
-    bm = bmesh.from_edit_mesh(ob.data)
-    want = {frozenset(p) for p in zip(path[:-1], path[1:])}
-    for e in bm.edges:
-        if frozenset(v.index for v in e.verts) in want:
-            e.select_set(True)
-    bmesh.update_edit_mesh(ob.data)
 
 
 def vertex_uv(ob, verts):
