@@ -52,9 +52,9 @@ venv-lts: $(LTS_VENV)/.installed
 venv-next: $(NEXT_VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(PY) tools/demo.py
+	$(TEST_ENV) $(PY) tools/demo.py
 
-# Tests run with one BLAS thread: OpenBLAS's threads only contend on two cores (a generated
+# Tests and the demo run with one BLAS thread: OpenBLAS's threads only contend on two cores (a generated
 # LSCM case took 8.8 s wall and 14 s of CPU with them, 4.8 s and 4.5 s without), and the
 # fuzz oracle's hang limit is CPU time.
 TEST_ENV := OPENBLAS_NUM_THREADS=1
