@@ -180,6 +180,7 @@ class ARAPSolver:
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
+        self._prevention = None         # its `_PreventionState`, for `resume_prevention`
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -346,6 +347,12 @@ class ARAPSolver:
                     refine_iterations = SLIT_START_ITERATIONS
                 else:
                     flip_notes.append(note)
+        if self.stalled and self.flipped(z).any():
+            # no flip-free start applied: the rounds the stop rule skipped can still lower
+            # the flips (they only cost time before a start that applies)
+            t3 = time.perf_counter()
+            z, rounds, cg_its = self.resume_prevention()
+            timings["overlap prevention"] += time.perf_counter() - t3
         if refine and not soft and not self.flipped(z).any():
             t3 = time.perf_counter()
             z, refine_info = self.refine(z, refine_iterations)
@@ -592,40 +599,87 @@ class ARAPSolver:
         return res.z, rounds, cg_its
 
     def _watched_rounds(self, z: np.ndarray, r: np.ndarray, frozen: np.ndarray,
-                        settings: OverlapSettings, factor):
-        """`arap_core.prevent_overlaps` in blocks of WATCH_ROUNDS rounds (the same rounds as
-        one call: each block starts from the last one's layout and weights, on one
-        preconditioner), stopped early after a block that did not halve the flip count
-        when `_compression_note` finds a crushed hard line next to the flips (WATCH_ROUNDS).
-        The flip count after every block is kept in `self.flip_counts`. Returns
-        (z, rounds, cg_iterations); the weights reached are left in `self.weight`."""
+                        settings: OverlapSettings, factor, refresh: bool = True):
+        """`arap_core.prevent_overlaps` in blocks of WATCH_ROUNDS rounds (each block starts
+        from the last one's layout and weights), stopped early after a block that did not
+        halve the flip count when `_compression_note` finds a crushed hard line next to the
+        flips (WATCH_ROUNDS). The flip count after every block is kept in
+        `self.flip_counts`, the state to go on from in `self._prevention`
+        (`resume_prevention`). Returns (z, rounds, cg_iterations); the weights reached
+        are left in `self.weight`.
+
+        refresh : the conjugate-gradient preconditioner (a factor of the held problem,
+            made here when `factor` is None) is refactored for the weights each block
+            starts from (numeric only, the pattern is the same). The unweighted factor
+            drifts from L_w as stiffened weights grow by 2 per round: face-200k + bench set
+            took 25 steps per round at 43 ms each (17.3 CPU s for 12 rounds), refreshed
+            5 (5.5 s), and solved to 1e-9 its flips after 12 rounds are 641 either way.
+            False: one preconditioner, the blocks are then the same rounds as one call."""
         from .linalg import factor_positive_definite
+        mi = np.flatnonzero(~frozen)
+        refresh = refresh and factor is None      # a factor handed in is not ours to change
         if factor is None:
             # the preconditioner one call would factor: the unweighted held problem
-            mi = np.flatnonzero(~frozen)
             factor = factor_positive_definite(
                 self.core.laplacian(self.weight).tocsr()[mi][:, mi].tocsc())
-        weight = self.weight.copy()
-        rounds = cg_its = 0
-        counts = [int(self.flipped(z).sum())]
-        self.stalled = False
-        while rounds < settings.rounds:
-            block = min(WATCH_ROUNDS, settings.rounds - rounds)
-            res = prevent_overlaps(self.core, z, r, weight, frozen,
-                                   replace(settings, rounds=block), factor)
-            z, weight = res.z, res.weight
-            rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
+        state = _PreventionState(z, r, frozen, settings, factor, refresh,
+                                 self.weight.copy(), [int(self.flipped(z).sum())])
+        self.stalled = self._run_blocks(state, watch=True)
+        self._prevention = state
+        self.flip_counts = state.counts
+        self.weight[:] = state.weight
+        return state.z, state.rounds, state.cg_iterations
+
+    def _run_blocks(self, state: "_PreventionState", watch: bool) -> bool:
+        """Blocks of WATCH_ROUNDS rounds from `state` (updated in place) until no flip is
+        left, `state.settings.rounds` are run or (watch) the stop rule of
+        `_watched_rounds` holds; True when that rule stopped them."""
+        mi = np.flatnonzero(~state.frozen)
+        settings = state.settings
+        while state.rounds < settings.rounds:
+            if state.refresh and state.rounds:
+                state.factor = state.factor.refactor(
+                    self.core.laplacian(state.weight).tocsr()[mi][:, mi].tocsc())
+            block = min(WATCH_ROUNDS, settings.rounds - state.rounds)
+            res = prevent_overlaps(self.core, state.z, state.r, state.weight, state.frozen,
+                                   replace(settings, rounds=block), state.factor)
+            state.z, state.weight = res.z, res.weight
+            state.rounds += res.rounds
+            state.cg_iterations += res.cg_iterations
             bad = res.flipped[: self.m_real]
-            counts.append(int(bad.sum()))
+            state.counts.append(int(bad.sum()))
             if not bad.any() or res.rounds < block:
+                return False
+            if watch and 2 * state.counts[-1] > state.counts[-2] and self._compression_note(
+                    state.z, self.geom.F[: self.m_real][bad]):
+                return True
+        return False
+
+    def resume_prevention(self):
+        """The rounds `_watched_rounds` stopped before, for an island whose flips no
+        flip-free start removed: the blocks go on without the stop rule up to the round
+        bound, and the layout with the fewest flips among the stop and every later block
+        is kept (past the stop the counts are not monotone: face-200k + bench set, refreshed
+        preconditioner, after rounds 12, 15, ..., 30: 638 508 477 495 448 614 653).
+        Returns (z, rounds run in all, cg_iterations in all); the kept layout's weights are
+        left in `self.weight`."""
+        state = self._prevention
+        best = (state.counts[-1], state.z, state.weight.copy())
+        settings = state.settings
+        while state.rounds < settings.rounds and state.counts[-1]:
+            before = state.rounds
+            # one block at a time, to keep the best
+            state.settings = replace(settings, rounds=min(settings.rounds,
+                                                          state.rounds + WATCH_ROUNDS))
+            self._run_blocks(state, watch=False)
+            state.settings = settings
+            if state.rounds == before:
                 break
-            if 2 * counts[-1] > counts[-2] and self._compression_note(z, self.geom.F[
-                    : self.m_real][bad]):
-                self.stalled = True
-                break
-        self.flip_counts = counts
-        self.weight[:] = weight
-        return z, rounds, cg_its
+            if state.counts[-1] < best[0]:
+                best = (state.counts[-1], state.z, state.weight.copy())
+        self.flip_counts = state.counts
+        self.weight[:] = best[2]
+        return best[1], state.rounds, state.cg_iterations
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:
         """A flip-free start for the refinement when overlap prevention leaves flips held
@@ -732,6 +786,24 @@ class ARAPSolver:
         diam = float(np.abs(z - c).max()) or 1.0
         res = self._system.row_residuals(c + 2 * (z - c), self.rows.d) / diam
         return bool(res.max(initial=0.0) <= CONSISTENCY_TOL)
+
+
+@dataclass
+class _PreventionState:
+    """Where `ARAPSolver._watched_rounds` left overlap prevention: layout z (n,), rotations
+    r (m,), held vertices (n,) bool, the settings, the preconditioner factor and whether it
+    is refreshed per block, the weights (m,), the flip counts after every block, rounds and
+    conjugate-gradient iterations run."""
+    z: np.ndarray
+    r: np.ndarray
+    frozen: np.ndarray
+    settings: OverlapSettings
+    factor: object
+    refresh: bool
+    weight: np.ndarray
+    counts: list
+    rounds: int = 0
+    cg_iterations: int = 0
 
 
 class _RowsProxy:

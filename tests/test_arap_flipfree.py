@@ -101,10 +101,11 @@ def _prevention_start(V, F, cons):
 
 
 def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
-    """Blocks of WATCH_ROUNDS rounds continue one another: with the stop rule off, the 30
-    rounds in blocks give the single call's layout and weights (the same CG iterates on the
-    same preconditioner; only the edge weights are summed anew per block, rounding 1e-16,
-    amplified by at most the CG tolerance 1e-5 relative to the layout's size)."""
+    """Blocks of WATCH_ROUNDS rounds continue one another: with the stop rule off and one
+    preconditioner (refresh=False), the 30 rounds in blocks give the single call's layout
+    and weights (the same CG iterates on the same preconditioner; only the edge weights are
+    summed anew per block, rounding 1e-16, amplified by at most the CG tolerance 1e-5
+    relative to the layout's size)."""
     from constrained_unwrap.solvers import arap_core
     from constrained_unwrap.solvers.arap import WATCH_ROUNDS
     V, F, cons = _lion()
@@ -114,7 +115,8 @@ def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
     settings = arap_core.OverlapSettings(rounds=30, cg_tolerance=1e-5, round_cg=0)
     one = arap_core.prevent_overlaps(solver.core, z, r, weight0, frozen, settings)
     solver._compression_note = lambda z, faces: ""          # never stalls
-    z_blocks, rounds, _ = solver._watched_rounds(z, r, frozen, settings, None)
+    z_blocks, rounds, _ = solver._watched_rounds(z, r, frozen, settings, None,
+                                                  refresh=False)
     assert rounds == one.rounds == 30 and not solver.stalled
     assert len(solver.flip_counts) == 30 // WATCH_ROUNDS + 1
     size = float(np.abs(one.z - one.z.mean()).max())
@@ -141,3 +143,46 @@ def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
     free = ARAPSolver(V, F)
     UV, free_info = free.solve()
     assert not free.stalled and free.flip_counts == [] and free_info.flipped == 0
+
+
+def test_refreshed_preconditioner_takes_fewer_steps_to_the_same_tolerance():
+    """The preconditioner refactored for the weights each block starts from: every round is
+    still solved to the relative residual 1e-5, so the flips after the same rounds agree
+    with the exact rounds' (solved to 1e-9) up to the faces that tolerance leaves
+    undecided (lion + bench set, measured: 24 refreshed, 24 exact, 22 with the stale
+    factor after 9 rounds; a face within 1e-5 of the layout's size of det = 0 can go
+    either way, 2 of the 24 here), in fewer conjugate-gradient steps (a block multiplies
+    the stiffened weights by up to 8, the stale factor's spectrum drifts with them:
+    measured 45 against 84 steps)."""
+    from constrained_unwrap.solvers import arap_core
+    V, F, cons = _lion()
+    counts, steps = {}, {}
+    for refresh in (False, True):
+        solver, z, r = _prevention_start(V, F, cons)
+        settings = arap_core.OverlapSettings(rounds=30, cg_tolerance=1e-5, round_cg=0)
+        _, rounds, steps[refresh] = solver._watched_rounds(z, r, solver._frozen(), settings,
+                                                           None, refresh=refresh)
+        counts[refresh] = solver.flip_counts
+    solver, z, r = _prevention_start(V, F, cons)
+    exact = arap_core.OverlapSettings(rounds=rounds, cg_tolerance=1e-9, round_cg=0)
+    _, _, _ = solver._watched_rounds(z, r, solver._frozen(), exact, None)
+    assert len(counts[True]) == len(solver.flip_counts)
+    assert abs(counts[True][-1] - solver.flip_counts[-1]) <= 2
+    assert steps[True] < steps[False]
+
+
+def test_resumed_prevention_keeps_the_fewest_flips():
+    """When no flip-free start applies, the rounds the stop rule skipped run on
+    (`ARAPSolver.resume_prevention`) and the block with the fewest flips is kept: its
+    layout has exactly that many flips, no more than at the stop, and the rounds reach the
+    bound unless the flips are gone (lion + bench set, stopped after 9 rounds)."""
+    V, F, cons = _lion()
+    solver, z, r = _prevention_start(V, F, cons)
+    z_stop, rounds, _ = solver.prevent_overlaps(z, r)
+    assert solver.stalled
+    stop = len(solver.flip_counts) - 1
+    z_best, total, _ = solver.resume_prevention()
+    after = solver.flip_counts[stop:]
+    assert int(solver.flipped(z_best).sum()) == min(after) <= after[0]
+    assert total == 30 or min(after) == 0
+    assert total > rounds
