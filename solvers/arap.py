@@ -816,6 +816,7 @@ class _RowsProxy:
                  every_on_rows: int = PROXY_UPDATE_ON_ROWS):
         self.solver = solver
         self.system = None
+        self.reduction = None           # `EdgeReduction` of the first system
         self.every, self.every_on_rows, self.calls = every, every_on_rows, 0
         self.on_rows = False            # the last `restore` found the rows holding
 
@@ -823,7 +824,7 @@ class _RowsProxy:
         """New weights from the derivatives a, b (m_real,) on every `every`-th call, or
         every `every_on_rows`-th once the rows hold (each one refactorization of the
         reduced system)."""
-        from .constrained import ConstrainedQuadratic
+        from .constrained import ConstrainedQuadratic, EdgeReduction
         self.calls += 1
         every = self.every_on_rows if self.on_rows else self.every
         if self.system is not None and (self.calls - 1) % every:
@@ -833,11 +834,19 @@ class _RowsProxy:
         weight = sv._base_weight.copy()
         weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
         rows = sv.rows
-        # the same rows and pattern every time: refactor the last reduced factor (its
-        # symbolic analysis kept); the old system is not used after
+        ew = sv.core.edge_weights(weight)
+        L = sv.geom.edge_matrix(ew)
+        if self.system is not None and self.reduction is not None:
+            # the same rows and elimination every time: the reduced matrix gathered from
+            # the edge weights, the last reduced factor refactored (its symbolic analysis
+            # kept); the old system is not used after
+            self.system = self.system.reweighted(L, self.reduction.matrix(ew))
+            return
         previous = None if self.system is None else self.system.reduced_factor
         self.system = ConstrainedQuadratic.refactoring(
-            previous, sv.core.laplacian(weight), sv.b, rows.C, rows.W, rows.sources)
+            previous, L, sv.b, rows.C, rows.W, rows.sources)
+        if self.system.real_split:
+            self.reduction = EdgeReduction(self.system, sv.geom.edges)
 
     def descent(self, g):
         return self.system.solve(r=-np.asarray(g))

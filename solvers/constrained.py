@@ -161,6 +161,27 @@ class ConstrainedQuadratic:
         quad.__init__(*args, **kwargs)
         return quad
 
+    def reweighted(self, H, K) -> "ConstrainedQuadratic":
+        """This problem (substituted, real split) with the quadratic H (N,N) instead, the
+        same rows, pins and elimination, and its reduced matrix K = T^T H_r T (p,p) csc
+        given (`EdgeReduction`: a gather instead of the products and a new elimination).
+        The reduced factor is refactored in place (its symbolic analysis kept when K has
+        its pattern), so this problem must not be used after."""
+        import copy
+        import scipy.sparse as sp
+        from .substitution import real_matrix
+        if not self.real_split:
+            raise ValueError("reweighted needs the rows eliminated on the real unknowns")
+        new = copy.copy(self)
+        rows = sp.csr_matrix(H)[self.fi]
+        new.Hff = rows[:, self.fi].tocsc()
+        new.Hfb = rows[:, self.bi].tocsc()
+        new._Hs = real_matrix(new.Hff)
+        new._H, new._factor_arg, new._factor, new._plain = H, None, None, None
+        new._pinned = None
+        new._reduced = self._reduced.refactor(K)
+        return new
+
     @property
     def factor(self):
         """The factor of H on the free vertices (`linalg.Factor`): the Schur path's, or on
@@ -668,3 +689,60 @@ class RegularisedKKT:
             if stalled:
                 break
         return x
+
+
+class EdgeReduction:
+    """The reduced matrix K = T^T H_r T of a substituted, real-split `ConstrainedQuadratic`
+    (rows eliminated on x = [u; v], x = T y + t) as a linear function of edge weights, for
+    H = sum_e w_e (d_a - d_b)(d_a - d_b)^T a real edge-weighted Laplacian
+    (`MeshGeometry.edge_matrix`): with G = D_r T (D_r the (2E, 2nf) incidence of both
+    coordinates on the free vertices), K = G^T diag(w, w) G, so each of K's entries is a
+    fixed combination of the w_e, gathered by one sparse product (M (nnz K, E)) per set
+    of weights instead of the triple product and a new elimination.
+
+    system : the substituted real-split ConstrainedQuadratic; edges : (E,2) int, the edges
+    of its H (every off-diagonal entry of H on one of them)."""
+
+    def __init__(self, system, edges):
+        import scipy.sparse as sp
+        edges = np.asarray(edges, dtype=np.int64)
+        nf, E = len(system.fi), len(edges)
+        pos = np.full(system.N, -1, dtype=np.int64)
+        pos[system.fi] = np.arange(nf)
+        ends = pos[edges]                                   # (E,2), -1 on a pin
+        rows, cols, vals = [], [], []
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            keep = np.flatnonzero(ends[:, side] >= 0)
+            for block in (0, 1):                            # u, then v
+                rows.append(keep + block * E)
+                cols.append(ends[keep, side] + block * nf)
+                vals.append(np.full(len(keep), sign))
+        D = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(2 * E, 2 * nf))
+        G = sp.csr_matrix(D @ sp.csr_matrix(system._T))
+        G.sum_duplicates()
+        p = G.shape[1]
+        lengths = np.diff(G.indptr)
+        entry_row = np.repeat(np.arange(2 * E), lengths)
+        # every ordered pair (i, j) of entries in one row of G: i repeated by its row length
+        reps = lengths[entry_row]
+        first = np.repeat(np.arange(G.nnz), reps)
+        row = entry_row[first]
+        start = np.repeat(np.cumsum(reps) - reps, reps)
+        second = G.indptr[row] + (np.arange(len(first)) - start)
+        key = G.indices[second].astype(np.int64) * p + G.indices[first]
+        unique, slot = np.unique(key, return_inverse=True)   # csc order: column, then row
+        self.M = sp.csr_matrix((G.data[first] * G.data[second], (slot, row % E)),
+                               shape=(len(unique), E))
+        self.indices = (unique % p).astype(np.int32)
+        self.indptr = np.r_[0, np.cumsum(np.bincount(unique // p, minlength=p))].astype(
+            np.int32)
+        self.p = p
+
+    def matrix(self, w):
+        """(p,p) csc K for the edge weights w (E,) real."""
+        import scipy.sparse as sp
+        K = sp.csc_matrix((self.M @ np.asarray(w, dtype=np.float64), self.indices.copy(),
+                           self.indptr.copy()), shape=(self.p, self.p))
+        K.has_sorted_indices = True
+        return K

@@ -349,10 +349,18 @@ class CholmodFactor(Factor):
 
     backend = "cholmod"
 
-    def __init__(self, cholmod, F, A, p):
+    def __init__(self, cholmod, F, A, p, lower=None):
         super().__init__(None, A.shape[0], A.dtype)
         self._cholmod, self._F, self._p = cholmod, F, p
         self._pattern = (A.indptr.copy(), A.indices.copy())
+        # the lower triangle handed to CHOLMOD and which of A's entries it holds: a
+        # refactorization of the same pattern only overwrites its values (building the
+        # spmatrix from triplets took 28 of the 105 ms of a numeric refactorization of a
+        # 100k-unknown reduced ARAP matrix)
+        self._lower_mask = None if lower is None else _lower_mask(A)
+        if lower is not None and len(lower) != int(self._lower_mask.sum()):
+            lower = None                  # cvxopt dropped explicit zeros: no 1:1 values
+        self._lower = lower
         self._sizes = factor_sizes(F, A.shape[0])
 
     @property
@@ -376,7 +384,13 @@ class CholmodFactor(Factor):
                 and np.array_equal(A.indices, self._pattern[1]))
         if not same or backend() != "cholmod":
             return factor_positive_definite(A, ordering=self._p)
-        failure = _numeric(self._cholmod, _lower(A), self._F)
+        if self._lower is None:
+            S = _lower(A)
+        else:
+            import cvxopt
+            S = self._lower
+            S.V = cvxopt.matrix(A.data[self._lower_mask])
+        failure = _numeric(self._cholmod, S, self._F)
         if failure is None:
             _record("cholmod")
             return self
@@ -392,6 +406,12 @@ def _superlu_for(A, p) -> Factor:
         return _superlu(A, pivot_threshold=0.0)
     A = sp.csc_matrix(sp.csr_matrix(A)[p][:, p])
     return _PermutedFactor(_superlu(A, pivot_threshold=0.0, permc_spec="NATURAL"), p)
+
+
+def _lower_mask(A) -> np.ndarray:
+    """(nnz,) bool: the entries of checked csc A on or below the diagonal."""
+    cols = np.repeat(np.arange(A.shape[0], dtype=np.int64), np.diff(A.indptr))
+    return A.indices >= cols
 
 
 def _lower(A):
@@ -443,7 +463,7 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     failure = _numeric(cholmod, S, F)
     if failure is not None:
         return None, _fallback_note(A.shape[0], failure)
-    return CholmodFactor(cholmod, F, A, p), None
+    return CholmodFactor(cholmod, F, A, p, S), None
 
 
 def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
