@@ -162,6 +162,21 @@ def test_refactor_reuses_the_analysis_and_matches_a_fresh_factor():
     assert np.abs(s.solve(rhs) - y).max() <= 1e-10 * np.abs(y).max()
 
 
+def test_repeated_refactors_overwrite_the_kept_lower_triangle():
+    """The factor keeps the lower-triangle matrix it hands CHOLMOD and a refactorization of
+    the same pattern only overwrites its values: back and forth between two weightings,
+    every solve matches a fresh factor of the matrix last given (rounding, 1e-12)."""
+    A, rhs = _system("camelhead", True)
+    m = len(real_mesh("camelhead.off")[1])
+    A2, _ = _system("camelhead", True, 1.0 + np.cos(np.arange(m)) ** 2)
+    with linalg.use_backend("cholmod"):
+        factor = linalg.factor_positive_definite(A)
+        for M in (A2, A, A2):
+            factor = factor.refactor(M)
+            y = linalg.factor_positive_definite(M).solve(rhs)
+            assert np.abs(factor.solve(rhs) - y).max() <= 1e-12 * np.abs(y).max()
+
+
 # ------------------------------------------------------------------ choice and fallback
 
 

@@ -327,3 +327,43 @@ def test_rows_that_leave_no_unknown_use_the_multipliers(turning):
     ref = dense_reference(H, pins, zc, sp.csr_matrix(C[hard]),
                           np.zeros(C[hard].shape[0], dtype=np.complex128), W, r)
     assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
+
+
+def test_edge_reduction_is_the_reduced_matrix_and_reweighting_the_fresh_system():
+    """`EdgeReduction` gathers T^T H_r T from the edge weights: on lion with the ARAP bench
+    set (a 48-edge hard line and a kept boundary part, eliminated on the real unknowns)
+    and face weights spread over 2^0..2^4, it equals the triple product to rounding (each
+    entry sums the same products in another order: 1e-12 of the largest), and
+    `ConstrainedQuadratic.reweighted` with it solves as a system built from scratch on the
+    new weights (both backward stable on the same reduced matrix: REL_TOL)."""
+    import sys
+    from pathlib import Path
+    import scipy.sparse as sp
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "benchmarks"))
+    sys.path.insert(0, str(root / "tools"))
+    import arap_bench
+    from constrained_unwrap.solvers.arap import ARAPSolver
+    from constrained_unwrap.solvers.constrained import EdgeReduction, _structural
+    V, F = real_mesh("lion.off")
+    cons = arap_bench.constraint_set(V, F)
+    sv = ARAPSolver(V, F, rows=compile_island(V, F, cons))
+    sv.initial_rotations()
+    rows, geom = sv.rows, sv.geom
+    rng = np.random.default_rng(0)
+    ew = sv.core.edge_weights(sv._base_weight)
+    system = ConstrainedQuadratic(geom.edge_matrix(ew), sv.b, rows.C, rows.W, rows.sources)
+    assert system.real_split
+    reduction = EdgeReduction(system, geom.edges)
+    K = (system._Th @ (_structural(system._Hs) @ sp.csr_matrix(system._T))).tocsc()
+    assert abs(reduction.matrix(ew) - K).max() <= 1e-12 * abs(K).max()
+    ew2 = sv.core.edge_weights(sv._base_weight * 2.0 ** rng.integers(0, 5, geom.m))
+    L2 = geom.edge_matrix(ew2)
+    g = rng.standard_normal(geom.n) + 1j * rng.standard_normal(geom.n)
+    fresh = ConstrainedQuadratic(L2, sv.b, rows.C, rows.W, rows.sources).solve(r=g)
+    again = system.reweighted(L2, reduction.matrix(ew2))
+    again = again.reweighted(L2, reduction.matrix(ew2))     # the factor refactored in place
+    x = again.solve(r=g)
+    assert np.abs(x - fresh).max() <= REL_TOL * np.abs(fresh).max()
+    res = again.row_residuals(x, rows.d * 0)
+    assert res.max() <= CONSISTENCY_TOL * float(np.abs(x - x.mean()).max())
