@@ -74,7 +74,7 @@ CONTINUATION_STEPS = 60
 # face-50k 6.0e-6 ends flip-free with 4 slivers; face-200k's 1.1e-10 (after the move)
 # ended with 1338 slivers after 164 CPU s, and with the metric rebuilt every iteration on
 # the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 554 flips in 37 s
-# without it).
+# without it, before the skipped prevention rounds were resumed: 448 flips in 24 s).
 CONTINUATION_MIN_DET = 1e-8
 # The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
 # PROXY_UPDATE iterations while it moves onto the rows, every PROXY_UPDATE_ON_ROWS once they
