@@ -181,6 +181,7 @@ class ARAPSolver:
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
+        self.resumed = False            # `resume_prevention` ran the skipped rounds
 
     # --------------------------------------------------------------- phases
     def _build_system(self):
@@ -386,6 +387,8 @@ class ARAPSolver:
         if self.stalled:
             text += (f" (stopped when the flip count no longer halved per {WATCH_ROUNDS} "
                      "rounds)")
+        if self.resumed:
+            text += " (the rounds' layout with the fewest flips)"
         if near:
             text += " next to " + ", ".join(near)
         if held.any():
@@ -679,6 +682,7 @@ class ARAPSolver:
                 best = (state.counts[-1], state.z, state.weight.copy())
         self.flip_counts = state.counts
         self.weight[:] = best[2]
+        self.stalled, self.resumed = False, True
         return best[1], state.rounds, state.cg_iterations
 
     def conformal_start(self, z: np.ndarray) -> np.ndarray:

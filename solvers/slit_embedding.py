@@ -164,8 +164,10 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     best, best_det, error = None, 0.0, None
     # two choices of extension (`_away_cost`, and plain shortest hop paths): the layout
     # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
-    # The paths that avoid the chain gave an orientation-reversed layout on face-200k's
-    # bench line (not understood; measured), the plain ones crush camelhead's 33-edge line.
+    # The paths that avoid the chain gave a collapsed layout on face-200k's
+    # bench line (measured: the avoiding head meets the boundary 2 boundary vertices from
+    # the tail's end, so one half-disc has no arc vertex and collapses onto the diameter),
+    # the plain ones crush camelhead's 33-edge line.
     for away in (True, False):
         try:
             head = _extension(A, int(path[0]), path, on_boundary,

@@ -185,4 +185,4 @@ def test_resumed_prevention_keeps_the_fewest_flips():
     after = solver.flip_counts[stop:]
     assert int(solver.flipped(z_best).sum()) == min(after) <= after[0]
     assert total == 30 or min(after) == 0
-    assert total > rounds
+    assert total > rounds and solver.resumed and not solver.stalled
