@@ -616,8 +616,10 @@ class ARAPSolver:
             starts from (numeric only, the pattern is the same). The unweighted factor
             drifts from L_w as stiffened weights grow by 2 per round: face-200k + bench set
             took 25 steps per round at 43 ms each (17.3 CPU s for 12 rounds), refreshed
-            5 (5.5 s), and solved to 1e-9 its flips after 12 rounds are 641 either way.
-            False: one preconditioner, the blocks are then the same rounds as one call."""
+            5 (5.5 s); flips after the 12 rounds 554 stale, 638 refreshed, 641 with every
+            round solved to 1e-9 (the stale factor's 1e-5 stops are the further from the
+            exact rounds). False: one preconditioner, the blocks are then the same rounds
+            as one call."""
         from .linalg import factor_positive_definite
         mi = np.flatnonzero(~frozen)
         refresh = refresh and factor is None      # a factor handed in is not ours to change
