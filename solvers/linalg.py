@@ -349,11 +349,14 @@ class CholmodFactor(Factor):
 
     backend = "cholmod"
 
-    def __init__(self, cholmod, F, A, p):
+    def __init__(self, cholmod, F, A, p, lower=None):
         super().__init__(None, A.shape[0], A.dtype)
         self._cholmod, self._F, self._p = cholmod, F, p
         self._pattern = (A.indptr.copy(), A.indices.copy())
         self._sizes = factor_sizes(F, A.shape[0])
+        # (cvxopt spmatrix of A's lower triangle, (nnz,) bool mask of it on A.data): a
+        # refactor of the same pattern only writes the new values into it (`_lower_update`)
+        self._lower = _lower_of(A) if lower is None else lower
 
     @property
     def nnz(self) -> int:
@@ -376,7 +379,7 @@ class CholmodFactor(Factor):
                 and np.array_equal(A.indices, self._pattern[1]))
         if not same or backend() != "cholmod":
             return factor_positive_definite(A, ordering=self._p)
-        failure = _numeric(self._cholmod, _lower(A), self._F)
+        failure = _numeric(self._cholmod, _lower_update(self._lower, A), self._F)
         if failure is None:
             _record("cholmod")
             return self
@@ -396,6 +399,14 @@ def _superlu_for(A, p) -> Factor:
 
 def _lower(A):
     """The lower triangle of checked csc A as a cvxopt spmatrix ('d' or 'z')."""
+    return _lower_of(A)[0]
+
+
+def _lower_of(A):
+    """(S, keep): the lower triangle of checked csc A as a cvxopt spmatrix S ('d' or 'z')
+    and the (nnz,) bool mask of its entries on A.data. Sorted csc order is CCS order, so
+    S.V is A.data[keep] in order: a matrix of the same pattern is converted by that gather
+    alone (`_lower_update`), without the triplet sort of the spmatrix constructor."""
     import cvxopt
     n = A.shape[0]
     # a mask on the sorted csc arrays, not sp.tril (a COO round trip): 1.9 instead of 2.9 ms
@@ -403,7 +414,16 @@ def _lower(A):
     cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
     rows = A.indices.astype(np.int64)
     keep = rows >= cols
-    return cvxopt.spmatrix(A.data[keep], rows[keep], cols[keep], (n, n))
+    return cvxopt.spmatrix(A.data[keep], rows[keep], cols[keep], (n, n)), keep
+
+
+def _lower_update(lower, A):
+    """The spmatrix of `lower` (`_lower_of` of a matrix with A's pattern) holding the lower
+    triangle of checked csc A: its values overwritten in place, its pattern kept."""
+    import cvxopt
+    S, keep = lower
+    S.V = cvxopt.matrix(A.data[keep])
+    return S
 
 
 def _numeric(cholmod, S, F) -> str | None:
@@ -429,7 +449,8 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     note) when CHOLMOD fails at run time. MeshError before a factor that would not fit."""
     import cvxopt
     cholmod, _ = cholmod_import()
-    S = _lower(A)
+    lower = _lower_of(A)
+    S = lower[0]
     try:
         with _CHOLMOD_LOCK:
             cholmod.options["supernodal"] = 2
@@ -443,7 +464,7 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     failure = _numeric(cholmod, S, F)
     if failure is not None:
         return None, _fallback_note(A.shape[0], failure)
-    return CholmodFactor(cholmod, F, A, p), None
+    return CholmodFactor(cholmod, F, A, p, lower), None
 
 
 def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
