@@ -124,6 +124,8 @@ class ConstrainedQuadratic:
         self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
         # an earlier reduced factor to refactor (`refactoring`), else None
         self._reduced_arg, self._reduced = getattr(self, "_reduced_arg", None), None
+        self._product_arg = getattr(self, "_product_arg", None)
+        self._product = None
         self.use_kkt = False
         nf = len(self.fi)
         self.Wa = np.zeros((nf, 0), dtype=np.complex128)
@@ -151,13 +153,20 @@ class ConstrainedQuadratic:
         self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
 
     @classmethod
-    def refactoring(cls, reduced_factor, *args, **kwargs) -> "ConstrainedQuadratic":
+    def refactoring(cls, reduced_factor, *args, product=None, **kwargs) \
+            -> "ConstrainedQuadratic":
         """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
         refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
         same rows on the same mesh: a reweighting round), reusing its symbolic analysis
-        when the pattern is the same; it must not be used after. None: factored anew."""
+        when the pattern is the same; it must not be used after. None: factored anew.
+
+        product : the `reduced_product` of an earlier round (used when T and H_ff's
+            pattern are the same), or True: build one (a complex H split real: the next
+            rounds then form T^T H T by one gather, `substitution.ReducedProduct`); None:
+            sparse products."""
         quad = cls.__new__(cls)
         quad._reduced_arg = reduced_factor
+        quad._product_arg = product
         quad.__init__(*args, **kwargs)
         return quad
 
@@ -187,14 +196,18 @@ class ConstrainedQuadratic:
         el = eliminate(A)
         if el is None or el.T.shape[1] == 0:
             return False           # too big, or nothing left to solve for (multipliers)
-        Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
         T = sp.csr_matrix(el.T)
         Th = T.conj().T.tocsr()
-        self._el, self._Hs, self._T, self._Th = el, Hs, el.T, Th
-        # csr products throughout; K is Hermitian to rounding and CHOLMOD reads one
-        # triangle, so its conjugate transpose (a csc view, no copy) is handed over as it
-        # is: symmetrising and converting had cost a third of the setup at 200k vertices
-        K = (Th @ (_structural(Hs) @ T)).conj().T
+        self._el, self._T, self._Th = el, el.T, Th
+        self._Hs = None
+        K = self._product(self.Hff) if real and self._product_wanted(T) else None
+        if K is None:
+            Hs = real_matrix(self.Hff) if real else sp.csr_matrix(self.Hff)
+            self._Hs = Hs
+            # csr products throughout; K is Hermitian to rounding and CHOLMOD reads one
+            # triangle, so its conjugate transpose (a csc view, no copy) is handed over as
+            # it is: symmetrising and converting had cost a third of the setup at 200k
+            K = (Th @ (_structural(Hs) @ T)).conj().T
         previous = self._reduced_arg
         if previous is not None and previous.n == K.shape[0]:
             self._reduced = previous.refactor(K)
@@ -202,6 +215,42 @@ class ConstrainedQuadratic:
             self._reduced = factor_positive_definite(K, ordering=self._reduced_ordering(
                 el, real))
         return True
+
+    def _product_wanted(self, T) -> bool:
+        """Whether the reduced matrix comes from a `substitution.ReducedProduct` (complex H
+        split real, and one asked for by `refactoring`): the given one if it fits T and
+        H_ff's pattern, else one built now (kept in `reduced_product`)."""
+        from .substitution import ReducedProduct
+        given = self._product_arg
+        if given is None or given is False or not np.iscomplexobj(self.Hff.data):
+            return False
+        self.Hff.sort_indices()
+        if isinstance(given, ReducedProduct) and given.matches(T, self.Hff):
+            self._product = given
+        else:
+            self._product = ReducedProduct(T, self.Hff)
+        return True
+
+    def _hs_times(self, t) -> np.ndarray:
+        """(2nf,) real_matrix(H_ff) @ t for t = [t_u; t_v] (real split). Without the split
+        matrix (`ReducedProduct`) from its columns where t is not zero (the eliminated
+        unknowns): each row's non-zero terms in the same order as the whole product, so
+        the same sums bit for bit."""
+        if self._Hs is not None:
+            return self._Hs @ t
+        from .substitution import real_matrix
+        nf = len(self.fi)
+        cols = np.flatnonzero(t)
+        vertices = np.unique(cols % nf)
+        part = real_matrix(self.Hff[:, vertices])           # (2nf, 2k)
+        where = np.searchsorted(vertices, cols % nf) + (cols >= nf) * len(vertices)
+        return part[:, where] @ t[cols]
+
+    @property
+    def reduced_product(self):
+        """The `substitution.ReducedProduct` of the reduced matrix, or None (sparse
+        products): the next round's `refactoring(..., product=)`."""
+        return self._product
 
     def _reduced_ordering(self, el, real):
         """The elimination order of the reduced unknowns from the free vertices' graph
@@ -350,7 +399,7 @@ class ConstrainedQuadratic:
         by the one reduced factor; ea the Schur rows' right-hand sides (real split: none)."""
         if self.real_split:
             t = self._el.offset(np.concatenate([dd.real, dd.imag, ee]))
-            b = np.concatenate([rhs.real, rhs.imag]) - self._Hs @ t
+            b = np.concatenate([rhs.real, rhs.imag]) - self._hs_times(t)
             return self._reduced.solve(self._Th @ b), np.zeros(0), t
         t = self._el.offset(dd)
         y0 = self._reduced.solve(self._Th @ (rhs - self._Hs @ t))
@@ -531,6 +580,13 @@ class PinnedQuadratic:
 
 # Explicit zeros of H take this fraction of its largest entry in the reduced product (below).
 STRUCTURAL_ZERO = 2.0 ** -600
+
+
+def _structural_value(H) -> float:
+    """The value `_structural` gives the explicit zeros of H's real split (`real_matrix`):
+    STRUCTURAL_ZERO of its largest entry, H (n,n) complex."""
+    return STRUCTURAL_ZERO * float(max(np.abs(H.data.real).max(initial=0.0),
+                                       np.abs(H.data.imag).max(initial=0.0)))
 
 
 def _structural(H):

@@ -372,6 +372,8 @@ class ConstrainedLSCM:
     # the factor of the substituted reduced matrix of the last solve (same pattern next
     # round: `ConstrainedQuadratic.refactoring`)
     reduced_factor: object = None
+    # its `substitution.ReducedProduct` (same rows and pattern next round), or None
+    reduced_product: object = None
     # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
     # unless `_needs_reweighted_free`; None: every round solves its own
     z_free: object = None
@@ -415,11 +417,16 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     if rotated:
         # every real row fixed, or all in one free group: substituted at the directions
         # given, the free group's direction by `_rotated_solution` (one factorization)
+        # from the first round on (a reduced factor to refactor) the reduced matrix is
+        # formed on its fixed pattern (`substitution.ReducedProduct`)
+        product = p.reduced_product or p.reduced_factor is not None
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
-                                                schur_max_rows=p.schur_max_rows)
+                                                schur_max_rows=p.schur_max_rows,
+                                                product=product)
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
+            p.reduced_product = quad.reduced_product
         if turning:
             z, psi = _rotated_solution(quad, Hs, zc, turning[0])
             if not _locks_hold(z, lines, psi):

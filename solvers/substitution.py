@@ -220,3 +220,125 @@ def reduced_order(order, kept, nf: int, real: bool, dependents=None) -> np.ndarr
     if dependents is not None:
         key = np.where(np.asarray(dependents) > DENSE_DEPENDENTS, key + 2 * nf, key)
     return np.argsort(key, kind="stable")
+
+
+class ReducedProduct:
+    """K = T^T Hr T, Hr = `real_matrix`(H) of a complex Hermitian H (n,n), on the fixed
+    patterns of T (2n,p) and H (a reweighting round: the same rows, new weights), equal bit
+    for bit to the sparse products ``(T^T @ (Hr @ T)).T`` with H's explicit zeros made
+    structural (`constrained._structural`) and sorted: the rounds' feedback through the
+    weights amplifies a last-bit difference of K to 1e-10 of the layout after a few rounds.
+
+    A column a of K with one entry in T (a kept unknown on which nothing depends) whose
+    vertex row of Hr meets only such unknowns is that row of Hr moved to new positions
+    (each product is a single term times 1.0, exact): one gather, most of K. The other
+    columns (the rows' vertices and their neighbours) are the same sparse products on
+    their rows only, which compute each of those entries in the same order as the whole
+    product. Their pattern is checked every round (a sum cancelling to zero drops an
+    entry): `__call__` returns None when it changed.
+
+    T : (2n,p) scipy.sparse real; H : (n,n) scipy.sparse csc complex, sorted indices.
+    """
+
+    def __init__(self, T, H):
+        import scipy.sparse as sp
+        T = sp.csr_matrix(T)
+        n, nh, p = H.shape[0], H.nnz, T.shape[1]
+        self._T = (T.indptr.copy(), T.indices.copy(), T.data.copy())
+        self._H = (H.indptr.copy(), H.indices.copy())
+        self.shape = (p, p)
+        self._Tr, self._Th = T, T.T.tocsr()
+        # H's csr order (the one `real_matrix` works in) as positions of its csc data
+        Hc = sp.csc_matrix((np.arange(nh, dtype=np.float64), H.indices, H.indptr),
+                           shape=H.shape).tocsr()
+        self._csr = Hc.data.astype(np.int64)
+        crow = np.repeat(np.arange(n, dtype=np.int64), np.diff(Hc.indptr))
+        ccol = Hc.indices.astype(np.int64)
+        # unknowns whose T row is 1.0 at a column nothing else uses
+        row_count = np.diff(T.indptr)
+        col_count = np.bincount(T.indices, minlength=p)
+        first = np.minimum(T.indptr[:-1], max(T.nnz - 1, 0))
+        sigma = T.indices[first].astype(np.int64)
+        ident = (row_count == 1) & (T.data[first] == 1.0) & (col_count[sigma] == 1)
+        bad = np.bincount(crow, weights=~ident[ccol] | ~ident[ccol + n], minlength=n) > 0
+        plain = ident & ~np.r_[bad, bad]
+        colplain = np.zeros(p, dtype=bool)
+        colplain[sigma[plain]] = True
+        self._A = np.flatnonzero(~colplain)
+        # Hr's entries in its four blocks: (row, column, variable in [Re h; Im h], sign)
+        e = np.arange(nh, dtype=np.int64)
+        keys, variables, signs = [], [], []
+        for ro, co, part, sign in ((0, 0, 0, 1.0), (0, n, 1, -1.0), (n, 0, 1, 1.0),
+                                   (n, n, 0, 1.0)):
+            keep = plain[crow + ro]
+            keys.append(sigma[crow[keep] + ro] * p + sigma[ccol[keep] + co])
+            variables.append(e[keep] + part * nh)
+            signs.append(np.full(int(keep.sum()), sign))
+        Ra = self._rest_product(H)
+        keys.append(np.repeat(self._A, np.diff(Ra.indptr)) * p + Ra.indices)
+        key = np.concatenate(keys)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        index = np.int32 if max(len(key), p) < 2 ** 31 else np.int64
+        self._indices = (key % p).astype(index)
+        self._indptr = np.searchsorted(key, np.arange(p + 1, dtype=np.int64) * p).astype(
+            index)
+        position = np.empty(len(key), dtype=np.int64)
+        position[order] = np.arange(len(key))
+        n_plain = len(key) - Ra.nnz
+        self._plain_pos = position[:n_plain]
+        self._plain_var = np.concatenate(variables)
+        self._plain_sign = np.concatenate(signs)
+        self._rest_pos = position[n_plain:]
+        self._rest_pattern = (Ra.indptr.copy(), Ra.indices.copy())
+
+    def _rest_product(self, H):
+        """The rows `_A` of Th @ (Hr' @ T) (Hr' with structural zeros), csr: the same
+        sums, in the same order, as those rows of the whole product."""
+        import scipy.sparse as sp
+        from .constrained import _structural_value
+        Tha = self._Th[self._A]
+        rows = np.unique(Tha.indices)
+        n = H.shape[0]
+        vertices = np.unique(rows % n)
+        part = real_matrix(sp.csr_matrix(H)[vertices])          # (2k, 2n)
+        where = np.searchsorted(vertices, rows % n) + (rows >= n) * len(vertices)
+        part = part[where]
+        zero = part.data == 0
+        if zero.any():
+            part.data[zero] = _structural_value(H)
+        local = np.searchsorted(rows, Tha.indices)
+        Tha = sp.csr_matrix((Tha.data, local, Tha.indptr), shape=(len(self._A), len(rows)))
+        Ra = sp.csr_matrix(Tha @ (part @ self._Tr))
+        Ra.sort_indices()
+        return Ra
+
+    def matches(self, T, H) -> bool:
+        """Whether T and H have the patterns (and T the values) this product was built for."""
+        import scipy.sparse as sp
+        T = sp.csr_matrix(T)
+        return (H.shape[0] == len(self._H[0]) - 1 and H.format == "csc"
+                and all(np.array_equal(a, b) for a, b in zip(
+                    (T.indptr, T.indices, T.data, H.indptr, H.indices), self._T + self._H)))
+
+    def __call__(self, H):
+        """(p,p) scipy.sparse csc K for H of the pattern built for, sorted indices; None
+        when a sum of the other columns cancelled to zero (the pattern changed)."""
+        import scipy.sparse as sp
+        from .constrained import _structural_value
+        Ra = self._rest_product(H)
+        if not (np.array_equal(Ra.indptr, self._rest_pattern[0])
+                and np.array_equal(Ra.indices, self._rest_pattern[1])):
+            return None
+        h = H.data[self._csr]
+        x = np.concatenate([h.real, h.imag])
+        values = self._plain_sign * x[self._plain_var]
+        zero = values == 0
+        if zero.any():
+            values[zero] = _structural_value(H)
+        data = np.empty(len(self._indices))
+        data[self._plain_pos] = values
+        data[self._rest_pos] = Ra.data
+        K = sp.csc_matrix((data, self._indices, self._indptr), shape=self.shape)
+        K.has_sorted_indices = True
+        return K
