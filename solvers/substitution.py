@@ -247,35 +247,36 @@ class ReducedProduct:
         self._T = (T.indptr.copy(), T.indices.copy(), T.data.copy())
         self._H = (H.indptr.copy(), H.indices.copy())
         self.shape = (p, p)
-        self._Tr, self._Th = T, T.T.tocsr()
         # H's csr order (the one `real_matrix` works in) as positions of its csc data
         Hc = sp.csc_matrix((np.arange(nh, dtype=np.float64), H.indices, H.indptr),
                            shape=H.shape).tocsr()
-        self._csr = Hc.data.astype(np.int64)
+        csr = Hc.data.astype(np.int64)
         crow = np.repeat(np.arange(n, dtype=np.int64), np.diff(Hc.indptr))
         ccol = Hc.indices.astype(np.int64)
         # unknowns whose T row is 1.0 at a column nothing else uses
-        row_count = np.diff(T.indptr)
-        col_count = np.bincount(T.indices, minlength=p)
         first = np.minimum(T.indptr[:-1], max(T.nnz - 1, 0))
         sigma = T.indices[first].astype(np.int64)
-        ident = (row_count == 1) & (T.data[first] == 1.0) & (col_count[sigma] == 1)
+        ident = ((np.diff(T.indptr) == 1) & (T.data[first] == 1.0)
+                 & (np.bincount(T.indices, minlength=p)[sigma] == 1))
         bad = np.bincount(crow, weights=~ident[ccol] | ~ident[ccol + n], minlength=n) > 0
         plain = ident & ~np.r_[bad, bad]
         colplain = np.zeros(p, dtype=bool)
         colplain[sigma[plain]] = True
-        self._A = np.flatnonzero(~colplain)
-        # Hr's entries in its four blocks: (row, column, variable in [Re h; Im h], sign)
-        e = np.arange(nh, dtype=np.int64)
+        self._rest_setup(T, Hc, np.flatnonzero(~colplain))
+        # Hr's entries in its four blocks: (row, column, variable in [Re h; Im h] over
+        # H's csc data, sign)
         keys, variables, signs = [], [], []
         for ro, co, part, sign in ((0, 0, 0, 1.0), (0, n, 1, -1.0), (n, 0, 1, 1.0),
                                    (n, n, 0, 1.0)):
             keep = plain[crow + ro]
             keys.append(sigma[crow[keep] + ro] * p + sigma[ccol[keep] + co])
-            variables.append(e[keep] + part * nh)
-            signs.append(np.full(int(keep.sum()), sign))
+            variables.append(csr[keep] + part * nh)
+            signs.append(np.full(len(keys[-1]), sign))
         Ra = self._rest_product(H)
         keys.append(np.repeat(self._A, np.diff(Ra.indptr)) * p + Ra.indices)
+        # the rest's values follow [Re h; Im h] in the gather (`__call__`)
+        variables.append(2 * nh + np.arange(Ra.nnz))
+        signs.append(np.ones(Ra.nnz))
         key = np.concatenate(keys)
         order = np.argsort(key, kind="stable")
         key = key[order]
@@ -283,33 +284,39 @@ class ReducedProduct:
         self._indices = (key % p).astype(index)
         self._indptr = np.searchsorted(key, np.arange(p + 1, dtype=np.int64) * p).astype(
             index)
-        position = np.empty(len(key), dtype=np.int64)
-        position[order] = np.arange(len(key))
-        n_plain = len(key) - Ra.nnz
-        self._plain_pos = position[:n_plain]
-        self._plain_var = np.concatenate(variables)
-        self._plain_sign = np.concatenate(signs)
-        self._rest_pos = position[n_plain:]
+        self._source = np.concatenate(variables)[order]
+        self._sign = np.concatenate(signs)[order]
         self._rest_pattern = (Ra.indptr.copy(), Ra.indices.copy())
 
+    def _rest_setup(self, T, Hc, A):
+        """What `_rest_product` needs, fixed by the patterns: the columns A of K, their
+        rows of Th with the rows of Hr they meet renumbered, and those rows' vertices as
+        a csr block of H (Hc: H's csr pattern holding the positions of its csc data)."""
+        import scipy.sparse as sp
+        n = Hc.shape[0]
+        self._A, self._Tr = A, T
+        Tha = T.T.tocsr()[A]
+        rows = np.unique(Tha.indices)
+        vertices = np.unique(rows % n)
+        self._where = np.searchsorted(vertices, rows % n) + (rows >= n) * len(vertices)
+        self._Tha = sp.csr_matrix((Tha.data, np.searchsorted(rows, Tha.indices),
+                                   Tha.indptr), shape=(len(A), len(rows)))
+        block = Hc[vertices]
+        self._block = (block.indptr, block.indices, block.data.astype(np.int64),
+                       block.shape)
+
     def _rest_product(self, H):
-        """The rows `_A` of Th @ (Hr' @ T) (Hr' with structural zeros), csr: the same
-        sums, in the same order, as those rows of the whole product."""
+        """The rows `_A` of Th @ (Hr' @ T) (Hr' with structural zeros), csr sorted: each
+        entry the same sums in the same order as in the whole product."""
         import scipy.sparse as sp
         from .constrained import _structural_value
-        Tha = self._Th[self._A]
-        rows = np.unique(Tha.indices)
-        n = H.shape[0]
-        vertices = np.unique(rows % n)
-        part = real_matrix(sp.csr_matrix(H)[vertices])          # (2k, 2n)
-        where = np.searchsorted(vertices, rows % n) + (rows >= n) * len(vertices)
-        part = part[where]
+        indptr, indices, position, shape = self._block
+        block = sp.csr_matrix((H.data[position], indices, indptr), shape=shape)
+        part = real_matrix(block)[self._where]               # rows of Hr, in csr order
         zero = part.data == 0
         if zero.any():
             part.data[zero] = _structural_value(H)
-        local = np.searchsorted(rows, Tha.indices)
-        Tha = sp.csr_matrix((Tha.data, local, Tha.indptr), shape=(len(self._A), len(rows)))
-        Ra = sp.csr_matrix(Tha @ (part @ self._Tr))
+        Ra = sp.csr_matrix(self._Tha @ (part @ self._Tr))
         Ra.sort_indices()
         return Ra
 
@@ -330,15 +337,11 @@ class ReducedProduct:
         if not (np.array_equal(Ra.indptr, self._rest_pattern[0])
                 and np.array_equal(Ra.indices, self._rest_pattern[1])):
             return None
-        h = H.data[self._csr]
-        x = np.concatenate([h.real, h.imag])
-        values = self._plain_sign * x[self._plain_var]
-        zero = values == 0
+        data = np.concatenate([H.data.real, H.data.imag, Ra.data])[self._source]
+        data *= self._sign                   # a sign: exact
+        zero = data == 0                     # H's explicit zeros (the rest has none)
         if zero.any():
-            values[zero] = _structural_value(H)
-        data = np.empty(len(self._indices))
-        data[self._plain_pos] = values
-        data[self._rest_pos] = Ra.data
+            data[zero] = _structural_value(H)
         K = sp.csc_matrix((data, self._indices, self._indptr), shape=self.shape)
         K.has_sorted_indices = True
         return K
