@@ -242,6 +242,7 @@ class ReducedProduct:
 
     def __init__(self, T, H):
         import scipy.sparse as sp
+        from .constrained import _structural_value
         T = sp.csr_matrix(T)
         n, nh, p = H.shape[0], H.nnz, T.shape[1]
         self._T = (T.indptr.copy(), T.indices.copy(), T.data.copy())
@@ -263,20 +264,16 @@ class ReducedProduct:
         colplain = np.zeros(p, dtype=bool)
         colplain[sigma[plain]] = True
         self._rest_setup(T, Hc, np.flatnonzero(~colplain))
-        # Hr's entries in its four blocks: (row, column, variable in [Re h; Im h] over
-        # H's csc data, sign)
-        keys, variables, signs = [], [], []
-        for ro, co, part, sign in ((0, 0, 0, 1.0), (0, n, 1, -1.0), (n, 0, 1, 1.0),
-                                   (n, n, 0, 1.0)):
+        # Hr's entries in its four blocks: (row, column, value: a part of an entry of
+        # H's csc data, in `__call__`'s values [Re h; Im h; -Im h; the rest's entries])
+        keys, variables = [], []
+        for ro, co, part in ((0, 0, 0), (0, n, 2), (n, 0, 1), (n, n, 0)):
             keep = plain[crow + ro]
             keys.append(sigma[crow[keep] + ro] * p + sigma[ccol[keep] + co])
             variables.append(csr[keep] + part * nh)
-            signs.append(np.full(len(keys[-1]), sign))
-        Ra = self._rest_product(H)
+        Ra = self._rest_product(H, _structural_value(H))
         keys.append(np.repeat(self._A, np.diff(Ra.indptr)) * p + Ra.indices)
-        # the rest's values follow [Re h; Im h] in the gather (`__call__`)
-        variables.append(2 * nh + np.arange(Ra.nnz))
-        signs.append(np.ones(Ra.nnz))
+        variables.append(3 * nh + np.arange(Ra.nnz))
         key = np.concatenate(keys)
         order = np.argsort(key, kind="stable")
         key = key[order]
@@ -285,7 +282,6 @@ class ReducedProduct:
         self._indptr = np.searchsorted(key, np.arange(p + 1, dtype=np.int64) * p).astype(
             index)
         self._source = np.concatenate(variables)[order]
-        self._sign = np.concatenate(signs)[order]
         self._rest_pattern = (Ra.indptr.copy(), Ra.indices.copy())
 
     def _rest_setup(self, T, Hc, A):
@@ -305,17 +301,16 @@ class ReducedProduct:
         self._block = (block.indptr, block.indices, block.data.astype(np.int64),
                        block.shape)
 
-    def _rest_product(self, H):
-        """The rows `_A` of Th @ (Hr' @ T) (Hr' with structural zeros), csr sorted: each
-        entry the same sums in the same order as in the whole product."""
+    def _rest_product(self, H, structural: float):
+        """The rows `_A` of Th @ (Hr' @ T) (Hr' with its zeros set to `structural`), csr
+        sorted: each entry the same sums in the same order as in the whole product."""
         import scipy.sparse as sp
-        from .constrained import _structural_value
         indptr, indices, position, shape = self._block
         block = sp.csr_matrix((H.data[position], indices, indptr), shape=shape)
         part = real_matrix(block)[self._where]               # rows of Hr, in csr order
         zero = part.data == 0
         if zero.any():
-            part.data[zero] = _structural_value(H)
+            part.data[zero] = structural
         Ra = sp.csr_matrix(self._Tha @ (part @ self._Tr))
         Ra.sort_indices()
         return Ra
@@ -333,15 +328,16 @@ class ReducedProduct:
         when a sum of the other columns cancelled to zero (the pattern changed)."""
         import scipy.sparse as sp
         from .constrained import _structural_value
-        Ra = self._rest_product(H)
+        structural = _structural_value(H)
+        Ra = self._rest_product(H, structural)
         if not (np.array_equal(Ra.indptr, self._rest_pattern[0])
                 and np.array_equal(Ra.indices, self._rest_pattern[1])):
             return None
-        data = np.concatenate([H.data.real, H.data.imag, Ra.data])[self._source]
-        data *= self._sign                   # a sign: exact
+        h = H.data
+        data = np.concatenate([h.real, h.imag, -h.imag, Ra.data])[self._source]
         zero = data == 0                     # H's explicit zeros (the rest has none)
         if zero.any():
-            data[zero] = _structural_value(H)
+            data[zero] = structural
         K = sp.csc_matrix((data, self._indices, self._indptr), shape=self.shape)
         K.has_sorted_indices = True
         return K
