@@ -17,9 +17,9 @@ from constrained_unwrap.solvers.lscm import conformal_energy_matrix  # noqa: E40
 from constrained_unwrap.solvers.mesh import MeshGeometry  # noqa: E402
 
 
-def _reduced_system(name, weight_seed=None):
-    """(T csr, Hff csc sorted, the ConstrainedQuadratic) of the constrained LSCM solve of
-    mesh `name` with `arap_bench.constraint_set`, face weights random when seeded."""
+def _reduced_system(name):
+    """(T csr, Hff csc sorted, the ConstrainedQuadratic, V, F) of the plain constrained
+    LSCM solve of mesh `name` (a disc without holes) with `arap_bench.constraint_set`."""
     from arap_bench import constraint_set
     import constrained_unwrap.solvers.constrained as C
     from constrained_unwrap.solve import solve_island
@@ -65,6 +65,7 @@ def test_reduced_product_equals_the_sparse_products_bit_for_bit(name):
         H = Hff.copy()
         geom = MeshGeometry(V, F)
         Hw = conformal_energy_matrix(geom, rng.uniform(0.1, 10.0, len(F)))
+        assert Hw.shape[0] == quad.N                        # no hole fans
         H.data = sp.csc_matrix(Hw[quad.fi][:, quad.fi]).data
         K = product(H)
         expected = _generic(T, H)
