@@ -261,10 +261,13 @@ REWEIGHT_CLAMP = 10.0
 REWEIGHT_MIN_FALL = 1e-3
 
 
-def conformal_objective(geom, z, m_real) -> float:
+def conformal_objective(geom, z, m_real, derivatives=None) -> float:
     """sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2 over the real faces: the scale-invariant
-    conformal distortion (|b|/|a| = (s1 - s2)/(s1 + s2) per face); inf if a face collapses."""
-    a, bb = (d[:m_real] for d in geom.complex_derivatives(z))
+    conformal distortion (|b|/|a| = (s1 - s2)/(s1 + s2) per face); inf if a face collapses.
+    derivatives : `geom.complex_derivatives(z)` when the caller has them."""
+    if derivatives is None:
+        derivatives = geom.complex_derivatives(z)
+    a, bb = (d[:m_real] for d in derivatives)
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.abs(bb) ** 2 / np.abs(a) ** 2
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
@@ -294,10 +297,12 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     from .constrained import ConstrainedQuadratic
     t0 = time.perf_counter()
     geom, m_real = problem.geom, problem.m_real
-    objectives = [conformal_objective(geom, z, m_real)]
+    # the derivatives of the latest layout serve its objective and the next weights
+    derivatives = geom.complex_derivatives(z)
+    objectives = [conformal_objective(geom, z, m_real, derivatives)]
     best = (objectives[0], z, warnings)
     for _ in range(rounds):
-        s2 = np.abs(geom.complex_derivatives(z)[0][:m_real]) ** 2
+        s2 = np.abs(derivatives[0][:m_real]) ** 2
         med = np.median(s2)
         if not med > 0:
             break
@@ -320,7 +325,8 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             z = solve_constrained(problem, H, z_w, local, timings, round_factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
-        q = conformal_objective(geom, z, m_real)
+        derivatives = geom.complex_derivatives(z)
+        q = conformal_objective(geom, z, m_real, derivatives)
         objectives.append(q)
         falls = q < best[0] * (1 - REWEIGHT_MIN_FALL)
         if q < best[0]:
