@@ -156,7 +156,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     reweight_rounds = 0
     if rows is not None:
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
-                                  opt.schur_max_rows)
+                                  opt.schur_max_rows,
+                                  rounds_follow=opt.reweight_iterations > 0)
         z_unc = z
         problem.z_free = z_unc
         local = []
@@ -380,6 +381,8 @@ class ConstrainedLSCM:
     reduced_factor: object = None
     # its `substitution.ReducedProduct` (same rows and pattern next round), or None
     reduced_product: object = None
+    # reweighting rounds follow the plain solve: it builds the ReducedProduct they reuse
+    rounds_follow: bool = False
     # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
     # unless `_needs_reweighted_free`; None: every round solves its own
     z_free: object = None
@@ -423,9 +426,10 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     if rotated:
         # every real row fixed, or all in one free group: substituted at the directions
         # given, the free group's direction by `_rotated_solution` (one factorization)
-        # from the first round on (a reduced factor to refactor) the reduced matrix is
-        # formed on its fixed pattern (`substitution.ReducedProduct`)
-        product = p.reduced_product or p.reduced_factor is not None
+        # with rounds to follow the reduced matrix is formed on its fixed pattern
+        # (`substitution.ReducedProduct`, built by the plain solve: costs it ~0.1 s at
+        # 200k vertices more than the sparse products, saves each round 0.4 s)
+        product = p.reduced_product or p.rounds_follow or p.reduced_factor is not None
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
                                                 schur_max_rows=p.schur_max_rows,
