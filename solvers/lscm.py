@@ -156,7 +156,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     reweight_rounds = 0
     if rows is not None:
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
-                                  opt.schur_max_rows)
+                                  opt.schur_max_rows,
+                                  rounds_follow=opt.reweight_iterations > 0)
         z_unc = z
         problem.z_free = z_unc
         local = []
@@ -261,10 +262,13 @@ REWEIGHT_CLAMP = 10.0
 REWEIGHT_MIN_FALL = 1e-3
 
 
-def conformal_objective(geom, z, m_real) -> float:
+def conformal_objective(geom, z, m_real, derivatives=None) -> float:
     """sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2 over the real faces: the scale-invariant
-    conformal distortion (|b|/|a| = (s1 - s2)/(s1 + s2) per face); inf if a face collapses."""
-    a, bb = (d[:m_real] for d in geom.complex_derivatives(z))
+    conformal distortion (|b|/|a| = (s1 - s2)/(s1 + s2) per face); inf if a face collapses.
+    derivatives : `geom.complex_derivatives(z)` when the caller has them."""
+    if derivatives is None:
+        derivatives = geom.complex_derivatives(z)
+    a, bb = (d[:m_real] for d in derivatives)
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.abs(bb) ** 2 / np.abs(a) ** 2
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
@@ -294,10 +298,12 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     from .constrained import ConstrainedQuadratic
     t0 = time.perf_counter()
     geom, m_real = problem.geom, problem.m_real
-    objectives = [conformal_objective(geom, z, m_real)]
+    # the derivatives of the latest layout serve its objective and the next weights
+    derivatives = geom.complex_derivatives(z)
+    objectives = [conformal_objective(geom, z, m_real, derivatives)]
     best = (objectives[0], z, warnings)
     for _ in range(rounds):
-        s2 = np.abs(geom.complex_derivatives(z)[0][:m_real]) ** 2
+        s2 = np.abs(derivatives[0][:m_real]) ** 2
         med = np.median(s2)
         if not med > 0:
             break
@@ -320,7 +326,8 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             z = solve_constrained(problem, H, z_w, local, timings, round_factor)
         except Exception:   # a reweighted round that fails keeps the best round so far
             break
-        q = conformal_objective(geom, z, m_real)
+        derivatives = geom.complex_derivatives(z)
+        q = conformal_objective(geom, z, m_real, derivatives)
         objectives.append(q)
         falls = q < best[0] * (1 - REWEIGHT_MIN_FALL)
         if q < best[0]:
@@ -372,6 +379,10 @@ class ConstrainedLSCM:
     # the factor of the substituted reduced matrix of the last solve (same pattern next
     # round: `ConstrainedQuadratic.refactoring`)
     reduced_factor: object = None
+    # its `substitution.ReducedProduct` (same rows and pattern next round), or None
+    reduced_product: object = None
+    # reweighting rounds follow the plain solve: it builds the ReducedProduct they reuse
+    rounds_follow: bool = False
     # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
     # unless `_needs_reweighted_free`; None: every round solves its own
     z_free: object = None
@@ -415,11 +426,17 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
     if rotated:
         # every real row fixed, or all in one free group: substituted at the directions
         # given, the free group's direction by `_rotated_solution` (one factorization)
+        # with rounds to follow the reduced matrix is formed on its fixed pattern
+        # (`substitution.ReducedProduct`, built by the plain solve: costs it ~0.1 s at
+        # 200k vertices more than the sparse products, saves each round 0.4 s)
+        product = p.reduced_product or p.rounds_follow or p.reduced_factor is not None
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
-                                                schur_max_rows=p.schur_max_rows)
+                                                schur_max_rows=p.schur_max_rows,
+                                                product=product)
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
+            p.reduced_product = quad.reduced_product
         if turning:
             z, psi = _rotated_solution(quad, Hs, zc, turning[0])
             if not _locks_hold(z, lines, psi):
