@@ -7,7 +7,8 @@ for `lscm`), and each keeps the least CPU and the least wall seconds of `--repea
 one untimed warm-up. DIR is another checkout (a git worktree of an earlier commit); it is
 imported as package ``cu_before``, this checkout as ``cu_after``, through symbolic links in a
 temporary directory. MESH: a file of tests/meshes (``camelhead.off``) or a face ladder rung
-(``face-50k``, made by `meshes.face_ladder`). The last column is the largest UV difference
+(``face-50k``, made by `meshes.face_ladder`), a disc-like patch of about N vertices cut from a
+real mesh (``lion.off@200``, `meshes.patch`) or a jittered k x k grid of about N (``grid@100``). The last column is the largest UV difference
 of the two layouts over the UV extent.
 """
 from __future__ import annotations
@@ -31,7 +32,14 @@ sys.path.insert(0, str(HERE))
 
 
 def _mesh(name):
-    from meshes import face_ladder, load_real
+    from meshes import face_ladder, load_real, patch
+    if "@" in name:            # lion.off@200: a disc-like patch of about 200 vertices
+        mesh, size = name.split("@")
+        if mesh.startswith("grid"):
+            from meshgen import grid
+            k = max(1, int(round(np.sqrt(int(size)))) - 1)
+            return grid(k, k, jitter=0.3)
+        return patch(*load_real(mesh), int(size))
     if name.startswith("face-") and name.endswith("k"):
         size = int(name[5:-1]) * 1000
         return next(iter(face_ladder([size]).values()))
@@ -93,7 +101,8 @@ def main(argv=None):
         (bc, bw), (ac, aw) = best["before"], best["after"]
         UVb, UVa = layouts["before"][0], layouts["after"][0]
         diff = float(np.abs(UVa - UVb).max() / np.ptp(UVb, axis=0).max())
-        line = (f"{Path(name).stem:<15}{len(V):>8}  {bc:>10.4f} {bw:>8.4f}  {ac:>10.4f} "
+        label = name.replace(".off", "").replace(".obj", "")
+        line = (f"{label:<15}{len(V):>8}  {bc:>10.4f} {bw:>8.4f}  {ac:>10.4f} "
                 f"{aw:>8.4f}  {ac / bc:>16.2f}")
         if with_igl:
             ic, iw = best["libigl"]

@@ -107,3 +107,42 @@ def jittered_quads(n_vertices: int, seed: int = 0):
     quads = np.column_stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(),
                              idx[1:, 1:].ravel(), idx[1:, :-1].ravel()])
     return P, quads
+
+
+def patch(V, F, n_vertices: int, seed: int = 0):
+    """(V, F) a disc-like patch of about n_vertices cut from the mesh (V, F): the faces
+    whose vertices all lie within a growing edge-ring distance of a seed vertex, the first
+    ring count whose patch has at least n_vertices and passes `check_disc_like` with one
+    boundary loop (seeds are tried in a fixed random order). Small islands, where per-call
+    costs dominate."""
+    from scipy.sparse.csgraph import breadth_first_order
+    import scipy.sparse as sp
+    from constrained_unwrap.solvers.mesh import MeshGeometry
+    from constrained_unwrap.solvers.errors import MeshError
+    n = len(V)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    G = sp.csr_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    G = G + G.T
+    for start in np.random.default_rng(seed).permutation(n)[:50]:
+        order, pred = breadth_first_order(G, int(start), directed=False)
+        ring = np.full(n, np.inf)
+        ring[start] = 0
+        for v in order[1:]:
+            ring[v] = ring[pred[v]] + 1
+        for r in range(1, 200):
+            keep = (ring[F] <= r).all(axis=1)
+            used = np.unique(F[keep])
+            if len(used) < n_vertices:
+                continue
+            new = np.full(n, -1)
+            new[used] = np.arange(len(used))
+            Vp, Fp = V[used], new[F[keep]]
+            geom = MeshGeometry(Vp, Fp)
+            try:
+                geom.check_disc_like()
+            except MeshError:
+                break
+            if len(geom.boundary_loops) == 1:
+                return Vp, Fp
+            break
+    raise ValueError(f"no disc-like patch of {n_vertices} vertices found")

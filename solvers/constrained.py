@@ -46,6 +46,7 @@ import numpy as np
 from .errors import ConstraintError
 from .line_rows import LineRows
 from .linalg import factor_general, factor_positive_definite
+from .mesh import compressed_matrix
 from .rows import MAX_SOFT_WEIGHT  # noqa: F401
 
 # A hard row holds when it misses by at most this times the UV diameter (rows have unit norm):
@@ -522,8 +523,7 @@ class PinnedQuadratic:
         # csr of H_ff read as csc is its transpose, conj(H_ff) for a Hermitian H
         data = H.data[ff]
         data = np.conj(data) if np.iscomplexobj(data) else data
-        Hff = sp.csc_matrix((data, col[ff].astype(H.indices.dtype), indptr), shape=(nf, nf))
-        Hff.has_sorted_indices = True
+        Hff = compressed_matrix("csc", data, col[ff].astype(H.indices.dtype), indptr, (nf, nf))
         self.Hff = Hff
         fb = (row >= 0) & (col < 0)
         self._fb = (row[fb], H.indices[fb], H.data[fb])

@@ -103,6 +103,49 @@ def row_norms(X: np.ndarray) -> np.ndarray:
     return np.sqrt(Q[:, 0] + Q[:, 1] + Q[:, 2])
 
 
+def compressed_matrix(fmt: str, data, indices, indptr, shape):
+    """(n_rows, n_cols) scipy.sparse csr_matrix (fmt "csr") or csc_matrix ("csc") of arrays
+    the caller built in canonical form: indptr (major + 1,) non-decreasing from 0, indices
+    (nnz,) in range and sorted within each row (column), data (nnz,).
+
+    The same object scipy's constructor makes of them (index arrays of its dtype, int32 while
+    nnz and the shape fit; `has_sorted_indices` set), without its format check: the check
+    scans every array and costs 20-40 us per matrix, most of a small island's set-up builds
+    several. Falls back to the constructor when scipy's matrices carry other attributes
+    than the ones set here (checked once against the constructor)."""
+    import scipy.sparse as sp
+    cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
+    itype = np.int32 if max(len(indices), *shape) < 2 ** 31 else np.int64
+    indices = indices if indices.dtype == itype else indices.astype(itype)
+    indptr = indptr if indptr.dtype == itype else indptr.astype(itype)
+    if not _UNCHECKED_LAYOUT:
+        A = cls((data, indices, indptr), shape=shape)
+    else:
+        A = cls.__new__(cls)
+        A.__dict__.update(_shape=tuple(map(int, shape)), maxprint=_UNCHECKED_LAYOUT[0],
+                          indices=indices, indptr=indptr, data=data)
+    A.has_sorted_indices = True
+    return A
+
+
+def _unchecked_layout() -> tuple:
+    """(maxprint,) when a csr/csc matrix made by scipy's constructor holds exactly the
+    attributes `compressed_matrix` sets (as on scipy 1.11-1.17), else ()."""
+    import scipy.sparse as sp
+    try:
+        for cls in (sp.csr_matrix, sp.csc_matrix):
+            A = cls((np.ones(1), np.zeros(1, np.int32), np.array([0, 1], np.int32)),
+                    shape=(1, 1))
+            if set(vars(A)) != {"_shape", "maxprint", "indices", "indptr", "data"}:
+                return ()
+        return (A.maxprint,)
+    except Exception:  # noqa: BLE001 - any other scipy: the constructor
+        return ()
+
+
+_UNCHECKED_LAYOUT = _unchecked_layout()
+
+
 def _check_bowtie(out_degree: np.ndarray, in_degree: np.ndarray) -> None:
     """Raise for the first vertex with more than one boundary edge leaving or entering it.
 
@@ -284,7 +327,6 @@ class MeshGeometry:
         Re(w) over incident edges. The 2E + n entries go straight into the cached pattern
         (`_edge_pattern`): no COO sort or duplicate sum per matrix.
         """
-        import scipy.sparse as sp
         if fmt not in ("csc", "csr"):
             raise ValueError(f"fmt must be 'csc' or 'csr', got {fmt!r}")
         edges = self.edges
@@ -296,12 +338,9 @@ class MeshGeometry:
         # entries are the transposed ones, -conj(w) above the diagonal and -w below
         upper, lower = (-w, -np.conj(w)) if fmt == "csr" else (-np.conj(w), -w)
         data[slot] = np.concatenate([upper, lower, diag])
-        cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
         # own index arrays: an in-place index operation on one matrix (eliminate_zeros)
         # must not change the pattern of the next
-        A = cls((data, indices.copy(), indptr.copy()), shape=(self.n, self.n))
-        A.has_sorted_indices = True
-        return A
+        return compressed_matrix(fmt, data, indices.copy(), indptr.copy(), (self.n, self.n))
 
     @cached_property
     def _edge_pattern(self):
@@ -321,8 +360,7 @@ class MeshGeometry:
         up = diag[E[:, 0]] + 1 + k - first[E[:, 0]]
         # (j, i): left of row j's diagonal, sorted by i within j: the transpose of the
         # upper triangle, by scipy's counting sort (half the time of a stable argsort)
-        import scipy.sparse as sp
-        T = sp.csr_matrix((k, E[:, 1], first), shape=(n, n)).tocsc()
+        T = compressed_matrix("csr", k, E[:, 1], first, (n, n)).tocsc()
         order, head = T.data, np.repeat(np.arange(n), np.diff(T.indptr))
         low = np.empty(len(E), dtype=np.int64)
         low[order] = indptr[head] + np.arange(len(E)) - T.indptr[head]
@@ -343,7 +381,6 @@ class MeshGeometry:
         grad phi_k = (N x e_k) / (2A) with e_k the edge opposite corner k (paper ch. 1);
         rows 3f..3f+2 hold the x, y, z components for face f. L = G^T diag(A) G.
         """
-        import scipy.sparse as sp
         N = self.face_normals_scaled / self.double_areas[:, None]
         E = self.edge_vectors
         g = np.cross(N[:, None, :], E) / self.double_areas[:, None, None]  # (m,3 corners,3 xyz)
@@ -357,8 +394,7 @@ class MeshGeometry:
         indices = np.repeat(cols[:, None, :], 3, axis=1).ravel()
         indptr = np.arange(0, 9 * self.m + 1, 3, dtype=np.int32 if 9 * self.m < 2 ** 31
                            else np.int64)
-        G = sp.csr_matrix((data, indices, indptr), shape=(3 * self.m, self.n))
-        G.has_sorted_indices = True
+        G = compressed_matrix("csr", data, indices, indptr, (3 * self.m, self.n))
         return G
 
     # ------------------------------------------------------------------ topology
@@ -366,13 +402,12 @@ class MeshGeometry:
     def edge_graph(self):
         """(n,n) scipy.sparse.csr_matrix: upper triangle of the edge graph, entry (i,j),
         i<j, the 3D length of edge ij (shortest paths: `geodesic.edge_path_distance`)."""
-        import scipy.sparse as sp
         E = self.edges      # sorted by (i, j): the CSR arrays directly
         length = self._edge_lengths()
         # row pointer by counting (a binary search per row read the strided column)
         indptr = np.zeros(self.n + 1, dtype=np.int64)
         np.cumsum(np.bincount(E[:, 0], minlength=self.n), out=indptr[1:])
-        return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
+        return compressed_matrix("csr", length, E[:, 1], indptr, (self.n, self.n))
 
     @cached_property
     def edge_graph_symmetric(self):
@@ -381,7 +416,6 @@ class MeshGeometry:
         directed graph: scipy's undirected sweep transposes the upper triangle on every call
         (a third of its time on a small mesh). Written into the edge-matrix pattern
         (`_edge_pattern`, which the energies build anyway) with its diagonal cut out."""
-        import scipy.sparse as sp
         indptr, indices, slot = self._edge_pattern
         n, ne = self.n, len(self.edges)
         length = self.edge_graph.data if "edge_graph" in self.__dict__ else \
@@ -392,9 +426,8 @@ class MeshGeometry:
         off = np.ones(len(indices), dtype=bool)
         off[slot[2 * ne:]] = False
         # one diagonal entry per row: row i starts i entries earlier without them
-        G = sp.csr_matrix((data[off], indices[off],
-                           indptr - np.arange(n + 1, dtype=indptr.dtype)), shape=(n, n))
-        G.has_sorted_indices = True
+        G = compressed_matrix("csr", data[off], indices[off],
+                              indptr - np.arange(n + 1, dtype=indptr.dtype), (n, n))
         return G
 
     def _edge_lengths(self) -> np.ndarray:
