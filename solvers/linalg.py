@@ -306,7 +306,9 @@ def _checked(A):
     """A as a square csc matrix with sorted indices; MeshError naming the first non-finite
     entry."""
     import scipy.sparse as sp
-    A = sp.csc_matrix(A)
+    # a csc matrix is taken as it is (the constructor would wrap the same arrays: its
+    # index sort below changes them either way)
+    A = A if sp.isspmatrix_csc(A) else sp.csc_matrix(A)
     if A.shape[0] != A.shape[1]:
         raise ValueError(f"matrix must be square, got {A.shape}")
     if not np.isfinite(A.data).all():

@@ -103,6 +103,12 @@ def row_norms(X: np.ndarray) -> np.ndarray:
     return np.sqrt(Q[:, 0] + Q[:, 1] + Q[:, 2])
 
 
+# Edge counts below which `MeshGeometry._edge_pattern` transposes the edge list by a stable
+# argsort rather than scipy's csr -> csc (measured: 4 against 52 us at 218 edges, 33 against
+# 64 at 2400, 903 against 165 at 25k).
+TRANSPOSE_SORT_BELOW = 4096
+
+
 def compressed_matrix(fmt: str, data, indices, indptr, shape):
     """(n_rows, n_cols) scipy.sparse csr_matrix (fmt "csr") or csc_matrix ("csc") of arrays
     the caller built in canonical form: indptr (major + 1,) non-decreasing from 0, indices
@@ -359,11 +365,19 @@ class MeshGeometry:
         # (i, j), i < j: right of row i's diagonal, in edge order (sorted by j within i)
         up = diag[E[:, 0]] + 1 + k - first[E[:, 0]]
         # (j, i): left of row j's diagonal, sorted by i within j: the transpose of the
-        # upper triangle, by scipy's counting sort (half the time of a stable argsort)
-        T = compressed_matrix("csr", k, E[:, 1], first, (n, n)).tocsc()
-        order, head = T.data, np.repeat(np.arange(n), np.diff(T.indptr))
+        # upper triangle, the edges in the stable order of j; by scipy's counting sort
+        # (half the time of a stable argsort on large meshes), by the argsort below
+        # TRANSPOSE_SORT_BELOW edges (the transpose's fixed cost is 50 us: the same order)
+        if len(E) < TRANSPOSE_SORT_BELOW:
+            order = np.argsort(E[:, 1], kind="stable")
+            tptr = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(below, out=tptr[1:])
+        else:
+            T = compressed_matrix("csr", k, E[:, 1], first, (n, n)).tocsc()
+            order, tptr = T.data, T.indptr
+        head = np.repeat(np.arange(n), np.diff(tptr))
         low = np.empty(len(E), dtype=np.int64)
-        low[order] = indptr[head] + np.arange(len(E)) - T.indptr[head]
+        low[order] = indptr[head] + np.arange(len(E)) - tptr[head]
         slot = np.concatenate([up, low, diag])
         indices = np.empty(len(slot), dtype=itype)
         indices[slot] = np.concatenate([E[:, 1], E[:, 0], np.arange(n)])
@@ -588,9 +602,7 @@ class MeshGeometry:
             raise MeshError(f"island has {int(tiny.sum())} zero-area faces (first: face "
                             f"{int(np.flatnonzero(tiny)[0])}): dissolve degenerate geometry "
                             "first")
-        # the cached edge graph (CSR without a sort, reused by the pins' shortest paths)
-        # rather than a COO matrix of its own: same components
-        ncomp, _ = connected_components(self.edge_graph, directed=False)
+        ncomp, _ = connected_components(*self._component_graph())
         if ncomp != 1:
             raise MeshError(f"island is not connected ({ncomp} pieces)")
         if len(self.boundary_halfedges) == 0:
@@ -601,6 +613,21 @@ class MeshGeometry:
         if genus > 0:
             raise MeshError(f"island has {genus} handle(s) (genus {genus}): "
                             "mark seams that cut through each handle")
+
+    def _component_graph(self) -> tuple:
+        """(graph, directed, connection) arguments of `connected_components` giving the
+        island's pieces. With one boundary loop the pins' shortest paths run on this mesh's
+        symmetric edge graph (no holes to fill), and its strong components are the pieces
+        without the transpose an undirected count makes (a third of the time); otherwise
+        the upper triangle (`edge_graph`, CSR without a sort), undirected. Bow-tie vertices
+        are reported later, in the checks' order: here they only choose the upper one."""
+        try:
+            one_loop = len(self.boundary_loops) == 1
+        except MeshError:
+            one_loop = False
+        if one_loop:
+            return self.edge_graph_symmetric, True, "strong"
+        return self.edge_graph, False, "weak"
 
     def _check_finite_geometry(self) -> None:
         """Raise when a face's edge lengths or area overflow float64 (finite coordinates
