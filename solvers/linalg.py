@@ -45,6 +45,11 @@ MEMORY_FRACTION = 0.75
 # Factors below this many bytes are not checked against the memory available (1 MiB: an
 # island of about a thousand vertices; reading /proc/meminfo took 25-30 us per factor).
 MEMORY_CHECK_FROM = 2 ** 20
+# Positive definite systems of fewer unknowns are factored dense (`DenseFactor`) when no
+# backend was asked for: a sparse factorization's fixed costs (CHOLMOD's analysis, its lower
+# triangle, the factor's bookkeeping) exceed LAPACK's n^3/3 below this (measured on LSCM's
+# complex H_ff, one BLAS thread: README, "Fixed costs, free path").
+DENSE_BELOW = 140
 
 
 class _State:
@@ -252,6 +257,17 @@ def factor_positive_definite(A, ordering=None) -> Factor:
         p = np.asarray(ordering, dtype=np.int64)
         if p.shape != (A.shape[0],):
             raise ValueError(f"ordering has shape {p.shape}, matrix is {A.shape}")
+    if p is None and 0 < A.shape[0] < DENSE_BELOW and _automatic():
+        factor = _dense(A)
+        if factor is not None:
+            _record("dense")
+            return factor
+    return _sparse_factor(A, p)
+
+
+def _sparse_factor(A, p) -> Factor:
+    """`factor_positive_definite` of checked A with ordering p (or None) by the backend in
+    use, CHOLMOD falling back to SuperLU with a note."""
     if backend() == "cholmod" and A.shape[0] > 0:
         factor, note = _cholmod(A, p)
         if factor is not None:
@@ -262,6 +278,63 @@ def factor_positive_definite(A, ordering=None) -> Factor:
     factor = _superlu_for(A, p)
     _record("superlu", note)
     return factor
+
+
+def _automatic() -> bool:
+    """True when no backend was asked for (`use_backend`, ``CU_LINALG``): only then may a
+    small system be factored dense."""
+    return _state.forced is None and not os.environ.get(ENVIRONMENT_VARIABLE, "").strip()
+
+
+class DenseFactor(Factor):
+    """LAPACK's dense Cholesky factor A = L L^H (`scipy.linalg.cho_factor`) of a small
+    checked csc matrix: below DENSE_BELOW unknowns its n^3/3 operations cost less than a
+    sparse factorization's analysis and set-up."""
+
+    backend = "dense"
+
+    def __init__(self, L, A):
+        super().__init__(None, A.shape[0], A.dtype)
+        self._L, self._A = L, A
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        try:
+            return super().solve(b)
+        except MeshError:
+            # a dense substitution spreads a non-finite unknown to the others (0 * inf);
+            # the sparse factor names the first one that is, as it does without this path
+            return _sparse_factor(self._A, None).solve(b)
+
+    @property
+    def nnz(self) -> int:
+        return self.n * (self.n + 1) // 2
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        x, info = _lapack("potrs", self.dtype)(self._L, b, lower=1)
+        if info != 0:
+            raise ValueError(f"LAPACK potrs: illegal argument {-info}")
+        return x
+
+
+def _lapack(name: str, dtype):
+    """LAPACK routine `name` (potrf, potrs) of dtype's precision, called directly: the
+    wrappers `scipy.linalg.cho_factor` / `cho_solve` add checks worth half a small solve."""
+    from scipy.linalg import get_lapack_funcs
+    return get_lapack_funcs(name, dtype=dtype)
+
+
+def _dense(A) -> DenseFactor | None:
+    """Dense Cholesky factor of checked csc A (n,n), or None when LAPACK finds A not
+    positive definite (the sparse path then factors it, with its notes and errors)."""
+    n = A.shape[0]
+    # Fortran order: the column-major block potrf reads, without a copy; the lower
+    # triangle is all it reads
+    D = np.zeros((n, n), dtype=A.dtype, order="F")
+    D[A.indices, np.repeat(np.arange(n), np.diff(A.indptr))] = A.data
+    L, info = _lapack("potrf", A.dtype)(D, lower=1, overwrite_a=1, clean=0)
+    if info != 0:
+        return None
+    return DenseFactor(L, A)
 
 
 class _PermutedFactor(Factor):

@@ -52,8 +52,10 @@ def check_object_json(entry: dict, baseline: bool) -> None:
             "error", "constraints", "backend"} | ({"baseline"} if baseline else set())
     assert set(entry) == keys
     assert entry["error"] is None
-    # a free unwrap factors positive definite systems only: the backend in use, nothing else
-    assert entry["backend"] == linalg.backend()
+    # a free unwrap factors positive definite systems only: the backend in use, and islands
+    # below linalg.DENSE_BELOW free vertices dense, nothing else
+    used = entry["backend"].split("+")
+    assert used and set(used) <= {linalg.backend(), "dense"}, entry["backend"]
     assert entry["status"] == "ok" and entry["problems"] == []
     assert isinstance(entry["name"], str) and isinstance(entry["islands"], int)
     assert entry["islands"] >= 1 and entry["method"] == next(iter(METHODS))

@@ -128,3 +128,119 @@ def test_row_norms_are_numpys():
     assert np.array_equal(geom.double_areas, np.linalg.norm(geom.face_normals_scaled, axis=1))
     E = geom.edges
     assert np.array_equal(geom.edge_graph.data, np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1))
+
+
+# ------------------------------------------------------------------ small islands
+
+def _small_patch():
+    """A disc-like 86-vertex patch of lion.off: below linalg.DENSE_BELOW free vertices."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from meshes import patch
+    return patch(*real_mesh("lion.off"), 50)
+
+
+def test_compressed_matrix_is_scipys():
+    import scipy.sparse as sp
+    from constrained_unwrap.solvers.mesh import compressed_matrix
+    rng = np.random.default_rng(2)
+    indptr = np.array([0, 2, 2, 5], dtype=np.int64)
+    indices = np.array([0, 3, 1, 2, 3], dtype=np.int64)
+    for fmt, cls, shape in (("csr", sp.csr_matrix, (3, 4)), ("csc", sp.csc_matrix, (4, 3))):
+        for data in (rng.standard_normal(5), rng.standard_normal(5) + 1j):
+            A = compressed_matrix(fmt, data, indices, indptr, shape)
+            B = cls((data, indices, indptr), shape=shape)
+            assert type(A) is cls and A.shape == B.shape and A.format == fmt
+            for name in ("data", "indices", "indptr"):
+                a, b = getattr(A, name), getattr(B, name)
+                assert a.dtype == b.dtype and np.array_equal(a, b), name
+            assert A.has_sorted_indices and (A != B).nnz == 0
+            assert np.array_equal((A @ np.ones(shape[1])), B @ np.ones(shape[1]))
+
+
+def test_small_edge_lists_transpose_as_scipy(monkeypatch):
+    from constrained_unwrap.solvers import mesh as mesh_module
+    V, F = real_mesh("halftunnel.off")
+    by_sort = MeshGeometry(V, F)._edge_pattern
+    monkeypatch.setattr(mesh_module, "TRANSPOSE_SORT_BELOW", 0)
+    by_scipy = MeshGeometry(V, F)._edge_pattern
+    for a, b in zip(by_sort, by_scipy):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def test_one_loop_islands_count_pieces_on_the_symmetric_graph():
+    from constrained_unwrap.solvers.errors import MeshError
+    V, F = grid(3, 3)
+    geom = MeshGeometry(V, F)
+    geom.check_disc_like()
+    assert geom._component_graph()[1:] == (True, "strong")
+    # a disc and a closed tetrahedron: one boundary loop, two pieces
+    T = np.array([[0, 0, 1], [1, 0, 1], [0, 1, 1], [0, 0, 2]], dtype=float)
+    TF = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]) + len(V)
+    both = MeshGeometry(np.vstack([V, T]), np.vstack([F, TF]))
+    assert both._component_graph()[1:] == (True, "strong")
+    with pytest.raises(MeshError, match=r"not connected \(2 pieces\)"):
+        both.check_disc_like()
+    # two discs: two loops, the upper triangle undirected
+    two = MeshGeometry(np.vstack([V, V + 5]), np.vstack([F, F + len(V)]))
+    assert two._component_graph()[1:] == (False, "weak")
+    with pytest.raises(MeshError, match=r"not connected \(2 pieces\)"):
+        two.check_disc_like()
+
+
+@pytest.mark.parametrize("complex_", [False, True])
+def test_dense_factor_solves_as_cholmod(complex_):
+    # LAPACK's dense Cholesky against CHOLMOD's sparse one of the same small matrix: other
+    # operation orders, so equal to rounding (measured: 5e-14 to 4e-13 relative at
+    # 84-306 unknowns; a Cholesky's backward error is a few eps times the condition number)
+    pytest.importorskip("cvxopt")
+    V, F = _small_patch()
+    geom = MeshGeometry(V, F)
+    H = conformal_energy_matrix(geom) if complex_ else geom.laplacian.tocsr()
+    A = PinnedQuadratic(H, [0, geom.n // 2]).Hff
+    assert A.shape[0] < linalg.DENSE_BELOW
+    rng = np.random.default_rng(4)
+    b = rng.standard_normal(A.shape[0]) + (1j * rng.standard_normal(A.shape[0]) if complex_
+                                           else 0)
+    dense = linalg.factor_positive_definite(A)
+    with linalg.use_backend("cholmod"):
+        sparse = linalg.factor_positive_definite(A)
+    assert dense.backend == "dense" and sparse.backend == "cholmod"
+    x, x0 = dense.solve(b), sparse.solve(b)
+    assert np.abs(x - x0).max() <= 1e-12 * np.abs(x0).max()
+    assert np.abs(A @ x - b).max() <= 1e-10 * np.abs(b).max()
+    assert np.abs(dense.refactor(A).solve(b) - x).max() == 0
+
+
+def test_dense_factor_only_small_automatic_and_definite(monkeypatch):
+    import scipy.sparse as sp
+    A = sp.csc_matrix(np.array([[2.0, 1.0], [1.0, 2.0]]))
+    assert linalg.factor_positive_definite(A).backend == "dense"
+    assert linalg.factor_positive_definite(A, ordering=[1, 0]).backend != "dense"
+    with linalg.use_backend("superlu"):
+        assert linalg.factor_positive_definite(A).backend == "superlu"
+    monkeypatch.setenv(linalg.ENVIRONMENT_VARIABLE, "superlu")
+    assert linalg.factor_positive_definite(A).backend == "superlu"
+    monkeypatch.delenv(linalg.ENVIRONMENT_VARIABLE)
+    # indefinite: LAPACK stops, the sparse path factors it as before (SuperLU, with a note
+    # when CHOLMOD refused it)
+    B = sp.csc_matrix(np.array([[1.0, 2.0], [2.0, 1.0]]))
+    f = linalg.factor_positive_definite(B)
+    assert f.backend == "superlu" and np.allclose(B @ f.solve(np.ones(2)), 1.0)
+    monkeypatch.setattr(linalg, "DENSE_BELOW", 2)
+    assert linalg.factor_positive_definite(A).backend != "dense"
+
+
+def test_small_island_layout_dense_as_cholmod():
+    pytest.importorskip("cvxopt")
+    V, F = _small_patch()
+    UV, info = lscm(V, F)
+    with linalg.use_backend("cholmod"):
+        UV0, info0 = lscm(V, F)
+    assert info.backend == "dense" and info0.backend == "cholmod"
+    assert np.array_equal(info.pins, info0.pins) and info.flipped == info0.flipped
+    # the pins are exact in both; the free vertices agree to the factors' rounding
+    assert np.abs(UV - UV0).max() <= 1e-12 * np.ptp(UV0, axis=0).max()
+    V, F = real_mesh("halftunnel.off")          # 831 vertices: the sparse path
+    assert lscm(V, F)[1].backend == linalg.backend()

@@ -89,7 +89,8 @@ def test_unwrap_reports_and_stays_in_edit_mode(scene):
     assert after.min() >= 0 and after.max() <= 1 and np.any(after != before)
     # the sidebar names the factorization backend that ran
     from constrained_unwrap.solvers import linalg
-    assert bpy.context.scene.constrained_unwrap.last_backend == linalg.backend()
+    used = bpy.context.scene.constrained_unwrap.last_backend.split("+")
+    assert used and set(used) <= {linalg.backend(), "dense"}   # dense: small islands
 
 
 def _selection_state(ob):
