@@ -528,8 +528,13 @@ class MeshGeometry:
     @cached_property
     def outer_loop(self) -> int:
         """Index in `boundary_loops` of the outer boundary: the longest loop in 3D."""
-        lengths = [np.linalg.norm(self.V[l] - self.V[np.roll(l, -1)], axis=1).sum()
-                   for l in self.boundary_loops]
+        loops = self.boundary_loops
+        if len(loops) == 1:
+            return 0
+        # row_norms is np.linalg.norm(axis=1) bit for bit; l[1:] + l[:1] is np.roll(l, -1)
+        lengths = [row_norms(self.V.take(l, axis=0)
+                             - self.V.take(np.concatenate([l[1:], l[:1]]), axis=0)).sum()
+                   for l in loops]
         return int(np.argmax(lengths))
 
     def filled_holes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -549,7 +554,10 @@ class MeshGeometry:
             V.append(self.V[loop].mean(axis=0)[None])
             # the loop runs with the surface on its left; the hole lies on its right, so the
             # fan triangles traverse each loop edge backwards
-            F.append(np.column_stack([np.roll(loop, -1), loop, np.full(len(loop), c)]))
+            fan = np.empty((len(loop), 3), dtype=np.int64)
+            fan[:-1, 0], fan[-1, 0] = loop[1:], loop[0]       # np.roll(loop, -1)
+            fan[:, 1], fan[:, 2] = loop, c
+            F.append(fan)
         return np.vstack(V), np.vstack(F)
 
     def filled_geometry(self) -> "MeshGeometry":

@@ -244,3 +244,16 @@ def test_small_island_layout_dense_as_cholmod():
     assert np.abs(UV - UV0).max() <= 1e-12 * np.ptp(UV0, axis=0).max()
     V, F = real_mesh("halftunnel.off")          # 831 vertices: the sparse path
     assert lscm(V, F)[1].backend == linalg.backend()
+
+
+def test_filled_holes_and_outer_loop_as_rolled():
+    V, F = real_mesh("halftunnel.off")
+    geom = MeshGeometry(V, F)
+    loops = geom.boundary_loops
+    assert len(loops) == 3
+    lengths = [np.linalg.norm(V[l] - V[np.roll(l, -1)], axis=1).sum() for l in loops]
+    assert geom.outer_loop == int(np.argmax(lengths))
+    Vf, Ff = geom.filled_holes()
+    fans = [np.column_stack([np.roll(l, -1), l, np.full(len(l), geom.n + k)])
+            for k, l in enumerate(l for i, l in enumerate(loops) if i != geom.outer_loop)]
+    assert np.array_equal(Ff, np.vstack([F] + fans)) and Ff.dtype == np.int64
