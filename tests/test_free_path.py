@@ -257,3 +257,16 @@ def test_filled_holes_and_outer_loop_as_rolled():
     fans = [np.column_stack([np.roll(l, -1), l, np.full(len(l), geom.n + k)])
             for k, l in enumerate(l for i, l in enumerate(loops) if i != geom.outer_loop)]
     assert np.array_equal(Ff, np.vstack([F] + fans)) and Ff.dtype == np.int64
+
+
+def test_small_island_free_lscm_agrees_across_factor_paths(monkeypatch):
+    # a grid patch (dense) and halftunnel (sparse) against CHOLMOD alone
+    pytest.importorskip("cvxopt")
+    for V, F in (real_mesh("halftunnel.off"), grid(8, 8, jitter=0.3)):
+        UV, info = lscm(V, F)
+        with monkeypatch.context() as m:
+            m.setattr(linalg, "DENSE_BELOW", 0)
+            UV0, info0 = lscm(V, F)
+        assert info0.backend == "cholmod"
+        assert np.array_equal(info.pins, info0.pins) and info.flipped == info0.flipped
+        assert np.abs(UV - UV0).max() <= 1e-12 * np.ptp(UV0, axis=0).max()
