@@ -509,10 +509,10 @@ class PinnedQuadratic:
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
         self.free = np.ones(N, dtype=bool)
         self.free[self.bi] = False
-        if len(np.unique(self.bi)) != len(self.bi):
-            raise ValueError("a vertex is pinned twice")
         self.fi = np.flatnonzero(self.free)
         nf = len(self.fi)
+        if nf + len(self.bi) != N:      # fewer vertices cleared than pins given
+            raise ValueError("a vertex is pinned twice")
         new = np.full(N, -1, dtype=np.int64)
         new[self.fi] = np.arange(nf)
         row = new[np.repeat(np.arange(N), np.diff(H.indptr))]

@@ -500,22 +500,24 @@ class MeshGeometry:
         # edges leaving it: no single next boundary vertex, so no simple loop through it
         _check_bowtie(np.bincount(B[:, 0], minlength=self.n),
                       np.bincount(B[:, 1], minlength=self.n))
-        nxt = np.full(self.n, -1, dtype=np.int64)
-        nxt[B[:, 0]] = B[:, 1]
-        seen = np.zeros(self.n, dtype=bool)
+        # the walk on Python ints (a dict of successors, a set of visited vertices): numpy
+        # scalar indexing costs a microsecond a step, most of the walk on a small island
+        tails = B[:, 0].tolist()
+        nxt = dict(zip(tails, B[:, 1].tolist()))
+        seen: set = set()
         loops = []
-        for start in np.sort(B[:, 0]):
-            if seen[start]:
+        for start in sorted(tails):
+            if start in seen:
                 continue
             loop = [start]
-            seen[start] = True
+            seen.add(start)
             v = nxt[start]
             while v != start:
-                if v < 0 or seen[v]:
-                    _raise_bowtie(int(loop[-1] if v < 0 else v))
-                seen[v] = True
+                if v < 0 or v in seen:      # no boundary edge leaves the last vertex
+                    _raise_bowtie(loop[-1] if v < 0 else v)
+                seen.add(v)
                 loop.append(v)
-                v = nxt[v]
+                v = nxt.get(v, -1)
             loops.append(np.array(loop, dtype=np.int64))
         loops.sort(key=lambda l: (-len(l), int(l.min())))
         return loops

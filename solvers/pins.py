@@ -40,6 +40,8 @@ def island_pins(V, b, bc, rows):
         raise MeshError(f"UV pin on vertex {bad} has position "
                         f"{tuple(map(float, bc[~np.isfinite(bc).all(axis=1)][0]))}: give it a "
                         "finite UV position")
+    if len(b) == 0 and not fixed:
+        return b, bc, warnings          # no pins: nothing to merge (the automatic pair)
     b, bc = _merge_pins(b, bc, fixed)
     b, first = np.unique(b, return_index=True)
     return b, bc[first], warnings
