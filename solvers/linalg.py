@@ -424,7 +424,7 @@ class CholmodFactor(Factor):
 
     backend = "cholmod"
 
-    def __init__(self, cholmod, F, A, p, lower=None):
+    def __init__(self, cholmod, F, A, p, lower=None, known=None):
         super().__init__(None, A.shape[0], A.dtype)
         self._cholmod, self._F, self._p = cholmod, F, p
         self._pattern = (A.indptr.copy(), A.indices.copy())
@@ -432,11 +432,14 @@ class CholmodFactor(Factor):
         # refactorization of the same pattern only overwrites its values (building the
         # spmatrix from triplets took 28 of the 105 ms of a numeric refactorization of a
         # 100k-unknown reduced ARAP matrix)
-        self._lower_mask = None if lower is None else _lower_mask(A)
+        # known: (lower-triangle mask of A, factor_sizes) when the caller has them
+        mask, sizes = known if known is not None else (None, factor_sizes(F, A.shape[0]))
+        self._lower_mask = None if lower is None else mask if mask is not None else \
+            _lower_mask(A)
         if lower is not None and len(lower) != int(self._lower_mask.sum()):
             lower = None                  # cvxopt dropped explicit zeros: no 1:1 values
         self._lower = lower
-        self._sizes = factor_sizes(F, A.shape[0])
+        self._sizes = sizes
 
     @property
     def nnz(self) -> int:
@@ -491,6 +494,11 @@ def _lower_mask(A) -> np.ndarray:
 
 def _lower(A):
     """The lower triangle of checked csc A as a cvxopt spmatrix ('d' or 'z')."""
+    return _lower_and_mask(A)[0]
+
+
+def _lower_and_mask(A):
+    """(`_lower(A)`, `_lower_mask(A)`): the spmatrix and which of A's entries it holds."""
     import cvxopt
     n = A.shape[0]
     # a mask on the sorted csc arrays, not sp.tril (a COO round trip): 1.9 instead of 2.9 ms
@@ -498,7 +506,7 @@ def _lower(A):
     cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
     rows = A.indices.astype(np.int64)
     keep = rows >= cols
-    return cvxopt.spmatrix(A.data[keep], rows[keep], cols[keep], (n, n))
+    return cvxopt.spmatrix(A.data[keep], rows[keep], cols[keep], (n, n)), keep
 
 
 def _numeric(cholmod, S, F) -> str | None:
@@ -524,7 +532,7 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     note) when CHOLMOD fails at run time. MeshError before a factor that would not fit."""
     import cvxopt
     cholmod, _ = cholmod_import()
-    S = _lower(A)
+    S, keep = _lower_and_mask(A)
     try:
         with _CHOLMOD_LOCK:
             cholmod.options["supernodal"] = 2
@@ -534,11 +542,12 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
                 cholmod.symbolic(S, p=cvxopt.matrix(p), uplo="L")
     except MemoryError:
         return None, _fallback_note(A.shape[0], "out of memory in its symbolic analysis")
-    _check_memory(factor_sizes(F, A.shape[0]), A.shape[0], A.dtype.itemsize)
+    sizes = factor_sizes(F, A.shape[0])
+    _check_memory(sizes, A.shape[0], A.dtype.itemsize)
     failure = _numeric(cholmod, S, F)
     if failure is not None:
         return None, _fallback_note(A.shape[0], failure)
-    return CholmodFactor(cholmod, F, A, p, S), None
+    return CholmodFactor(cholmod, F, A, p, S, known=(keep, sizes)), None
 
 
 def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
