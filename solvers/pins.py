@@ -13,6 +13,7 @@ import numpy as np
 
 from .errors import MeshError
 from .geodesic import edge_path_distance
+from .mesh import row_norms
 
 
 def island_pins(V, b, bc, rows):
@@ -102,8 +103,10 @@ def farthest_boundary_pair(geom, distance=geodesic_distance) -> tuple[int, int, 
     # face centroids as sum/3 of contiguous corner arrays: what mean(V[F], axis=1) gives
     A, B, C = geom.corner_positions
     centroid = ((A + B + C) / 3 * geom.areas[:, None]).sum(0) / geom.areas.sum()
-    start = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - centroid, axis=1))]
-    a = bnd[np.argmax(np.linalg.norm(geom.V[bnd] - geom.V[start], axis=1))]
+    Vb = geom.V.take(bnd, axis=0)
+    # row_norms: np.linalg.norm(axis=1) bit for bit, without its wrapper's checks
+    start = bnd[np.argmax(row_norms(Vb - centroid))]
+    a = bnd[np.argmax(row_norms(Vb - geom.V[start]))]
     da = distance(geom, [a])
     b = bnd[np.argmax(da[bnd])]
     if a == b:
