@@ -582,7 +582,43 @@ class MeshGeometry:
                 filled.__dict__[name] = np.concatenate([self.__dict__[name],
                                                         getattr(fans, name)])
         filled.__dict__["boundary_vertices"] = np.sort(self.boundary_loops[self.outer_loop])
+        if "_undirected" in self.__dict__:
+            filled.__dict__["_undirected"] = self._filled_undirected(fans.F)
         return filled
+
+    def _filled_undirected(self, fans: np.ndarray):
+        """`_undirected` of the hole-filled mesh from this mesh's, without a sort.
+
+        fans : (k,3) int64 the fan faces (next, v, c) of `filled_holes`, one per inner-loop
+        vertex v. The filled mesh's edges are these edges and one spoke (v, c) per fan;
+        in (min, max) order a spoke comes right after the edges leaving v (c exceeds every
+        real vertex), so every edge moves by the spokes of smaller vertices. Its halfedge
+        blocks are this mesh's with the fans' appended: (v, c) and (c, next) are spokes,
+        (next, v) the boundary edge leaving v, now shared by two faces. The same arrays as
+        `np.unique` of the filled mesh's keys."""
+        E, inverse, counts = self._undirected
+        order = np.argsort(fans[:, 1])
+        spoke_v = fans[order, 1]                           # sorted, each vertex once
+        spoke_at = np.searchsorted(E[:, 0], spoke_v, side="right") + np.arange(len(fans))
+        edge_at = np.arange(len(E)) + np.searchsorted(spoke_v, E[:, 0], side="left")
+        uniq = np.empty((len(E) + len(fans), 2), dtype=E.dtype)
+        uniq[edge_at] = E
+        uniq[spoke_at, 0], uniq[spoke_at, 1] = spoke_v, fans[order, 2]
+        spoke_of = np.zeros(self.n, dtype=np.intp)
+        spoke_of[spoke_v] = spoke_at
+        H = self.halfedges
+        boundary = counts[inverse] == 1
+        leaving = np.zeros(self.n, dtype=np.intp)         # the boundary edge leaving v
+        leaving[H[boundary, 0]] = inverse[boundary]
+        closed = edge_at[leaving[fans[:, 1]]]
+        moved, m = edge_at[inverse], self.m
+        inv = np.concatenate([moved[:m], spoke_of[fans[:, 1]], moved[m:2 * m],
+                              spoke_of[fans[:, 0]], moved[2 * m:], closed])
+        cnt = np.empty(len(uniq), dtype=counts.dtype)
+        cnt[edge_at] = counts
+        cnt[closed] += 1
+        cnt[spoke_at] = 2
+        return uniq, inv, cnt
 
     # ------------------------------------------------------------------ checks
     def check_disc_like(self) -> None:

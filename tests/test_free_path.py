@@ -43,9 +43,20 @@ def test_pinned_blocks_solve_as_the_constrained_quadratic(mesh):
         PinnedQuadratic(conformal_energy_matrix(geom), [1, 1])
 
 
-@pytest.mark.parametrize("mesh", ["halftunnel.off", "lion.off"])
+def _grid_with_holes():
+    """A 10 x 10 grid with the faces around three interior vertices removed: three holes
+    whose loop vertices interleave with the others in index order."""
+    V, F = grid(9, 9, jitter=0.2)
+    keep = ~np.isin(F, [23, 56, 62]).any(axis=1)
+    used = np.unique(F[keep])
+    new = np.full(len(V), -1)
+    new[used] = np.arange(len(used))
+    return V[used], new[F[keep]]
+
+
+@pytest.mark.parametrize("mesh", ["halftunnel.off", "lion.off", "grid-holes"])
 def test_filled_geometry_reuses_the_real_faces_arrays(mesh):
-    V, F = real_mesh(mesh)
+    V, F = _grid_with_holes() if mesh == "grid-holes" else real_mesh(mesh)
     geom = MeshGeometry(V, F)
     geom.check_disc_like()
     geom.areas
@@ -57,6 +68,10 @@ def test_filled_geometry_reuses_the_real_faces_arrays(mesh):
     assert np.array_equal(filled.V, fresh.V) and np.array_equal(filled.F, fresh.F)
     for name in PER_FACE + ("boundary_vertices",):
         assert np.array_equal(getattr(filled, name), getattr(fresh, name)), name
+    # the edges merged with the spokes (no sort) are np.unique's of the filled mesh
+    assert "_undirected" in filled.__dict__
+    for got, want in zip(filled._undirected, fresh._undirected):
+        assert got.dtype == want.dtype and np.array_equal(got, want)
     assert filled.areas.shape == (fresh.m,)
 
 
