@@ -21,8 +21,9 @@ class SolveInfo:
     flipped : number of triangles of the island whose UV signed area is <= 0 relative to
         the island's orientation (`metrics.flipped_triangles`); a warning names them when
         there are any (ARAP: reversed triangles, see `arap.ARAPInfo`).
-    backend : the sparse factorization backends that ran ('cholmod', 'superlu' or
-        'cholmod+superlu': the KKT path and fallbacks are SuperLU; 'none'), filled by
+    backend : the factorization backends that ran ('cholmod', 'superlu' or
+        'cholmod+superlu': the KKT path and fallbacks are SuperLU; 'dense' for systems
+        below `linalg.DENSE_BELOW` unknowns under the automatic choice; 'none'), filled by
         `linalg.records_backend`.
     reweight_rounds : reweighting rounds run after the plain solve (constrained LSCM:
         `lscm._reweighted`; ARAP: overlap prevention).
@@ -40,7 +41,8 @@ class SolveInfo:
 
 def joined_backends(infos) -> str:
     """The factorization backends of several solves (`SolveInfo.backend` of each) as one
-    name, in order of first use: 'cholmod', 'superlu', 'cholmod+superlu'; '' for none."""
+    name, in order of first use: 'cholmod', 'superlu', 'cholmod+superlu', 'dense+cholmod';
+    '' for none."""
     names: list[str] = []
     for info in infos:
         for name in str(getattr(info, "backend", "") or "").split("+"):

@@ -20,7 +20,9 @@ LSCM is solved as an n x n complex Hermitian system, about half the cost of the 
 
 The backend is chosen automatically (CHOLMOD if `cvxopt.cholmod` imports), or by the
 environment variable ``CU_LINALG=cholmod|superlu``, or in code by `use_backend`; `backend()`
-names the one in use. CHOLMOD failing on a matrix (not positive definite, out of memory)
+names the one in use. Under the automatic choice, systems below DENSE_BELOW unknowns (a small
+island's) are factored dense by LAPACK (`DenseFactor`, recorded as 'dense'): a sparse
+factorization's fixed costs exceed the n^3/3 operations there. CHOLMOD failing on a matrix (not positive definite, out of memory)
 falls back to SuperLU for that matrix with a note; every factorization is recorded, and the
 solvers decorated with `records_backend` report the backends that ran in their
 `SolveInfo.backend` and the notes in their warnings.
@@ -154,7 +156,8 @@ def records_backend(method):
     """Decorator for a solver returning a tuple with a SolveInfo in it (result, info, ...):
     sets `info.backend` to the
     factorization backends that ran inside it ('cholmod', 'superlu', 'cholmod+superlu' when
-    a KKT system or a fallback used SuperLU; 'none' without a factorization) and adds the
+    a KKT system or a fallback used SuperLU; 'dense' for small systems, `DenseFactor`;
+    'none' without a factorization) and adds the
     fallback notes to `info.warnings`. Nested solvers (ARAP's LSCM start) count for both;
     the record is process-wide (worker threads count), so solvers running concurrently in
     threads would share it."""
