@@ -629,15 +629,14 @@ class MeshGeometry:
         if (counts > 2).any():
             raise MeshError(f"island has {int((counts > 2).sum())} non-manifold edges "
                             "(shared by more than two faces)")
-        # Orientation: an interior edge must be used once in each direction.
+        # Orientation: an interior edge must be used once in each direction, its two
+        # halfedges' forward flags summing to 1 (summed over every edge, read on the
+        # interior ones: no masked gathers)
         H = self.halfedges
-        interior = counts[inverse] == 2
-        if interior.any():
-            forward = H[interior, 0] < H[interior, 1]
-            per_edge = np.bincount(inverse[interior], weights=forward, minlength=len(counts))
-            bad = np.flatnonzero((counts == 2) & (per_edge != 1))
-            if len(bad):
-                self._raise_orientation(int(bad[0]), len(bad))
+        per_edge = np.bincount(inverse, weights=H[:, 0] < H[:, 1], minlength=len(counts))
+        bad = np.flatnonzero((counts == 2) & (per_edge != 1))
+        if len(bad):
+            self._raise_orientation(int(bad[0]), len(bad))
         used = np.zeros(self.n, dtype=bool)
         used[self.F.ravel()] = True
         if not used.all():
