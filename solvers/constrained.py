@@ -46,6 +46,7 @@ import numpy as np
 from .errors import ConstraintError
 from .line_rows import LineRows
 from .linalg import factor_general, factor_positive_definite
+from .mesh import compressed_matrix
 from .rows import MAX_SOFT_WEIGHT  # noqa: F401
 
 # A hard row holds when it misses by at most this times the UV diameter (rows have unit norm):
@@ -557,10 +558,10 @@ class PinnedQuadratic:
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
         self.free = np.ones(N, dtype=bool)
         self.free[self.bi] = False
-        if len(np.unique(self.bi)) != len(self.bi):
-            raise ValueError("a vertex is pinned twice")
         self.fi = np.flatnonzero(self.free)
         nf = len(self.fi)
+        if nf + len(self.bi) != N:      # fewer vertices cleared than pins given
+            raise ValueError("a vertex is pinned twice")
         new = np.full(N, -1, dtype=np.int64)
         new[self.fi] = np.arange(nf)
         row = new[np.repeat(np.arange(N), np.diff(H.indptr))]
@@ -571,8 +572,7 @@ class PinnedQuadratic:
         # csr of H_ff read as csc is its transpose, conj(H_ff) for a Hermitian H
         data = H.data[ff]
         data = np.conj(data) if np.iscomplexobj(data) else data
-        Hff = sp.csc_matrix((data, col[ff].astype(H.indices.dtype), indptr), shape=(nf, nf))
-        Hff.has_sorted_indices = True
+        Hff = compressed_matrix("csc", data, col[ff].astype(H.indices.dtype), indptr, (nf, nf))
         self.Hff = Hff
         fb = (row >= 0) & (col < 0)
         self._fb = (row[fb], H.indices[fb], H.data[fb])

@@ -103,6 +103,55 @@ def row_norms(X: np.ndarray) -> np.ndarray:
     return np.sqrt(Q[:, 0] + Q[:, 1] + Q[:, 2])
 
 
+# Edge counts below which `MeshGeometry._edge_pattern` transposes the edge list by a stable
+# argsort rather than scipy's csr -> csc (measured: 4 against 52 us at 218 edges, 33 against
+# 64 at 2400, 903 against 165 at 25k).
+TRANSPOSE_SORT_BELOW = 4096
+
+
+def compressed_matrix(fmt: str, data, indices, indptr, shape):
+    """(n_rows, n_cols) scipy.sparse csr_matrix (fmt "csr") or csc_matrix ("csc") of arrays
+    the caller built in canonical form: indptr (major + 1,) non-decreasing from 0, indices
+    (nnz,) in range and sorted within each row (column), data (nnz,).
+
+    The same object scipy's constructor makes of them (index arrays of its dtype, int32 while
+    nnz and the shape fit; `has_sorted_indices` set), without its format check: the check
+    scans every array and costs 20-40 us per matrix, most of a small island's set-up builds
+    several. Falls back to the constructor when scipy's matrices carry other attributes
+    than the ones set here (checked once against the constructor)."""
+    import scipy.sparse as sp
+    cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
+    itype = np.int32 if max(len(indices), *shape) < 2 ** 31 else np.int64
+    indices = indices if indices.dtype == itype else indices.astype(itype)
+    indptr = indptr if indptr.dtype == itype else indptr.astype(itype)
+    if not _UNCHECKED_LAYOUT:
+        A = cls((data, indices, indptr), shape=shape)
+    else:
+        A = cls.__new__(cls)
+        A.__dict__.update(_shape=tuple(map(int, shape)), maxprint=_UNCHECKED_LAYOUT[0],
+                          indices=indices, indptr=indptr, data=data)
+    A.has_sorted_indices = True
+    return A
+
+
+def _unchecked_layout() -> tuple:
+    """(maxprint,) when a csr/csc matrix made by scipy's constructor holds exactly the
+    attributes `compressed_matrix` sets (as on scipy 1.11-1.17), else ()."""
+    import scipy.sparse as sp
+    try:
+        for cls in (sp.csr_matrix, sp.csc_matrix):
+            A = cls((np.ones(1), np.zeros(1, np.int32), np.array([0, 1], np.int32)),
+                    shape=(1, 1))
+            if set(vars(A)) != {"_shape", "maxprint", "indices", "indptr", "data"}:
+                return ()
+        return (A.maxprint,)
+    except Exception:  # noqa: BLE001 - any other scipy: the constructor
+        return ()
+
+
+_UNCHECKED_LAYOUT = _unchecked_layout()
+
+
 def _check_bowtie(out_degree: np.ndarray, in_degree: np.ndarray) -> None:
     """Raise for the first vertex with more than one boundary edge leaving or entering it.
 
@@ -284,7 +333,6 @@ class MeshGeometry:
         Re(w) over incident edges. The 2E + n entries go straight into the cached pattern
         (`_edge_pattern`): no COO sort or duplicate sum per matrix.
         """
-        import scipy.sparse as sp
         if fmt not in ("csc", "csr"):
             raise ValueError(f"fmt must be 'csc' or 'csr', got {fmt!r}")
         edges = self.edges
@@ -296,12 +344,9 @@ class MeshGeometry:
         # entries are the transposed ones, -conj(w) above the diagonal and -w below
         upper, lower = (-w, -np.conj(w)) if fmt == "csr" else (-np.conj(w), -w)
         data[slot] = np.concatenate([upper, lower, diag])
-        cls = sp.csr_matrix if fmt == "csr" else sp.csc_matrix
         # own index arrays: an in-place index operation on one matrix (eliminate_zeros)
         # must not change the pattern of the next
-        A = cls((data, indices.copy(), indptr.copy()), shape=(self.n, self.n))
-        A.has_sorted_indices = True
-        return A
+        return compressed_matrix(fmt, data, indices.copy(), indptr.copy(), (self.n, self.n))
 
     @cached_property
     def _edge_pattern(self):
@@ -320,12 +365,19 @@ class MeshGeometry:
         # (i, j), i < j: right of row i's diagonal, in edge order (sorted by j within i)
         up = diag[E[:, 0]] + 1 + k - first[E[:, 0]]
         # (j, i): left of row j's diagonal, sorted by i within j: the transpose of the
-        # upper triangle, by scipy's counting sort (half the time of a stable argsort)
-        import scipy.sparse as sp
-        T = sp.csr_matrix((k, E[:, 1], first), shape=(n, n)).tocsc()
-        order, head = T.data, np.repeat(np.arange(n), np.diff(T.indptr))
+        # upper triangle, the edges in the stable order of j; by scipy's counting sort
+        # (half the time of a stable argsort on large meshes), by the argsort below
+        # TRANSPOSE_SORT_BELOW edges (the transpose's fixed cost is 50 us: the same order)
+        if len(E) < TRANSPOSE_SORT_BELOW:
+            order = np.argsort(E[:, 1], kind="stable")
+            tptr = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(below, out=tptr[1:])
+        else:
+            T = compressed_matrix("csr", k, E[:, 1], first, (n, n)).tocsc()
+            order, tptr = T.data, T.indptr
+        head = np.repeat(np.arange(n), np.diff(tptr))
         low = np.empty(len(E), dtype=np.int64)
-        low[order] = indptr[head] + np.arange(len(E)) - T.indptr[head]
+        low[order] = indptr[head] + np.arange(len(E)) - tptr[head]
         slot = np.concatenate([up, low, diag])
         indices = np.empty(len(slot), dtype=itype)
         indices[slot] = np.concatenate([E[:, 1], E[:, 0], np.arange(n)])
@@ -343,7 +395,6 @@ class MeshGeometry:
         grad phi_k = (N x e_k) / (2A) with e_k the edge opposite corner k (paper ch. 1);
         rows 3f..3f+2 hold the x, y, z components for face f. L = G^T diag(A) G.
         """
-        import scipy.sparse as sp
         N = self.face_normals_scaled / self.double_areas[:, None]
         E = self.edge_vectors
         g = np.cross(N[:, None, :], E) / self.double_areas[:, None, None]  # (m,3 corners,3 xyz)
@@ -357,8 +408,7 @@ class MeshGeometry:
         indices = np.repeat(cols[:, None, :], 3, axis=1).ravel()
         indptr = np.arange(0, 9 * self.m + 1, 3, dtype=np.int32 if 9 * self.m < 2 ** 31
                            else np.int64)
-        G = sp.csr_matrix((data, indices, indptr), shape=(3 * self.m, self.n))
-        G.has_sorted_indices = True
+        G = compressed_matrix("csr", data, indices, indptr, (3 * self.m, self.n))
         return G
 
     # ------------------------------------------------------------------ topology
@@ -366,13 +416,12 @@ class MeshGeometry:
     def edge_graph(self):
         """(n,n) scipy.sparse.csr_matrix: upper triangle of the edge graph, entry (i,j),
         i<j, the 3D length of edge ij (shortest paths: `geodesic.edge_path_distance`)."""
-        import scipy.sparse as sp
         E = self.edges      # sorted by (i, j): the CSR arrays directly
         length = self._edge_lengths()
         # row pointer by counting (a binary search per row read the strided column)
         indptr = np.zeros(self.n + 1, dtype=np.int64)
         np.cumsum(np.bincount(E[:, 0], minlength=self.n), out=indptr[1:])
-        return sp.csr_matrix((length, E[:, 1], indptr), shape=(self.n, self.n))
+        return compressed_matrix("csr", length, E[:, 1], indptr, (self.n, self.n))
 
     @cached_property
     def edge_graph_symmetric(self):
@@ -381,7 +430,6 @@ class MeshGeometry:
         directed graph: scipy's undirected sweep transposes the upper triangle on every call
         (a third of its time on a small mesh). Written into the edge-matrix pattern
         (`_edge_pattern`, which the energies build anyway) with its diagonal cut out."""
-        import scipy.sparse as sp
         indptr, indices, slot = self._edge_pattern
         n, ne = self.n, len(self.edges)
         length = self.edge_graph.data if "edge_graph" in self.__dict__ else \
@@ -392,9 +440,8 @@ class MeshGeometry:
         off = np.ones(len(indices), dtype=bool)
         off[slot[2 * ne:]] = False
         # one diagonal entry per row: row i starts i entries earlier without them
-        G = sp.csr_matrix((data[off], indices[off],
-                           indptr - np.arange(n + 1, dtype=indptr.dtype)), shape=(n, n))
-        G.has_sorted_indices = True
+        G = compressed_matrix("csr", data[off], indices[off],
+                              indptr - np.arange(n + 1, dtype=indptr.dtype), (n, n))
         return G
 
     def _edge_lengths(self) -> np.ndarray:
@@ -453,22 +500,24 @@ class MeshGeometry:
         # edges leaving it: no single next boundary vertex, so no simple loop through it
         _check_bowtie(np.bincount(B[:, 0], minlength=self.n),
                       np.bincount(B[:, 1], minlength=self.n))
-        nxt = np.full(self.n, -1, dtype=np.int64)
-        nxt[B[:, 0]] = B[:, 1]
-        seen = np.zeros(self.n, dtype=bool)
+        # the walk on Python ints (a dict of successors, a set of visited vertices): numpy
+        # scalar indexing costs a microsecond a step, most of the walk on a small island
+        tails = B[:, 0].tolist()
+        nxt = dict(zip(tails, B[:, 1].tolist()))
+        seen: set = set()
         loops = []
-        for start in np.sort(B[:, 0]):
-            if seen[start]:
+        for start in sorted(tails):
+            if start in seen:
                 continue
             loop = [start]
-            seen[start] = True
+            seen.add(start)
             v = nxt[start]
             while v != start:
-                if v < 0 or seen[v]:
-                    _raise_bowtie(int(loop[-1] if v < 0 else v))
-                seen[v] = True
+                if v < 0 or v in seen:      # no boundary edge leaves the last vertex
+                    _raise_bowtie(loop[-1] if v < 0 else v)
+                seen.add(v)
                 loop.append(v)
-                v = nxt[v]
+                v = nxt.get(v, -1)
             loops.append(np.array(loop, dtype=np.int64))
         loops.sort(key=lambda l: (-len(l), int(l.min())))
         return loops
@@ -481,8 +530,13 @@ class MeshGeometry:
     @cached_property
     def outer_loop(self) -> int:
         """Index in `boundary_loops` of the outer boundary: the longest loop in 3D."""
-        lengths = [np.linalg.norm(self.V[l] - self.V[np.roll(l, -1)], axis=1).sum()
-                   for l in self.boundary_loops]
+        loops = self.boundary_loops
+        if len(loops) == 1:
+            return 0
+        # row_norms is np.linalg.norm(axis=1) bit for bit; l[1:] + l[:1] is np.roll(l, -1)
+        lengths = [row_norms(self.V.take(l, axis=0)
+                             - self.V.take(np.concatenate([l[1:], l[:1]]), axis=0)).sum()
+                   for l in loops]
         return int(np.argmax(lengths))
 
     def filled_holes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -502,7 +556,10 @@ class MeshGeometry:
             V.append(self.V[loop].mean(axis=0)[None])
             # the loop runs with the surface on its left; the hole lies on its right, so the
             # fan triangles traverse each loop edge backwards
-            F.append(np.column_stack([np.roll(loop, -1), loop, np.full(len(loop), c)]))
+            fan = np.empty((len(loop), 3), dtype=np.int64)
+            fan[:-1, 0], fan[-1, 0] = loop[1:], loop[0]       # np.roll(loop, -1)
+            fan[:, 1], fan[:, 2] = loop, c
+            F.append(fan)
         return np.vstack(V), np.vstack(F)
 
     def filled_geometry(self) -> "MeshGeometry":
@@ -525,7 +582,43 @@ class MeshGeometry:
                 filled.__dict__[name] = np.concatenate([self.__dict__[name],
                                                         getattr(fans, name)])
         filled.__dict__["boundary_vertices"] = np.sort(self.boundary_loops[self.outer_loop])
+        if "_undirected" in self.__dict__:
+            filled.__dict__["_undirected"] = self._filled_undirected(fans.F)
         return filled
+
+    def _filled_undirected(self, fans: np.ndarray):
+        """`_undirected` of the hole-filled mesh from this mesh's, without a sort.
+
+        fans : (k,3) int64 the fan faces (next, v, c) of `filled_holes`, one per inner-loop
+        vertex v. The filled mesh's edges are these edges and one spoke (v, c) per fan;
+        in (min, max) order a spoke comes right after the edges leaving v (c exceeds every
+        real vertex), so every edge moves by the spokes of smaller vertices. Its halfedge
+        blocks are this mesh's with the fans' appended: (v, c) and (c, next) are spokes,
+        (next, v) the boundary edge leaving v, now shared by two faces. The same arrays as
+        `np.unique` of the filled mesh's keys."""
+        E, inverse, counts = self._undirected
+        order = np.argsort(fans[:, 1])
+        spoke_v = fans[order, 1]                           # sorted, each vertex once
+        spoke_at = np.searchsorted(E[:, 0], spoke_v, side="right") + np.arange(len(fans))
+        edge_at = np.arange(len(E)) + np.searchsorted(spoke_v, E[:, 0], side="left")
+        uniq = np.empty((len(E) + len(fans), 2), dtype=E.dtype)
+        uniq[edge_at] = E
+        uniq[spoke_at, 0], uniq[spoke_at, 1] = spoke_v, fans[order, 2]
+        spoke_of = np.zeros(self.n, dtype=np.intp)
+        spoke_of[spoke_v] = spoke_at
+        H = self.halfedges
+        boundary = counts[inverse] == 1
+        leaving = np.zeros(self.n, dtype=np.intp)         # the boundary edge leaving v
+        leaving[H[boundary, 0]] = inverse[boundary]
+        closed = edge_at[leaving[fans[:, 1]]]
+        moved, m = edge_at[inverse], self.m
+        inv = np.concatenate([moved[:m], spoke_of[fans[:, 1]], moved[m:2 * m],
+                              spoke_of[fans[:, 0]], moved[2 * m:], closed])
+        cnt = np.empty(len(uniq), dtype=counts.dtype)
+        cnt[edge_at] = counts
+        cnt[closed] += 1
+        cnt[spoke_at] = 2
+        return uniq, inv, cnt
 
     # ------------------------------------------------------------------ checks
     def check_disc_like(self) -> None:
@@ -536,15 +629,14 @@ class MeshGeometry:
         if (counts > 2).any():
             raise MeshError(f"island has {int((counts > 2).sum())} non-manifold edges "
                             "(shared by more than two faces)")
-        # Orientation: an interior edge must be used once in each direction.
+        # Orientation: an interior edge must be used once in each direction, its two
+        # halfedges' forward flags summing to 1 (summed over every edge, read on the
+        # interior ones: no masked gathers)
         H = self.halfedges
-        interior = counts[inverse] == 2
-        if interior.any():
-            forward = H[interior, 0] < H[interior, 1]
-            per_edge = np.bincount(inverse[interior], weights=forward, minlength=len(counts))
-            bad = np.flatnonzero((counts == 2) & (per_edge != 1))
-            if len(bad):
-                self._raise_orientation(int(bad[0]), len(bad))
+        per_edge = np.bincount(inverse, weights=H[:, 0] < H[:, 1], minlength=len(counts))
+        bad = np.flatnonzero((counts == 2) & (per_edge != 1))
+        if len(bad):
+            self._raise_orientation(int(bad[0]), len(bad))
         used = np.zeros(self.n, dtype=bool)
         used[self.F.ravel()] = True
         if not used.all():
@@ -555,9 +647,7 @@ class MeshGeometry:
             raise MeshError(f"island has {int(tiny.sum())} zero-area faces (first: face "
                             f"{int(np.flatnonzero(tiny)[0])}): dissolve degenerate geometry "
                             "first")
-        # the cached edge graph (CSR without a sort, reused by the pins' shortest paths)
-        # rather than a COO matrix of its own: same components
-        ncomp, _ = connected_components(self.edge_graph, directed=False)
+        ncomp, _ = connected_components(*self._component_graph())
         if ncomp != 1:
             raise MeshError(f"island is not connected ({ncomp} pieces)")
         if len(self.boundary_halfedges) == 0:
@@ -568,6 +658,21 @@ class MeshGeometry:
         if genus > 0:
             raise MeshError(f"island has {genus} handle(s) (genus {genus}): "
                             "mark seams that cut through each handle")
+
+    def _component_graph(self) -> tuple:
+        """(graph, directed, connection) arguments of `connected_components` giving the
+        island's pieces. With one boundary loop the pins' shortest paths run on this mesh's
+        symmetric edge graph (no holes to fill), and its strong components are the pieces
+        without the transpose an undirected count makes (a third of the time); otherwise
+        the upper triangle (`edge_graph`, CSR without a sort), undirected. Bow-tie vertices
+        are reported later, in the checks' order: here they only choose the upper one."""
+        try:
+            one_loop = len(self.boundary_loops) == 1
+        except MeshError:
+            one_loop = False
+        if one_loop:
+            return self.edge_graph_symmetric, True, "strong"
+        return self.edge_graph, False, "weak"
 
     def _check_finite_geometry(self) -> None:
         """Raise when a face's edge lengths or area overflow float64 (finite coordinates
