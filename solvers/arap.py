@@ -82,11 +82,30 @@ CONTINUATION_MIN_DET = 1e-8
 # the energy fell mostly in the iteration after a rebuild (face-50k: x 0.5-0.7, then x 0.99
 # on the stale metric): after 60 iterations SD 4.4e5 (area units) and 25 crushed with a
 # rebuild every 5, 1.9e4 and 4 crushed with one every iteration, for 12.9 instead of 8.9
-# CPU s. Moving onto the rows, the fresh metric stalls (camelhead, demo line + circle +
-# rectangle: misfit 3.4e-3 of the diameter after 50 iterations, energy rising 1e5-fold)
-# where every 5 reaches them in 30 (as on lion and camelhead with the whole chain).
-PROXY_UPDATE = 5
+# CPU s. Moving onto the rows, every 2 with PROXY_EXPONENT below (measured on camelhead's
+# demo set and its whole chain + circle + rectangle, numpy 1.26 and 2.5: every 1 and 3 ended
+# flip-free too but with a refused CHOLMOD factorization on one of the two, every 5 left
+# 240 and 8 flips on numpy 1.26).
+PROXY_UPDATE = 2
 PROXY_UPDATE_ON_ROWS = 1
+# Exponent k of the continuation's face weights w = 1 + 3/2 (s1^-k + s2^-k) (`_RowsProxy`).
+# The symmetric Dirichlet Hessian of a face (Smith, de Goes and Kim 2019, analytic
+# eigensystems; halved) has the stretch eigenvalues 1 + 3 s^-4 and the flip (anticonformal
+# shear) eigenvalue 1 + (s1^2 + s1 s2 + s2^2) / (s1 s2)^3, ~ s2^-3 / s1 on a sliver; a scalar
+# weight serves both, and the one that minimises the worse of the ratios lambda / w, w /
+# lambda is their geometric mean, ~ s2^-3.5 for s1 ~ 1. With k = 4 (the stretch eigenvalue,
+# the paper's ch. 6 proxy) the weights next to a crushed line end passed 1e20: beyond double
+# precision (a weight above 1/eps ~ 4.5e15 drowns its light neighbours in the factor),
+# CHOLMOD refused the matrix and SuperLU's answer on a numerically singular matrix decided
+# camelhead's whole chain + circle + rectangle (flip-free on numpy 1.26, 240 flips on 2.5).
+# Measured (every 2): k = 3.5 ends every continuation case flip-free on both numpy versions
+# with no refused factorization; k = 4 lost the whole chain + circle + rectangle, k = 3
+# (every 1-3) camelhead's demo set, the exact geometric mean (with its 1/s1 factor) the
+# chain + circle + rectangle; capping w at 1e8..1e14 or a floor on det J in the line
+# searches lost one or the other. k = 3.5 still lets w grow without bound on a sliver: a
+# measured setting between failing ones, not a conditioning guarantee (README, *What make
+# demo shows*).
+PROXY_EXPONENT = 3.5
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -814,9 +833,11 @@ class _PreventionState:
 
 class _RowsProxy:
     """The proxy metric of `refine.descend_onto_rows` for an ARAPSolver's island: the
-    cotangent Laplacian with per-face weights w_T = 1 + 3 (s1^-4 + s2^-4) / 2 from the
-    current singular values (the scalar part of the symmetric Dirichlet Hessian,
-    f''(s) = 2 + 6 s^-4 per direction, halved), on the island's rows and pins."""
+    cotangent Laplacian with per-face weights w_T = 1 + 3 (s1^-k + s2^-k) / 2 from the
+    current singular values, k = PROXY_EXPONENT (at k = 4 the scalar part of the symmetric
+    Dirichlet Hessian, f''(s) = 2 + 6 s^-4 per direction, halved; 3.5 the geometric mean of
+    its stretch and flip eigenvalues on a sliver, see PROXY_EXPONENT), on the island's rows
+    and pins."""
 
     def __init__(self, solver, every: int = PROXY_UPDATE,
                  every_on_rows: int = PROXY_UPDATE_ON_ROWS):
@@ -838,7 +859,7 @@ class _RowsProxy:
         sv = self.solver
         s1, s2 = np.abs(a) + np.abs(b), np.abs(a) - np.abs(b)
         weight = sv._base_weight.copy()
-        weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -4 + s2 ** -4)
+        weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -PROXY_EXPONENT + s2 ** -PROXY_EXPONENT)
         rows = sv.rows
         ew = sv.core.edge_weights(weight)
         L = sv.geom.edge_matrix(ew)
