@@ -64,8 +64,8 @@ _MAX_STEP_FRACTION = 0.5
 # with |dE/dt| at most half the start's (the values before the refinement's were tightened).
 # With the refinement's 0.5 and 0.1 instead, camelhead's 98-edge chain with a circle and a
 # rectangle stopped after 50 steps with the rows missed by 8e-3 of the diameter (291 flips
-# left), against on the rows and flip-free with 0.9 and 0.5 (numpy 1.26; on numpy 2.5 that
-# case stalls with either, README *What make demo shows*)
+# left), against on the rows and flip-free with 0.9 and 0.5 (numpy 1.26, with the metric's
+# earlier s^-4 weights; arap.PROXY_EXPONENT)
 _MOVE_STEP_FRACTION = _ROWS_STEP_FRACTION = 0.9
 _ROWS_CURVATURE = 0.5
 _ARMIJO = 1e-4

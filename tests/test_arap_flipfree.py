@@ -8,8 +8,10 @@ camelhead 5 flipped and, from the old slit start, 62 crushed):
 - camelhead with the `make demo` line (`tools/demo_constraints.py`: the middle third, 33
   edges, of its interior chain);
 - camelhead with that whole chain (98 edges) plus the demo's circle and rectangle (264 flips
-  before the continuation start): flip-free on numpy 1.26 only, so its test asserts a true
-  report rather than the outcome.
+  before the continuation start; flip-free on numpy 1.26 and 2.5 since the continuation's
+  metric weights faces by s^-3.5, `arap.PROXY_EXPONENT`).
+Every continuation here factors its metric with CHOLMOD: no 'CHOLMOD could not factor' note
+(with s^-4 weights they passed 1e20 and SuperLU's answer decided the outcome).
 The continuation start (`ARAPSolver.continuation_start`: the slit layout of the line,
 moved towards the ARAP map, carried onto the other rows by a flip-free penalty continuation
 of the symmetric Dirichlet energy) replaces the folded map, so the stored layout has no
@@ -67,7 +69,10 @@ def _camelhead_chain_circle_rectangle():
 
 @pytest.mark.parametrize("case", [_lion, _camelhead_demo_line], ids=["lion", "camelhead-33"])
 def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
-    V, F, cons = case()
+    _assert_flip_free_on_rows_and_ok(*case())
+
+
+def _assert_flip_free_on_rows_and_ok(V, F, cons):
     UV_free, _ = solve_island("ARAP", V, F)
     UV, info = solve_island("ARAP", V, F, constraints=cons)
     m = distortion(V, F, UV)
@@ -77,6 +82,7 @@ def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
     for r in info.residuals:
         assert r.satisfied and abs(r.residual) <= 1e-9 * diam, (r.name, r.residual)
     assert any("carried onto the constraints without flips" in w for w in info.warnings)
+    assert not any("CHOLMOD could not factor" in w for w in info.warnings), info.warnings
     sd_free = distortion(V, F, UV_free)["symmetric_dirichlet_mean"]
     assert m["symmetric_dirichlet_mean"] <= SD_FACTOR * sd_free, (
         m["symmetric_dirichlet_mean"], sd_free)
@@ -85,29 +91,12 @@ def test_crushed_line_ends_flip_free_on_its_rows_and_ok(case):
 
 
 @pytest.mark.slow
-def test_the_whole_chain_with_a_circle_and_a_rectangle_is_ok_or_says_what_is_wrong():
+def test_the_whole_chain_with_a_circle_and_a_rectangle_ends_flip_free_and_ok():
     """camelhead's 98-edge chain with the demo's circle and rectangle: the continuation
-    reaches the rows on numpy 1.26 (flip-free, ok) but stalls on numpy 2.x, misfit about 1e-2
-    of the diameter after its 50 steps (its metric's face weights, ~ s2^-4, pass 1e20 there
-    and the factorization is at the mercy of rounding). Either way the rows hold to rounding
-    and the report is true to the written UVs: ok only without a flipped or crushed triangle,
-    else degraded with the flip count, the crushed line named and why each start failed."""
-    V, F, cons = _camelhead_chain_circle_rectangle()
-    UV, info = solve_island("ARAP", V, F, constraints=cons)
-    flipped = distortion(V, F, UV)["flipped"]
-    assert info.flipped == flipped
-    diam = float(np.abs(UV - UV.mean(axis=0)).max())
-    for r in info.residuals:
-        assert r.satisfied and abs(r.residual) <= 1e-9 * diam, (r.name, r.residual)
-    check = check_island(V, F, UV[F.ravel()].astype(np.float32), F.ravel(), cons)
-    if flipped == 0 and crushed_triangles(V, F, UV) == 0:
-        assert check.status == "ok", check.problems
-        assert any("carried onto the constraints without flips" in w for w in info.warnings)
-    else:
-        assert check.status == "degraded"
-        assert f"{flipped} flipped triangles" in check.problems
-        note = next(w for w in info.warnings if "still flipped" in w)
-        assert "line 'line'" in note and "crushed" in note and "continuation" in note
+    reaches the rows flip-free on numpy 1.26 and 2.5 (with the s^-4 metric it stalled on
+    2.5, misfit about 1e-2 of the diameter after its 50 steps, 240 flips, the matrix refused
+    by CHOLMOD), so the island is ok like the single-line cases."""
+    _assert_flip_free_on_rows_and_ok(*_camelhead_chain_circle_rectangle())
 
 
 def _prevention_start(V, F, cons):
