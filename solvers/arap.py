@@ -100,9 +100,9 @@ PROXY_UPDATE_ON_ROWS = 1
 # camelhead's whole chain + circle + rectangle (flip-free on numpy 1.26, 240 flips on 2.5).
 # Measured (every 2): k = 3.5 ends every continuation case flip-free on both numpy versions
 # with no refused factorization; k = 4 lost the whole chain + circle + rectangle, k = 3
-# (every 1-3) camelhead's demo set, the exact geometric mean (with its 1/s1 factor) the
-# chain + circle + rectangle; capping w at 1e8..1e14 or a floor on det J in the line
-# searches lost one or the other. k = 3.5 still lets w grow without bound on a sliver: a
+# (every 1 or 3) camelhead's demo set, the exact geometric mean (with its 1/s1 factor) the
+# chain + circle + rectangle; with k = 4, capping w at 1e8..1e14 or a floor on det J in the
+# line searches lost that case too. k = 3.5 still lets w grow without bound on a sliver: a
 # measured setting between failing ones, not a conditioning guarantee (README, *What make
 # demo shows*).
 PROXY_EXPONENT = 3.5
