@@ -219,9 +219,10 @@ def _cut_positions(V, head, tail, along):
 
 
 def _tutte_with_cut(geom, loop, cut, positions):
-    """Uniform-weight Tutte map with the boundary on a circle and `cut` on its diameter."""
+    """Floater map (mean-value weights, `_mean_value_weights`) with the boundary on a circle
+    and `cut` on its diameter."""
     import scipy.sparse as sp
-    from .linalg import factor_positive_definite
+    from .linalg import factor_general
     x, R = positions
     ends = (int(cut[0]), int(cut[-1]))
     z = np.zeros(geom.n, dtype=np.complex128)
@@ -240,11 +241,39 @@ def _tutte_with_cut(geom, loop, cut, positions):
         fixed[vs] = True
     z[cut] = x
     fixed[cut] = True
-    A = _adjacency(geom)
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    Lg = (sp.diags(deg) - A).tocsr()
+    W = _mean_value_weights(geom)
+    Lg = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
     free = np.flatnonzero(~fixed)
     fix = np.flatnonzero(fixed)
-    factor = factor_positive_definite(Lg[free][:, free].tocsc())
+    factor = factor_general(Lg[free][:, free].tocsc())
     z[free] = factor.solve(-(Lg[free][:, fix] @ z[fix]))
     return z
+
+
+def _mean_value_weights(geom) -> "sp.csr_matrix":
+    """(n,n) sparse non-symmetric Floater mean-value weights of the 3D mesh (Floater 2003,
+    "Mean value coordinates"): w_ij = (tan(a/2) + tan(b/2)) / |x_j - x_i| over the angles a,
+    b at vertex i of the two faces on edge ij. All positive (angles below pi), so the
+    convex-combination theorem holds as for uniform weights, but they follow the mesh's
+    density and shape: uniform weights shrink dense regions, and on face-200k crushed a
+    strip along the line's extension flat (smallest det J 1.5e-10)."""
+    import scipy.sparse as sp
+    F, V = geom.F, geom.V
+    half = np.tan(0.5 * np.nan_to_num(geom.angles, nan=0.0))       # (m,3) at each corner
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i = F[:, k]
+        for j in (F[:, (k + 1) % 3], F[:, (k + 2) % 3]):
+            length = np.linalg.norm(V[j] - V[i], axis=1)
+            rows.append(i)
+            cols.append(j)
+            vals.append(half[:, k] / np.maximum(length, 1e-300))
+    vals = np.concatenate(vals)
+    # degenerate faces (zero angles or lengths) must not leave a vertex without weight
+    # or give an infinite one: floor every weight at a tiny share of the median
+    good = np.isfinite(vals) & (vals > 0)
+    floor = 1e-9 * float(np.median(vals[good])) if good.any() else 1.0
+    vals = np.where(good, np.maximum(vals, floor), floor)
+    W = sp.coo_matrix((vals, (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(geom.n, geom.n))
+    return W.tocsr()
