@@ -33,10 +33,13 @@ from .mesh import MeshGeometry
 
 
 def _adjacency(geom: MeshGeometry):
-    """(n,n) sparse boolean vertex adjacency of the mesh's edges."""
+    """(n,n) sparse symmetric vertex adjacency of the mesh's edges, each entry the edge's 3D
+    length (floored at a tiny share of the mean, so a zero-length edge stays an edge)."""
     import scipy.sparse as sp
     E = geom.edges
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+    length = np.linalg.norm(geom.V[E[:, 1]] - geom.V[E[:, 0]], axis=1)
+    length = np.maximum(length, 1e-12 * (float(length.mean()) if len(length) else 1.0))
+    A = sp.coo_matrix((np.r_[length, length], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
                       shape=(geom.n, geom.n))
     return A.tocsr()
 
@@ -50,13 +53,14 @@ def _touching(A, vertices) -> np.ndarray:
 
 
 def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
-               cost: np.ndarray | None = None) -> np.ndarray:
-    """Shortest hop path (q1, ..., p) from `start` (an end of the cut) to an outer-boundary
-    vertex p: q1 a neighbour of `start` touching no other cut vertex, the rest touching no
+               cost: np.ndarray | None = None, targets: np.ndarray | None = None) -> np.ndarray:
+    """Shortest path (3D edge lengths times `cost` of the vertex entered) (q1, ..., p) from `start` (an end of the cut) to an outer-boundary
+    vertex p (one of `targets`, an (n,) bool mask within `on_boundary`, if given): q1 a neighbour of `start` touching no other cut vertex, the rest touching no
     cut vertex at all (so the extended cut has no edge between non-consecutive vertices).
     Returns (k,) int64, empty if `start` is on the boundary. Raises MeshError when no such
     path exists.
     """
+    import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
     if on_boundary[start]:
         return np.zeros(0, dtype=np.int64)
@@ -72,19 +76,19 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
     allowed[first] = True
     if len(first) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
+    # from `start` itself (only its edges to `first` are kept), so the first edge's length
+    # counts as well
+    allowed[start] = True
     keep = np.flatnonzero(allowed)
     index = np.full(A.shape[0], -1)
     index[keep] = np.arange(len(keep))
-    G = A[keep][:, keep]
-    if cost is None:
-        dist, pred, source = dijkstra(G, unweighted=True, indices=index[first],
-                                      min_only=True, return_predecessors=True)
-    else:
-        import scipy.sparse as sp
-        G = sp.csr_matrix(G.multiply(cost[keep][None, :]))    # entering v costs cost[v]
-        dist, pred, source = dijkstra(G, directed=True, indices=index[first],
-                                      min_only=True, return_predecessors=True)
-    hit = np.flatnonzero(on_boundary[keep] & np.isfinite(dist))
+    G = A[keep][:, keep].tocsr()
+    if cost is not None:
+        G = G.multiply(cost[keep][None, :])                   # entering v costs cost[v]
+    dist, pred = dijkstra(sp.csr_matrix(G), directed=True, indices=index[start],
+                          return_predecessors=True)
+    ends = on_boundary if targets is None else targets
+    hit = np.flatnonzero(ends[keep] & np.isfinite(dist))
     if len(hit) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
     v = int(hit[np.argmin(dist[hit])])
@@ -92,7 +96,7 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
     while pred[v] >= 0:
         v = int(pred[v])
         out.append(v)
-    return keep[np.array(out[::-1], dtype=np.int64)]
+    return keep[np.array(out[::-1][1:], dtype=np.int64)]
 
 
 # `_away_cost`: vertices closer than this share of the chain's edge count (in hops) to the
@@ -118,6 +122,52 @@ def _away_cost(A, path: np.ndarray, start: int) -> np.ndarray:
         near = dijkstra(A, unweighted=True, indices=far, min_only=True, limit=D)
         cost[np.isfinite(near)] = _AWAY_PENALTY
     return cost
+
+
+# `_wedge_cost`: the band (in hops) about the cut in which an extension must not come closer
+# to the cut's other vertices than to its own start
+_WEDGE_HOPS = 3
+
+
+def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.ndarray:
+    """(n,) cost of entering each vertex on the extension from `start`: `cost` (1 if None),
+    raised to `_AWAY_PENALTY` where a vertex lies within `_WEDGE_HOPS` hops of the cut's
+    other vertices and closer to them than to `start`. A shortest path that curls back
+    towards the cut encloses a pocket whose only way out is a gap of a hop or two between
+    cut vertices; the convex combination map puts both sides of the gap on the diameter,
+    so the pocket is crushed onto it (measured: face-200k's bench line, the plain head
+    extension back within 2 hops of the line's first vertices, det J 1.5e-10)."""
+    from scipy.sparse.csgraph import dijkstra
+    cut = np.asarray(cut)
+    others = cut[cut != start]
+    out = np.ones(A.shape[0]) if cost is None else cost.copy()
+    if len(others) == 0:
+        return out
+    near = dijkstra(A, unweighted=True, indices=others, min_only=True, limit=_WEDGE_HOPS)
+    own = dijkstra(A, unweighted=True, indices=[start], min_only=True,
+                   limit=_WEDGE_HOPS + 1)
+    out[np.isfinite(near) & (near < own)] = max(_AWAY_PENALTY, out.max())
+    return out
+
+
+# the tail's extension ends at least this share of the boundary loop's vertices away from
+# the head's end on either side, so that neither half-disc's arc is nearly empty
+_MIN_ARC_SHARE = 0.25
+
+
+def _far_from(loop: np.ndarray, end: int, n: int) -> np.ndarray:
+    """(n,) bool: the loop's vertices at least `_MIN_ARC_SHARE` of its length from `end`
+    along it (either way); every loop vertex if `end` is not on it. A cut whose two ends
+    are close along the loop leaves one half-disc an arc of a few vertices, and the convex
+    combination map collapses that half onto the diameter."""
+    mask = np.zeros(n, dtype=bool)
+    at = np.flatnonzero(loop == end)
+    if len(at) == 0:
+        mask[loop] = True
+        return mask
+    k = np.abs(np.arange(len(loop)) - at[0])
+    mask[loop[np.minimum(k, len(loop) - k) >= _MIN_ARC_SHARE * len(loop)]] = True
+    return mask
 
 
 def _chain_is_induced(A, cut: np.ndarray) -> bool:
@@ -170,10 +220,12 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     # the plain ones crush camelhead's 33-edge line.
     for away in (True, False):
         try:
-            head = _extension(A, int(path[0]), path, on_boundary,
-                              _away_cost(A, path, int(path[0])) if away else None)
-            tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary,
-                              _away_cost(A, path, int(path[-1])) if away else None)
+            head = _extension(A, int(path[0]), path, on_boundary, _wedge_cost(
+                A, path, int(path[0]), _away_cost(A, path, int(path[0])) if away else None))
+            far = _far_from(loop, int(head[-1]) if len(head) else int(path[0]), geom.n)
+            tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary, _wedge_cost(
+                A, np.r_[head, path], int(path[-1]),
+                _away_cost(A, path, int(path[-1])) if away else None), far)
         except MeshError as exc:
             error = exc
             continue
