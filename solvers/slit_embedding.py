@@ -6,13 +6,17 @@ line's vertices are held).
 Construction. Extend the chain at both ends by an edge path to the outer boundary; the
 extended chain (the *cut*) splits the disc into two discs. Map the outer boundary onto a
 circle and the cut onto one of its diameters, the chain's vertices at the positions the
-constraint rows ask for; every other vertex is the average of its neighbours (uniform
-Tutte weights). Each half is then a convex combination map of a disc onto a convex domain
-(half of the circle), which Floater's theorem makes an embedding: no triangle is flipped,
+constraint rows ask for; every other vertex is a convex combination of its neighbours with
+Floater's mean-value weights of the 3D mesh. Each half is then a convex combination map of
+a disc onto a convex domain (half of the circle), which Floater's theorem makes an embedding: no triangle is flipped,
 provided no edge joins two cut vertices that are not consecutive along the cut (such an edge
 would lie on the diameter, and its triangles would be degenerate). The chain itself is
-checked for that; the extensions are chosen so (a shortest hop path through vertices that
-touch no other cut vertex is induced, so it has no such edge).
+checked for that; the extensions are chosen so (a shortest path through vertices that
+touch no other cut vertex is induced, so it has no such edge). The map is flip-free for any
+positive weights and extensions; the weights and the extensions' shape decide how thin its
+thinnest triangles are (`_mean_value_weights`, `_extension`, `_wedge_cost`: measured smallest
+det J on face-200k's bench line 1.5e-10 with uniform weights and hop-shortest extensions,
+5.9e-4 now).
 
 The layout satisfies every row of a single line (similar or exact) by construction; the
 refinement (`refine.py`) then lowers its distortion without leaving the rows or folding.
@@ -53,10 +57,14 @@ def _touching(A, vertices) -> np.ndarray:
 
 
 def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
-               cost: np.ndarray | None = None, targets: np.ndarray | None = None) -> np.ndarray:
-    """Shortest path (3D edge lengths times `cost` of the vertex entered) (q1, ..., p) from `start` (an end of the cut) to an outer-boundary
-    vertex p (one of `targets`, an (n,) bool mask within `on_boundary`, if given): q1 a neighbour of `start` touching no other cut vertex, the rest touching no
-    cut vertex at all (so the extended cut has no edge between non-consecutive vertices).
+               cost: np.ndarray | None = None) -> np.ndarray:
+    """Shortest path (q1, ..., p) from `start` (an end of the cut) to an outer-boundary vertex
+    p, each edge costing its 3D length times `cost` of the vertex it enters: q1 a neighbour
+    of `start` touching no other cut vertex, the rest touching no cut vertex at all (so the
+    extended cut has no edge between non-consecutive vertices). By length rather than by
+    hops: among the many hop-shortest paths the search takes any, and one that runs round
+    the chain's end encloses a crushed pocket (measured on face-200k's bench line: smallest
+    det J 1.5e-10 by hops, 2.7e-5 by length, both with uniform weights).
     Returns (k,) int64, empty if `start` is on the boundary. Raises MeshError when no such
     path exists.
     """
@@ -87,8 +95,7 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
         G = G.multiply(cost[keep][None, :])                   # entering v costs cost[v]
     dist, pred = dijkstra(sp.csr_matrix(G), directed=True, indices=index[start],
                           return_predecessors=True)
-    ends = on_boundary if targets is None else targets
-    hit = np.flatnonzero(ends[keep] & np.isfinite(dist))
+    hit = np.flatnonzero(on_boundary[keep] & np.isfinite(dist))
     if len(hit) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
     v = int(hit[np.argmin(dist[hit])])
@@ -100,7 +107,7 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
 
 
 # `_away_cost`: vertices closer than this share of the chain's edge count (in hops) to the
-# chain's far part cost `_AWAY_PENALTY` hops each
+# chain's far part cost `_AWAY_PENALTY` times their edges' lengths
 _AWAY_SHARE = 0.25
 _AWAY_PENALTY = 100.0
 
@@ -108,7 +115,7 @@ _AWAY_PENALTY = 100.0
 def _away_cost(A, path: np.ndarray, start: int) -> np.ndarray:
     """(n,) cost of entering each vertex on the extension from the chain's end `start`:
     1, or `_AWAY_PENALTY` within D = max(2, `_AWAY_SHARE` x edges) hops of the chain's
-    vertices more than D edges from `start`. A shortest hop path to the nearest boundary
+    vertices more than D edges from `start`. A shortest path to the nearest boundary
     can turn back along the chain; the strip between the two then lies on both sides of
     the diameter's end in the Tutte map, and its triangles are crushed flat (measured:
     camelhead with the middle third of its interior chain, smallest det J 2.6e-10)."""
@@ -135,8 +142,9 @@ def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.n
     other vertices and closer to them than to `start`. A shortest path that curls back
     towards the cut encloses a pocket whose only way out is a gap of a hop or two between
     cut vertices; the convex combination map puts both sides of the gap on the diameter,
-    so the pocket is crushed onto it (measured: face-200k's bench line, the plain head
-    extension back within 2 hops of the line's first vertices, det J 1.5e-10)."""
+    so the pocket is crushed onto it (measured on face-200k's bench line, mean-value
+    weights: smallest det J 4.3e-5 without this cost, 5.9e-4 with it; face-50k 1.5e-3 and
+    1.8e-3)."""
     from scipy.sparse.csgraph import dijkstra
     cut = np.asarray(cut)
     others = cut[cut != start]
@@ -148,26 +156,6 @@ def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.n
                    limit=_WEDGE_HOPS + 1)
     out[np.isfinite(near) & (near < own)] = max(_AWAY_PENALTY, out.max())
     return out
-
-
-# the tail's extension ends at least this share of the boundary loop's vertices away from
-# the head's end on either side, so that neither half-disc's arc is nearly empty
-_MIN_ARC_SHARE = 0.25
-
-
-def _far_from(loop: np.ndarray, end: int, n: int) -> np.ndarray:
-    """(n,) bool: the loop's vertices at least `_MIN_ARC_SHARE` of its length from `end`
-    along it (either way); every loop vertex if `end` is not on it. A cut whose two ends
-    are close along the loop leaves one half-disc an arc of a few vertices, and the convex
-    combination map collapses that half onto the diameter."""
-    mask = np.zeros(n, dtype=bool)
-    at = np.flatnonzero(loop == end)
-    if len(at) == 0:
-        mask[loop] = True
-        return mask
-    k = np.abs(np.arange(len(loop)) - at[0])
-    mask[loop[np.minimum(k, len(loop) - k) >= _MIN_ARC_SHARE * len(loop)]] = True
-    return mask
 
 
 def _chain_is_induced(A, cut: np.ndarray) -> bool:
@@ -212,20 +200,19 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     if not _chain_is_induced(A, path):
         raise MeshError("an edge joins two vertices of the line that are not consecutive")
     best, best_det, error = None, 0.0, None
-    # two choices of extension (`_away_cost`, and plain shortest hop paths): the layout
+    # two choices of extension (`_away_cost`, and plain shortest paths): the layout
     # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
-    # The paths that avoid the chain gave a collapsed layout on face-200k's
-    # bench line (measured: the avoiding head meets the boundary 2 boundary vertices from
-    # the tail's end, so one half-disc has no arc vertex and collapses onto the diameter),
-    # the plain ones crush camelhead's 33-edge line.
+    # On face-200k's bench line the avoiding paths give the thinner layout (smallest det J
+    # 1.5e-6 against 5.9e-4; by hops the avoiding head went round the line's end and
+    # collapsed a region onto the diameter); the plain hop paths crushed camelhead's
+    # 33-edge line.
     for away in (True, False):
         try:
             head = _extension(A, int(path[0]), path, on_boundary, _wedge_cost(
                 A, path, int(path[0]), _away_cost(A, path, int(path[0])) if away else None))
-            far = _far_from(loop, int(head[-1]) if len(head) else int(path[0]), geom.n)
             tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary, _wedge_cost(
                 A, np.r_[head, path], int(path[-1]),
-                _away_cost(A, path, int(path[-1])) if away else None), far)
+                _away_cost(A, path, int(path[-1])) if away else None))
         except MeshError as exc:
             error = exc
             continue
