@@ -70,11 +70,12 @@ CONTINUATION_ITERATIONS = 30
 CONTINUATION_STEPS = 60
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations
-# (measured after `move_toward`: lion 6.4e-4, camelhead 1.0e-3 to 6.9e-3 end sliver-free,
-# face-50k 6.0e-6 ends flip-free with 4 slivers; face-200k's 1.1e-10 (after the move)
-# ended with 1338 slivers after 164 CPU s, and with the metric rebuilt every iteration on
-# the rows (PROXY_UPDATE_ON_ROWS) 972 slivers after 276 CPU s, against 554 flips in 37 s
-# without it, before the skipped prevention rounds were resumed: 448 flips in 24 s).
+# (measured with the uniform-weight slit layout: face-200k's 1.1e-10 after the move ended
+# with 1338 slivers after 164 CPU s, 972 with the metric rebuilt every iteration on the
+# rows, against 448 flips in 24 CPU s without the continuation; face-50k's 6.0e-6 ended
+# flip-free with 4 slivers). With mean-value weights and extensions by 3D length
+# (`slit_embedding`), after the move: lion 2.2e-3, camelhead 9.1e-4 to 1.1e-3, face-50k
+# 1.8e-3, face-200k 4.7e-4, all ending flip-free and sliver-free.
 CONTINUATION_MIN_DET = 1e-8
 # The continuation's proxy metric (`_RowsProxy`) is rebuilt from the current map every
 # PROXY_UPDATE iterations while it moves onto the rows, every PROXY_UPDATE_ON_ROWS once they
