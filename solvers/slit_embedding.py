@@ -294,8 +294,11 @@ def _mean_value_weights(geom) -> "sp.csr_matrix":
     "Mean value coordinates"): w_ij = (tan(a/2) + tan(b/2)) / |x_j - x_i| over the angles a,
     b at vertex i of the two faces on edge ij. All positive (angles below pi), so the
     convex-combination theorem holds as for uniform weights, but they follow the mesh's
-    density and shape: uniform weights shrink dense regions, and on face-200k crushed a
-    strip along the line's extension flat (smallest det J 1.5e-10)."""
+    density and shape where uniform ones shrink dense regions (measured smallest det J,
+    uniform -> mean-value, extensions by length with `_wedge_cost`: face.obj's interior
+    chain 5.6e-4 -> 6.5e-3, face-50k 1.3e-4 -> 1.8e-3, face-200k 2.5e-5 -> 5.9e-4, lion
+    2.1e-4 -> 8.0e-4, camelhead's middle third 1.1e-3 -> 8.9e-4). The matrix is not
+    symmetric, so it is factored by LU (`factor_general`)."""
     import scipy.sparse as sp
     F, V = geom.F, geom.V
     half = np.tan(0.5 * np.nan_to_num(geom.angles, nan=0.0))       # (m,3) at each corner

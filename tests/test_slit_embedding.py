@@ -71,6 +71,21 @@ def test_slit_embedding_is_flip_free_with_the_chain_on_its_positions(camelhead):
     assert np.ptp(radius) <= 1e-12 * radius.max()
 
 
+def test_mean_value_weights_reproduce_a_flat_mesh():
+    """Floater's mean-value coordinates have linear precision: on a flat mesh every interior
+    vertex is the weighted average of its neighbours (the map is the identity), to rounding
+    of the weighted sum (a few units of 1e-16 per term)."""
+    from constrained_unwrap.solvers.slit_embedding import _mean_value_weights
+    V, F = grid(9, 7, jitter=0.3, seed=3)     # jitter below half a cell: no face flips
+    geom = MeshGeometry(V, F)
+    W = _mean_value_weights(geom)
+    assert W.data.min() > 0
+    inner = np.setdiff1d(np.arange(geom.n), geom.boundary_loops[0])
+    P = V[:, :2]
+    moved = (W @ P)[inner] / np.asarray(W.sum(axis=1))[inner]
+    assert np.abs(moved - P[inner]).max() <= 1e-13
+
+
 # The slit layout's thinnest triangle, det J (3D to UV) over the layout's mean area ratio
 # (UV area / 3D area): the share of the mean scale its most compressed triangle keeps. Any
 # positive weights make the layout flip-free; how crushed it is depends on the weights and on
