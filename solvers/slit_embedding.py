@@ -297,7 +297,7 @@ def _mean_value_weights(geom) -> "sp.csr_matrix":
     density and shape where uniform ones shrink dense regions (measured smallest det J,
     uniform -> mean-value, extensions by length with `_wedge_cost`: face.obj's interior
     chain 5.6e-4 -> 6.5e-3, face-50k 1.3e-4 -> 1.8e-3, face-200k 2.5e-5 -> 5.9e-4, lion
-    2.1e-4 -> 8.0e-4, camelhead's middle third 1.1e-3 -> 8.9e-4). The matrix is not
+    2.1e-4 -> 8.0e-4, camelhead's demo line 1.0e-3 -> 8.6e-4). The matrix is not
     symmetric, so it is factored by LU (`factor_general`)."""
     import scipy.sparse as sp
     F, V = geom.F, geom.V

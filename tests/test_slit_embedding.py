@@ -89,28 +89,24 @@ def test_mean_value_weights_reproduce_a_flat_mesh():
 # The slit layout's thinnest triangle, det J (3D to UV) over the layout's mean area ratio
 # (UV area / 3D area): the share of the mean scale its most compressed triangle keeps. Any
 # positive weights make the layout flip-free; how crushed it is depends on the weights and on
-# the extensions to the boundary. Measured with uniform weights and hop-shortest extensions:
-# 1.7e-5 (face.obj's interior chain) and 4.0e-5 (camelhead, the chain's middle third), and
-# an absolute det J of 1.5e-10 on the generated face-200k, too crushed for the continuation
-# start (`arap.CONTINUATION_MIN_DET`); with mean-value weights and extensions by 3D length
-# kept out of the wedge about the cut: 2.1e-3 and 7.1e-4. The bound lies between the two,
-# 7x below the lowest share measured now.
+# the extensions to the boundary. Measured on the interior chains (`interior_chain`, the
+# benchmark's line) with uniform weights and hop-shortest extensions: 1.7e-5 (face.obj) and
+# 6.3e-5 (lion), and an absolute det J of 1.5e-10 on the generated face-200k, too crushed
+# for the continuation start (`arap.CONTINUATION_MIN_DET`); with mean-value weights and
+# extensions by 3D length kept out of the wedge about the cut: 2.1e-3 and 2.8e-4. The bound
+# lies between the two.
 THINNEST_SHARE = 1e-4
 
 
-@pytest.mark.parametrize("name, middle_third", [("face.obj", False), ("camelhead.off", True)],
-                         ids=["face", "camelhead-33"])
-def test_slit_layout_keeps_its_thinnest_triangle_off_the_line(name, middle_third):
+@pytest.mark.parametrize("name", ["face.obj", "lion.off"])
+def test_slit_layout_keeps_its_thinnest_triangle_off_the_line(name):
     V, F = real_mesh(name)
     chain = interior_chain(V, F)
-    if middle_third:
-        k = len(chain) // 3
-        chain = chain[k:2 * k + 1]
     geom = MeshGeometry(V, F)
     z = slit_embedding(geom, chain, _arc(V, chain))
     det = _det(geom, z)
-    uv = np.c_[z.real, z.imag][F]
-    uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])).sum()
+    e1, e2 = z[F[:, 1]] - z[F[:, 0]], z[F[:, 2]] - z[F[:, 0]]
+    uv_area = 0.5 * np.abs((e1.conj() * e2).imag).sum()
     mean = uv_area / geom.double_areas.sum() * 2.0
     assert det.min() > THINNEST_SHARE * mean, (det.min(), mean)
 
