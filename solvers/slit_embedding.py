@@ -8,9 +8,10 @@ extended chain (the *cut*) splits the disc into two discs. Map the outer boundar
 circle and the cut onto one of its diameters, the chain's vertices at the positions the
 constraint rows ask for; every other vertex is a convex combination of its neighbours with
 Floater's mean-value weights of the 3D mesh. Each half is then a convex combination map of
-a disc onto a convex domain (half of the circle), which Floater's theorem makes an embedding: no triangle is flipped,
-provided no edge joins two cut vertices that are not consecutive along the cut (such an edge
-would lie on the diameter, and its triangles would be degenerate). The chain itself is
+a disc onto a convex domain (half of the circle), which Floater's theorem makes an
+embedding: no triangle is flipped, provided no edge joins two cut vertices that are not
+consecutive along the cut (such an edge would lie on the diameter, and its triangles would
+be degenerate). The chain itself is
 checked for that; the extensions are chosen so (a shortest path through vertices that
 touch no other cut vertex is induced, so it has no such edge). The map is flip-free for any
 positive weights and extensions; the weights and the extensions' shape decide how thin its
@@ -43,8 +44,8 @@ def _adjacency(geom: MeshGeometry):
     E = geom.edges
     length = np.linalg.norm(geom.V[E[:, 1]] - geom.V[E[:, 0]], axis=1)
     length = np.maximum(length, 1e-12 * (float(length.mean()) if len(length) else 1.0))
-    A = sp.coo_matrix((np.r_[length, length], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
-                      shape=(geom.n, geom.n))
+    rows, cols = np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]]
+    A = sp.coo_matrix((np.r_[length, length], (rows, cols)), shape=(geom.n, geom.n))
     return A.tocsr()
 
 
@@ -203,9 +204,9 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     # two choices of extension (`_away_cost`, and plain shortest paths): the layout
     # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
     # On face-200k's bench line the avoiding paths give the thinner layout (smallest det J
-    # 1.5e-6 against 5.9e-4; by hops the avoiding head went round the line's end and
-    # collapsed a region onto the diameter); the plain hop paths crushed camelhead's
-    # 33-edge line.
+    # 1.5e-6 against the plain ones' 5.9e-4; by hops the avoiding head went round the
+    # line's end and collapsed a region onto the diameter); plain hop paths crushed
+    # camelhead's 33-edge line.
     for away in (True, False):
         try:
             head = _extension(A, int(path[0]), path, on_boundary, _wedge_cost(
