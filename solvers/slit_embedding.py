@@ -11,13 +11,12 @@ Floater's mean-value weights of the 3D mesh. Each half is then a convex combinat
 a disc onto a convex domain (half of the circle), which Floater's theorem makes an
 embedding: no triangle is flipped, provided no edge joins two cut vertices that are not
 consecutive along the cut (such an edge would lie on the diameter, and its triangles would
-be degenerate). The chain itself is
-checked for that; the extensions are chosen so (a shortest path through vertices that
-touch no other cut vertex is induced, so it has no such edge). The map is flip-free for any
-positive weights and extensions; the weights and the extensions' shape decide how thin its
-thinnest triangles are (`_mean_value_weights`, `_extension`, `_wedge_cost`: measured smallest
-det J on face-200k's bench line 1.5e-10 with uniform weights and hop-shortest extensions,
-5.9e-4 now).
+be degenerate). The chain itself is checked for that; the extensions are chosen so (a
+shortest path through vertices that touch no other cut vertex is induced, so it has no such
+edge). The map is flip-free for any positive weights and extensions; the weights and the
+extensions' shape decide how thin its thinnest triangles are (`_mean_value_weights`,
+`_extension`, `_wedge_cost`: measured smallest det J on face-200k's bench line 1.5e-10
+with uniform weights and hop-shortest extensions, 5.9e-4 now).
 
 The layout satisfies every row of a single line (similar or exact) by construction; the
 refinement (`refine.py`) then lowers its distortion without leaving the rows or folding.
