@@ -6,13 +6,17 @@ line's vertices are held).
 Construction. Extend the chain at both ends by an edge path to the outer boundary; the
 extended chain (the *cut*) splits the disc into two discs. Map the outer boundary onto a
 circle and the cut onto one of its diameters, the chain's vertices at the positions the
-constraint rows ask for; every other vertex is the average of its neighbours (uniform
-Tutte weights). Each half is then a convex combination map of a disc onto a convex domain
-(half of the circle), which Floater's theorem makes an embedding: no triangle is flipped,
-provided no edge joins two cut vertices that are not consecutive along the cut (such an edge
-would lie on the diameter, and its triangles would be degenerate). The chain itself is
-checked for that; the extensions are chosen so (a shortest hop path through vertices that
-touch no other cut vertex is induced, so it has no such edge).
+constraint rows ask for; every other vertex is a convex combination of its neighbours with
+Floater's mean-value weights of the 3D mesh. Each half is then a convex combination map of
+a disc onto a convex domain (half of the circle), which Floater's theorem makes an
+embedding: no triangle is flipped, provided no edge joins two cut vertices that are not
+consecutive along the cut (such an edge would lie on the diameter, and its triangles would
+be degenerate). The chain itself is checked for that; the extensions are chosen so (a
+shortest path through vertices that touch no other cut vertex is induced, so it has no such
+edge). The map is flip-free for any positive weights and extensions; the weights and the
+extensions' shape decide how thin its thinnest triangles are (`_mean_value_weights`,
+`_extension`, `_wedge_cost`: measured smallest det J on face-200k's bench line 1.5e-10
+with uniform weights and hop-shortest extensions, 5.9e-4 now).
 
 The layout satisfies every row of a single line (similar or exact) by construction; the
 refinement (`refine.py`) then lowers its distortion without leaving the rows or folding.
@@ -33,11 +37,14 @@ from .mesh import MeshGeometry
 
 
 def _adjacency(geom: MeshGeometry):
-    """(n,n) sparse boolean vertex adjacency of the mesh's edges."""
+    """(n,n) sparse symmetric vertex adjacency of the mesh's edges, each entry the edge's 3D
+    length (floored at a tiny share of the mean, so a zero-length edge stays an edge)."""
     import scipy.sparse as sp
     E = geom.edges
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
-                      shape=(geom.n, geom.n))
+    length = np.linalg.norm(geom.V[E[:, 1]] - geom.V[E[:, 0]], axis=1)
+    length = np.maximum(length, 1e-12 * (float(length.mean()) if len(length) else 1.0))
+    rows, cols = np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]]
+    A = sp.coo_matrix((np.r_[length, length], (rows, cols)), shape=(geom.n, geom.n))
     return A.tocsr()
 
 
@@ -51,12 +58,17 @@ def _touching(A, vertices) -> np.ndarray:
 
 def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
                cost: np.ndarray | None = None) -> np.ndarray:
-    """Shortest hop path (q1, ..., p) from `start` (an end of the cut) to an outer-boundary
-    vertex p: q1 a neighbour of `start` touching no other cut vertex, the rest touching no
-    cut vertex at all (so the extended cut has no edge between non-consecutive vertices).
+    """Shortest path (q1, ..., p) from `start` (an end of the cut) to an outer-boundary vertex
+    p, each edge costing its 3D length times `cost` of the vertex it enters: q1 a neighbour
+    of `start` touching no other cut vertex, the rest touching no cut vertex at all (so the
+    extended cut has no edge between non-consecutive vertices). By length rather than by
+    hops: among the many hop-shortest paths the search takes any, and one that runs round
+    the chain's end encloses a crushed pocket (measured on face-200k's bench line: smallest
+    det J 1.5e-10 by hops, 2.7e-5 by length, both with uniform weights).
     Returns (k,) int64, empty if `start` is on the boundary. Raises MeshError when no such
     path exists.
     """
+    import scipy.sparse as sp
     from scipy.sparse.csgraph import dijkstra
     if on_boundary[start]:
         return np.zeros(0, dtype=np.int64)
@@ -72,18 +84,17 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
     allowed[first] = True
     if len(first) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
+    # from `start` itself (only its edges to `first` are kept), so the first edge's length
+    # counts as well
+    allowed[start] = True
     keep = np.flatnonzero(allowed)
     index = np.full(A.shape[0], -1)
     index[keep] = np.arange(len(keep))
-    G = A[keep][:, keep]
-    if cost is None:
-        dist, pred, source = dijkstra(G, unweighted=True, indices=index[first],
-                                      min_only=True, return_predecessors=True)
-    else:
-        import scipy.sparse as sp
-        G = sp.csr_matrix(G.multiply(cost[keep][None, :]))    # entering v costs cost[v]
-        dist, pred, source = dijkstra(G, directed=True, indices=index[first],
-                                      min_only=True, return_predecessors=True)
+    G = A[keep][:, keep].tocsr()
+    if cost is not None:
+        G = G.multiply(cost[keep][None, :])                   # entering v costs cost[v]
+    dist, pred = dijkstra(sp.csr_matrix(G), directed=True, indices=index[start],
+                          return_predecessors=True)
     hit = np.flatnonzero(on_boundary[keep] & np.isfinite(dist))
     if len(hit) == 0:
         raise MeshError("no edge path from the line's end to the boundary avoids the line")
@@ -92,11 +103,11 @@ def _extension(A, start: int, cut: np.ndarray, on_boundary: np.ndarray,
     while pred[v] >= 0:
         v = int(pred[v])
         out.append(v)
-    return keep[np.array(out[::-1], dtype=np.int64)]
+    return keep[np.array(out[::-1][1:], dtype=np.int64)]
 
 
 # `_away_cost`: vertices closer than this share of the chain's edge count (in hops) to the
-# chain's far part cost `_AWAY_PENALTY` hops each
+# chain's far part cost `_AWAY_PENALTY` times their edges' lengths
 _AWAY_SHARE = 0.25
 _AWAY_PENALTY = 100.0
 
@@ -104,7 +115,7 @@ _AWAY_PENALTY = 100.0
 def _away_cost(A, path: np.ndarray, start: int) -> np.ndarray:
     """(n,) cost of entering each vertex on the extension from the chain's end `start`:
     1, or `_AWAY_PENALTY` within D = max(2, `_AWAY_SHARE` x edges) hops of the chain's
-    vertices more than D edges from `start`. A shortest hop path to the nearest boundary
+    vertices more than D edges from `start`. A shortest path to the nearest boundary
     can turn back along the chain; the strip between the two then lies on both sides of
     the diameter's end in the Tutte map, and its triangles are crushed flat (measured:
     camelhead with the middle third of its interior chain, smallest det J 2.6e-10)."""
@@ -118,6 +129,33 @@ def _away_cost(A, path: np.ndarray, start: int) -> np.ndarray:
         near = dijkstra(A, unweighted=True, indices=far, min_only=True, limit=D)
         cost[np.isfinite(near)] = _AWAY_PENALTY
     return cost
+
+
+# `_wedge_cost`: the band (in hops) about the cut in which an extension must not come closer
+# to the cut's other vertices than to its own start
+_WEDGE_HOPS = 3
+
+
+def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.ndarray:
+    """(n,) cost of entering each vertex on the extension from `start`: `cost` (1 if None),
+    raised to `_AWAY_PENALTY` where a vertex lies within `_WEDGE_HOPS` hops of the cut's
+    other vertices and closer to them than to `start`. A shortest path that curls back
+    towards the cut encloses a pocket whose only way out is a gap of a hop or two between
+    cut vertices; the convex combination map puts both sides of the gap on the diameter,
+    so the pocket is crushed onto it (measured on face-200k's bench line, mean-value
+    weights: smallest det J 4.3e-5 without this cost, 5.9e-4 with it; face-50k 1.5e-3 and
+    1.8e-3)."""
+    from scipy.sparse.csgraph import dijkstra
+    cut = np.asarray(cut)
+    others = cut[cut != start]
+    out = np.ones(A.shape[0]) if cost is None else cost.copy()
+    if len(others) == 0:
+        return out
+    near = dijkstra(A, unweighted=True, indices=others, min_only=True, limit=_WEDGE_HOPS)
+    own = dijkstra(A, unweighted=True, indices=[start], min_only=True,
+                   limit=_WEDGE_HOPS + 1)
+    out[np.isfinite(near) & (near < own)] = max(_AWAY_PENALTY, out.max())
+    return out
 
 
 def _chain_is_induced(A, cut: np.ndarray) -> bool:
@@ -162,18 +200,19 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     if not _chain_is_induced(A, path):
         raise MeshError("an edge joins two vertices of the line that are not consecutive")
     best, best_det, error = None, 0.0, None
-    # two choices of extension (`_away_cost`, and plain shortest hop paths): the layout
+    # two choices of extension (`_away_cost`, and plain shortest paths): the layout
     # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
-    # The paths that avoid the chain gave a collapsed layout on face-200k's
-    # bench line (measured: the avoiding head meets the boundary 2 boundary vertices from
-    # the tail's end, so one half-disc has no arc vertex and collapses onto the diameter),
-    # the plain ones crush camelhead's 33-edge line.
+    # On face-200k's bench line the avoiding paths give the thinner layout (smallest det J
+    # 1.5e-6 against the plain ones' 5.9e-4; by hops the avoiding head went round the
+    # line's end and collapsed a region onto the diameter); plain hop paths crushed
+    # camelhead's 33-edge line.
     for away in (True, False):
         try:
-            head = _extension(A, int(path[0]), path, on_boundary,
-                              _away_cost(A, path, int(path[0])) if away else None)
-            tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary,
-                              _away_cost(A, path, int(path[-1])) if away else None)
+            head = _extension(A, int(path[0]), path, on_boundary, _wedge_cost(
+                A, path, int(path[0]), _away_cost(A, path, int(path[0])) if away else None))
+            tail = _extension(A, int(path[-1]), np.r_[head, path], on_boundary, _wedge_cost(
+                A, np.r_[head, path], int(path[-1]),
+                _away_cost(A, path, int(path[-1])) if away else None))
         except MeshError as exc:
             error = exc
             continue
@@ -219,9 +258,10 @@ def _cut_positions(V, head, tail, along):
 
 
 def _tutte_with_cut(geom, loop, cut, positions):
-    """Uniform-weight Tutte map with the boundary on a circle and `cut` on its diameter."""
+    """Floater map (mean-value weights, `_mean_value_weights`) with the boundary on a circle
+    and `cut` on its diameter."""
     import scipy.sparse as sp
-    from .linalg import factor_positive_definite
+    from .linalg import factor_general
     x, R = positions
     ends = (int(cut[0]), int(cut[-1]))
     z = np.zeros(geom.n, dtype=np.complex128)
@@ -240,11 +280,42 @@ def _tutte_with_cut(geom, loop, cut, positions):
         fixed[vs] = True
     z[cut] = x
     fixed[cut] = True
-    A = _adjacency(geom)
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    Lg = (sp.diags(deg) - A).tocsr()
+    W = _mean_value_weights(geom)
+    Lg = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
     free = np.flatnonzero(~fixed)
     fix = np.flatnonzero(fixed)
-    factor = factor_positive_definite(Lg[free][:, free].tocsc())
+    factor = factor_general(Lg[free][:, free].tocsc())
     z[free] = factor.solve(-(Lg[free][:, fix] @ z[fix]))
     return z
+
+
+def _mean_value_weights(geom) -> "sp.csr_matrix":
+    """(n,n) sparse non-symmetric Floater mean-value weights of the 3D mesh (Floater 2003,
+    "Mean value coordinates"): w_ij = (tan(a/2) + tan(b/2)) / |x_j - x_i| over the angles a,
+    b at vertex i of the two faces on edge ij. All positive (angles below pi), so the
+    convex-combination theorem holds as for uniform weights, but they follow the mesh's
+    density and shape where uniform ones shrink dense regions (measured smallest det J,
+    uniform -> mean-value, extensions by length with `_wedge_cost`: face.obj's interior
+    chain 5.6e-4 -> 6.5e-3, face-50k 1.3e-4 -> 1.8e-3, face-200k 2.5e-5 -> 5.9e-4, lion
+    2.1e-4 -> 8.0e-4, camelhead's demo line 1.0e-3 -> 8.6e-4). The matrix is not
+    symmetric, so it is factored by LU (`factor_general`)."""
+    import scipy.sparse as sp
+    F, V = geom.F, geom.V
+    half = np.tan(0.5 * np.nan_to_num(geom.angles, nan=0.0))       # (m,3) at each corner
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i = F[:, k]
+        for j in (F[:, (k + 1) % 3], F[:, (k + 2) % 3]):
+            length = np.linalg.norm(V[j] - V[i], axis=1)
+            rows.append(i)
+            cols.append(j)
+            vals.append(half[:, k] / np.maximum(length, 1e-300))
+    vals = np.concatenate(vals)
+    # degenerate faces (zero angles or lengths) must not leave a vertex without weight
+    # or give an infinite one: floor every weight at a tiny share of the median
+    good = np.isfinite(vals) & (vals > 0)
+    floor = 1e-9 * float(np.median(vals[good])) if good.any() else 1.0
+    vals = np.where(good, np.maximum(vals, floor), floor)
+    W = sp.coo_matrix((vals, (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(geom.n, geom.n))
+    return W.tocsr()

@@ -71,6 +71,46 @@ def test_slit_embedding_is_flip_free_with_the_chain_on_its_positions(camelhead):
     assert np.ptp(radius) <= 1e-12 * radius.max()
 
 
+def test_mean_value_weights_reproduce_a_flat_mesh():
+    """Floater's mean-value coordinates have linear precision: on a flat mesh every interior
+    vertex is the weighted average of its neighbours (the map is the identity), to rounding
+    of the weighted sum (a few units of 1e-16 per term)."""
+    from constrained_unwrap.solvers.slit_embedding import _mean_value_weights
+    V, F = grid(9, 7, jitter=0.3, seed=3)     # jitter below half a cell: no face flips
+    geom = MeshGeometry(V, F)
+    W = _mean_value_weights(geom)
+    assert W.data.min() > 0
+    inner = np.setdiff1d(np.arange(geom.n), geom.boundary_loops[0])
+    P = V[:, :2]
+    moved = (W @ P)[inner] / np.asarray(W.sum(axis=1))[inner]
+    assert np.abs(moved - P[inner]).max() <= 1e-13
+
+
+# The slit layout's thinnest triangle, det J (3D to UV) over the layout's mean area ratio
+# (UV area / 3D area): the share of the mean scale its most compressed triangle keeps. Any
+# positive weights make the layout flip-free; how crushed it is depends on the weights and on
+# the extensions to the boundary. Measured on the interior chains (`interior_chain`, the
+# benchmark's line) with uniform weights and hop-shortest extensions: 1.7e-5 (face.obj) and
+# 6.3e-5 (lion), and an absolute det J of 1.5e-10 on the generated face-200k, too crushed
+# for the continuation start (`arap.CONTINUATION_MIN_DET`); with mean-value weights and
+# extensions by 3D length kept out of the wedge about the cut: 2.1e-3 and 2.8e-4. The bound
+# lies between the two.
+THINNEST_SHARE = 1e-4
+
+
+@pytest.mark.parametrize("name", ["face.obj", "lion.off"])
+def test_slit_layout_keeps_its_thinnest_triangle_off_the_line(name):
+    V, F = real_mesh(name)
+    chain = interior_chain(V, F)
+    geom = MeshGeometry(V, F)
+    z = slit_embedding(geom, chain, _arc(V, chain))
+    det = _det(geom, z)
+    e1, e2 = z[F[:, 1]] - z[F[:, 0]], z[F[:, 2]] - z[F[:, 0]]
+    uv_area = 0.5 * np.abs((e1.conj() * e2).imag).sum()
+    mean = uv_area / geom.double_areas.sum() * 2.0
+    assert det.min() > THINNEST_SHARE * mean, (det.min(), mean)
+
+
 def test_slit_embedding_refuses_a_chain_with_a_shortcut_edge():
     V, F = grid(8, 8)
     geom = MeshGeometry(V, F)
