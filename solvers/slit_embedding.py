@@ -142,9 +142,8 @@ def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.n
     other vertices and closer to them than to `start`. A shortest path that curls back
     towards the cut encloses a pocket whose only way out is a gap of a hop or two between
     cut vertices; the convex combination map puts both sides of the gap on the diameter,
-    so the pocket is crushed onto it (measured on face-200k's bench line, mean-value
-    weights: smallest det J 4.3e-5 without this cost, 5.9e-4 with it; face-50k 1.5e-3 and
-    1.8e-3)."""
+    so the pocket is crushed onto it (README, ARAP: the smallest det J with and without
+    this cost)."""
     from scipy.sparse.csgraph import dijkstra
     cut = np.asarray(cut)
     others = cut[cut != start]
@@ -294,11 +293,9 @@ def _mean_value_weights(geom) -> "sp.csr_matrix":
     "Mean value coordinates"): w_ij = (tan(a/2) + tan(b/2)) / |x_j - x_i| over the angles a,
     b at vertex i of the two faces on edge ij. All positive (angles below pi), so the
     convex-combination theorem holds as for uniform weights, but they follow the mesh's
-    density and shape where uniform ones shrink dense regions (measured smallest det J,
-    uniform -> mean-value, extensions by length with `_wedge_cost`: face.obj's interior
-    chain 5.6e-4 -> 6.5e-3, face-50k 1.3e-4 -> 1.8e-3, face-200k 2.5e-5 -> 5.9e-4, lion
-    2.1e-4 -> 8.0e-4, camelhead's demo line 1.0e-3 -> 8.6e-4). The matrix is not
-    symmetric, so it is factored by LU (`factor_general`)."""
+    density and shape where uniform ones shrink dense regions (README, ARAP: the smallest
+    det J before and after). The matrix is not symmetric, so it is factored by LU
+    (`factor_general`)."""
     import scipy.sparse as sp
     F, V = geom.F, geom.V
     half = np.tan(0.5 * np.nan_to_num(geom.angles, nan=0.0))       # (m,3) at each corner
