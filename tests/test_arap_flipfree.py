@@ -104,13 +104,8 @@ def _prevention_start(V, F, cons):
     rotations overlap prevention starts from (as `ARAPSolver.solve` runs them)."""
     from constrained_unwrap.constraints.compile import compile_island
     from constrained_unwrap.solvers.arap import ARAPSolver
-    solver = ARAPSolver(V, F, rows=compile_island(V, F, cons))
-    r = solver.initial_rotations()
-    z = solver.global_phase(r)
-    for _ in range(10):
-        r = solver.local_phase(z)
-        z = solver.global_phase(r)
-    return solver, z, r
+    from test_overlap_rounds import iterated
+    return iterated(ARAPSolver(V, F, rows=compile_island(V, F, cons)))
 
 
 def test_prevention_in_blocks_is_the_single_run_until_it_stalls():

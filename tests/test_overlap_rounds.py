@@ -20,17 +20,23 @@ from meshgen import grid, real_mesh
 SD_SPREAD = 0.02
 
 
+def iterated(s, iterations=10):
+    """(s, z, r): ARAPSolver s after its local-global iterations from the initial
+    rotations, the layout and rotations overlap prevention starts from."""
+    r = s.initial_rotations()
+    z = s.global_phase(r)
+    for _ in range(iterations):
+        r = s.local_phase(z)
+        z = s.global_phase(r)
+    return s, z, r
+
+
 def _after_iterations(name, round_cg=None):
     V, F = real_mesh(name)
     s = ARAPSolver(V, F)
     if round_cg is not None:
         s.round_cg = round_cg
-    r = s.initial_rotations()
-    z = s.global_phase(r)
-    for _ in range(10):
-        r = s.local_phase(z)
-        z = s.global_phase(r)
-    return s, z, r
+    return iterated(s)
 
 
 def test_incremental_edge_weights_and_divergence_equal_the_full_sums():
