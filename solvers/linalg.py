@@ -321,9 +321,17 @@ class DenseFactor(Factor):
 
 def _lapack(name: str, dtype):
     """LAPACK routine `name` (potrf, potrs) of dtype's precision, called directly: the
-    wrappers `scipy.linalg.cho_factor` / `cho_solve` add checks worth half a small solve."""
-    from scipy.linalg import get_lapack_funcs
-    return get_lapack_funcs(name, dtype=dtype)
+    wrappers `scipy.linalg.cho_factor` / `cho_solve` add checks worth half a small solve.
+    Kept per (name, dtype): scipy's look-up costs a microsecond a call."""
+    key = (name, np.dtype(dtype).char)
+    routine = _LAPACK.get(key)
+    if routine is None:
+        from scipy.linalg import get_lapack_funcs
+        routine = _LAPACK[key] = get_lapack_funcs(name, dtype=dtype)
+    return routine
+
+
+_LAPACK: dict = {}
 
 
 def _dense(A) -> DenseFactor | None:

@@ -36,12 +36,13 @@ import numpy as np
 
 from .errors import MeshError
 from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored
-from .mesh import MeshGeometry
+from . import linalg
+from .mesh import MeshGeometry, as_mesh, compressed_matrix, one_loop_disc, row_norms
 from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
-from .linalg import records_backend
+from .linalg import _lapack, records_backend
 from .rows import EdgeRelation
 
 
@@ -128,6 +129,10 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     """
     t0 = time.perf_counter()
     opt = LSCMSettings(**options)
+    if rows is None and not opt.area_weighted and _no_pins(b) and _no_pins(bc):
+        out = small_free_lscm(*(as_mesh(V, F) if geom is None else (geom.V, geom.F)), t0)
+        if out is not None:
+            return out
     timings = {}
     geom = MeshGeometry(V, F) if geom is None else geom
     geom.check_disc_like()
@@ -171,6 +176,120 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     flipped = report_flips(UV, geom.F[:m_real], warnings, "LSCM")
     return UV, SolveInfo("LSCM", time.perf_counter() - t0, b, warnings, timings, [], flipped,
                          reweight_rounds=reweight_rounds)
+
+
+def _no_pins(x) -> bool:
+    return x is None or np.size(x) == 0
+
+
+def small_free_lscm(V, F, t0):
+    """Free LSCM (no pins given, no rows, unit weights) of a small island with one boundary
+    loop, or None when the island is not such a one or anything is out of the ordinary:
+    the general path of `lscm` then runs and names every fault as before.
+
+    The same numbers as the general path (`MeshGeometry`, `two_pins`,
+    `conformal_energy_matrix`, `PinnedQuadratic`, `linalg.DenseFactor`) by the same
+    operations, bit for bit, without its objects: the checks in one pass
+    (`mesh.one_loop_disc`), the shortest-path sweep of the pins also giving connectivity,
+    H_ff written dense from the edge weights, LAPACK's Cholesky called directly. Only
+    below `linalg.DENSE_BELOW` free vertices under the automatic backend choice (the
+    dense factor's domain). V (n,3) float64, F (m,3) int64 as `as_mesh` gives them; t0 the
+    call's start (perf_counter). Returns (UV (n,2), SolveInfo) like `lscm`.
+    """
+    if not (len(V) - 2 < linalg.DENSE_BELOW and linalg._automatic()):
+        return None
+    timings = {}
+    d = one_loop_disc(V, F)
+    if d is None:
+        return None
+    t1 = time.perf_counter()
+    timings["checks"] = t1 - t0
+    pins = _small_pins(V, d)
+    if pins is None:
+        return None
+    p, q, dist = pins
+    t2 = time.perf_counter()
+    timings["pins"] = t2 - t1
+    D = _small_energy_dense(d)
+    t3 = time.perf_counter()
+    timings["assemble"] = t3 - t2
+    z = _small_solve(D, p, q, dist, timings)
+    if z is None:
+        return None
+    linalg._record("dense")
+    UV = np.column_stack([z.real, z.imag])
+    warnings: list[str] = []
+    flipped = report_flips(UV, F, warnings, "LSCM")
+    return UV, SolveInfo("LSCM", time.perf_counter() - t0, np.array([p, q]), warnings,
+                         timings, [], flipped)
+
+
+def _small_pins(V, d):
+    """(a, b, distance) of `pins.farthest_boundary_pair` on `mesh.OneLoopDisc` d (the same
+    operations), or None when the sweep leaves a vertex unreached (another piece) or finds
+    no second vertex."""
+    from scipy.sparse.csgraph import dijkstra
+    bnd, m, n = d.boundary, d.m, d.n
+    P = d.tails                               # corners 1, 2, 0 of every face
+    areas = 0.5 * d.double_areas
+    centroid = ((P[2 * m:] + P[:m] + P[m:2 * m]) / 3 * areas[:, None]).sum(0) / areas.sum()
+    Vb = V.take(bnd, axis=0)
+    start = bnd[np.argmax(row_norms(Vb - centroid))]
+    a = bnd[np.argmax(row_norms(Vb - V[start]))]
+    G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
+    da = dijkstra(G, directed=True, indices=np.array([a]), min_only=True)
+    b = bnd[np.argmax(da[bnd])]
+    dist = float(da[b])
+    if a == b or not (np.isfinite(da).all() and dist > 0):
+        return None
+    return int(a), int(b), dist
+
+
+def _small_energy_dense(d):
+    """(n,n) complex C-ordered conj(H) = H^T, H = `conformal_energy_matrix` of
+    `mesh.OneLoopDisc` d with unit weights: its transpose is H in Fortran order, what LAPACK
+    reads. The same entries bit for bit: per edge -(c1 + c2)/4 (a sum of two terms in
+    either order) and the area terms +-1/4 (0 on interior edges), on the diagonal the
+    edges' sums in the order of their other vertex, as the edge list's bincount adds them.
+    """
+    n = d.n
+    q = 0.25 * d.cotangents
+    Ht = np.zeros(n * n, dtype=np.complex128)
+    # halfedge t -> h adds -c/4 + i/4 to H[t, h] = Ht[h, t] and -c/4 - i/4 to H[h, t]
+    Ht[d.forward] = -q - 0.25j
+    Ht[d.backward] += -q + 0.25j
+    keys = d.keys
+    diag = np.bincount(keys // n, weights=-Ht[keys].real, minlength=n)
+    Ht[::n + 1] = diag
+    return Ht.reshape(n, n)
+
+
+def _small_solve(Ht, p, q, dist, timings):
+    """(n,) complex layout with z_p = 0, z_q = dist: H_ff z_f = -H_fq dist by LAPACK's
+    Cholesky (`linalg.DenseFactor`'s calls); None when LAPACK finds H_ff not positive
+    definite or the solution is not finite (the general path reports it)."""
+    t0 = time.perf_counter()
+    n = len(Ht)
+    lo, hi = min(p, q), max(p, q)
+    fi = np.arange(n - 2)                      # the free vertices in order
+    fi[lo:] += 1
+    fi[hi - 1:] += 1
+    D = Ht.take(fi, axis=0).take(fi, axis=1).T      # H_ff, Fortran order
+    L, info = _lapack("potrf", np.complex128)(D, lower=1, overwrite_a=1, clean=0)
+    if info != 0:
+        return None
+    t1 = time.perf_counter()
+    timings["factor"] = t1 - t0
+    # `PinnedQuadratic`'s right-hand side -H_fb zc with zc = (0, dist): H_fp 0 adds zeros
+    rhs = -(Ht[q].take(fi) * dist)                   # H[f, q] = H^T[q, f]
+    x, info = _lapack("potrs", np.complex128)(L, rhs, lower=1)
+    if info != 0 or not np.isfinite(x).all():
+        return None
+    z = np.empty(n, dtype=np.complex128)
+    z[fi] = x
+    z[p], z[q] = 0.0, dist
+    timings["solve"] = time.perf_counter() - t1
+    return z
 
 
 def report_flips(UV, F, warnings, method) -> int:

@@ -42,17 +42,15 @@ def as_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
         raise MeshError(f"face array must have shape (m,3) (triangles), got {F.shape}")
     if len(F) == 0:
         raise MeshError("island has no faces")
-    if not np.issubdtype(F.dtype, np.integer):
+    if F.dtype.kind not in "iu":       # np.issubdtype(F.dtype, np.integer), without its calls
         raise MeshError(f"face indices must be integers below 2**63, got {F.dtype}")
-    outside = (F < 0) | (F >= len(V))
-    if outside.any():
+    if F.min() < 0 or F.max() >= len(V):
+        outside = (F < 0) | (F >= len(V))
         f = int(np.flatnonzero(outside.any(axis=1))[0])
         raise MeshError(f"face {f} refers to vertex {int(F[f][outside[f]][0])}, which does not "
                         f"exist (the mesh has {len(V)} vertices, 0..{len(V) - 1}): fix the "
                         "face list")
     F = np.ascontiguousarray(F, dtype=np.int64)
-    if F.min() < 0 or F.max() >= len(V):
-        raise MeshError(f"face indices out of range 0..{len(V) - 1}")
     if not np.isfinite(V).all():
         from .errors import listing
         bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
@@ -710,3 +708,127 @@ class MeshGeometry:
         if key not in self._factors:
             self._factors[key] = build()
         return self._factors[key]
+
+
+
+# Coordinates below which no per-face product of `one_loop_disc` can overflow: edges below
+# 2e75, the cross product's components below 1e151, their squares' sum below 1e303.
+ONE_LOOP_MAX_COORDINATE = 1e75
+
+
+class OneLoopDisc:
+    """What `one_loop_disc` computed on an island that passed its checks: `MeshGeometry`'s
+    quantities per halfedge, the same numbers by the same operations.
+
+    n, m : vertices, faces; tail, head : (3m,) int64 the halfedges (`MeshGeometry.halfedges`
+    as columns: block k, rows k m .. (k+1) m - 1, is the edge opposite corner k);
+    forward, backward : (3m,) int64 the keys tail n + head and head n + tail; boundary_mask :
+    (3m,) bool the halfedges without a twin; tails : (3m,3) float64 the tails' positions;
+    vectors : (3m,3) head minus tail (`edge_vectors` block by block); lengths : (3m,);
+    double_areas : (m,); cotangents : (3m,) of the corner opposite each halfedge
+    (`cotangents.T.ravel()`); keys : (2E,) sorted int64, every directed vertex pair i n + j
+    of an edge once, and indptr : (n+1,) its rows (the symmetric edge graph's csr);
+    boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`).
+    """
+
+    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "tails",
+                 "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
+                 "graph_lengths", "boundary")
+
+
+def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
+    """The checks of `MeshGeometry.check_disc_like` for an island with one boundary loop in
+    one pass, the arrays they compute kept for the solve (a small island's set-up is
+    numpy's and Python's per-call costs, not arithmetic, so every array is made once, per
+    halfedge, and the edge list is never formed).
+
+    V (n,3) float64 and F (m,3) int64 as `as_mesh` returns them. Returns None when any
+    check fails, the island has no boundary or more than one loop, or its coordinates
+    reach ONE_LOOP_MAX_COORDINATE: the caller then takes `MeshGeometry`'s path, whose
+    checks name the fault, and which fills holes. Connectivity is not checked here: with
+    one loop a vertex is in another piece exactly when the pins' shortest-path sweep from
+    the boundary does not reach it (`MeshGeometry._component_graph` counts the strong
+    components of the same graph). Costs n^2 integers (a count per vertex pair): for
+    small islands only.
+    """
+    n, m = len(V), len(F)
+    if not np.abs(V).max() < ONE_LOOP_MAX_COORDINATE:
+        return None
+    Ft = np.ascontiguousarray(F.T)
+    tail = np.concatenate([Ft[1], Ft[2], Ft[0]])
+    head = np.concatenate([Ft[2], Ft[0], Ft[1]])
+    forward = tail * n + head
+    backward = head * n + tail
+    # a vertex pair used twice in one direction: an edge of more than two faces, or two
+    # faces of opposite orientation across it
+    uses = np.bincount(forward, minlength=n * n)
+    if uses.max() > 1:
+        return None
+    boundary = uses[backward] == 0
+    nb = int(np.count_nonzero(boundary))
+    # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
+    if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
+        return None
+    d = OneLoopDisc()
+    d.n, d.m, d.tail, d.head = n, m, tail, head
+    d.forward, d.backward, d.boundary_mask = forward, backward, boundary
+    if not (_one_loop_walk(d) and _one_loop_faces(d, V) and _one_loop_graph(d)):
+        return None
+    return d
+
+
+def _one_loop_walk(d: OneLoopDisc) -> bool:
+    """True when the boundary halfedges of `one_loop_disc` d form one simple loop
+    (`boundary_loops`' walk: no bow-tie vertex, no second loop); sets d.boundary."""
+    tails = d.tail[d.boundary_mask].tolist()
+    nb = len(tails)
+    nxt = dict(zip(tails, d.head[d.boundary_mask].tolist()))
+    if len(nxt) != nb:                  # two boundary edges leave a vertex
+        return False
+    start = min(tails)
+    v = nxt[start]
+    for _ in range(nb - 1):
+        if v == start:                  # back before every boundary edge: two loops
+            return False
+        v = nxt.get(v, -1)              # -1: no boundary edge leaves v (a bow-tie)
+    if v != start:
+        return False
+    d.boundary = np.sort(np.array(tails, dtype=np.int64))
+    return True
+
+
+def _one_loop_faces(d: OneLoopDisc, V: np.ndarray) -> bool:
+    """Per-halfedge and per-face arrays of `one_loop_disc` (`MeshGeometry.edge_vectors`,
+    `face_normals_scaled`, `double_areas`, `cotangents`, `_edge_lengths` of the same
+    operands in the same operations); False for a zero-area face (`check_disc_like`'s
+    threshold, on the mean of the same lengths)."""
+    m = d.m
+    P = d.tails = V.take(d.tail, axis=0)            # blocks: corners 1, 2, 0
+    E = d.vectors = np.concatenate([P[m:], P[:m]]) - P
+    a, b = E[2 * m:], -E[m:2 * m]
+    a2, b2 = np.concatenate((a, a), 1), np.concatenate((b, b), 1)
+    # np.cross's components k: a[k+1] b[k+2] - a[k+2] b[k+1]
+    double = d.double_areas = row_norms(a2[:, 1:4] * b2[:, 2:5] - a2[:, 2:5] * b2[:, 1:4])
+    length = d.lengths = row_norms(E)
+    if (double <= 1e-14 * max(float(length.sum()) / len(length), 1e-300) ** 2).any():
+        return False
+    # the angle at corner k lies between -E[k+2] and E[k+1]: cot = dot / (2A)
+    dots = np.einsum("ij,ij->i", -np.concatenate([E[2 * m:], E[:2 * m]]),
+                     np.concatenate([E[m:], E[:m]]))
+    d.cotangents = (dots.reshape(3, m) / double).ravel()
+    return True
+
+
+def _one_loop_graph(d: OneLoopDisc) -> bool:
+    """The symmetric edge graph of `one_loop_disc` d as sorted vertex-pair keys, their rows
+    and lengths (`edge_graph_symmetric`'s csr); False when a vertex has no edge (a loose
+    vertex: `check_disc_like`'s "not used by any face")."""
+    n = d.n
+    b = d.boundary_mask
+    # (i, j) of every halfedge and (j, i) of the boundary ones: each pair once
+    keys = np.concatenate([d.forward, d.backward[b]])
+    order = np.argsort(keys)
+    d.keys = keys[order]
+    d.graph_lengths = np.concatenate([d.lengths, d.lengths[b]])[order]
+    d.indptr = np.searchsorted(d.keys, np.arange(0, n * n + 1, n))
+    return bool((d.indptr[1:] > d.indptr[:-1]).all())
