@@ -79,6 +79,13 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
 
 
 
+# Islands of fewer vertices take `free_one_loop_lscm` when they can: its sorts and
+# searches per halfedge cost less than `MeshGeometry`'s passes on small islands and more on
+# large ones (measured CPU ms, lean / general: 2.6 / 2.9 at 528 vertices, 7.5 / 8.1 at
+# 1061, 10.3 / 10.3 at 2179, 50 / 45 at 10k; README, "Benchmarks").
+ONE_LOOP_BELOW = 2048
+
+
 @dataclass(frozen=True)
 class LSCMSettings:
     """Options of `lscm`.
@@ -130,7 +137,11 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     t0 = time.perf_counter()
     opt = LSCMSettings(**options)
     if rows is None and not opt.area_weighted and _no_pins(b) and _no_pins(bc):
-        out = small_free_lscm(*(as_mesh(V, F) if geom is None else (geom.V, geom.F)), t0)
+        # free LSCM of a small one-loop island: the lean path when it applies
+        if geom is None:
+            V, F = as_mesh(V, F)
+        Vs, Fs = (V, F) if geom is None else (geom.V, geom.F)
+        out = free_one_loop_lscm(Vs, Fs, t0) if len(Vs) < ONE_LOOP_BELOW else None
         if out is not None:
             return out
     timings = {}
@@ -182,41 +193,48 @@ def _no_pins(x) -> bool:
     return x is None or np.size(x) == 0
 
 
-def small_free_lscm(V, F, t0):
-    """Free LSCM (no pins given, no rows, unit weights) of a small island with one boundary
-    loop, or None when the island is not such a one or anything is out of the ordinary:
-    the general path of `lscm` then runs and names every fault as before.
+def free_one_loop_lscm(V, F, t0):
+    """Free LSCM (no pins given, no rows, unit weights) of an island with one boundary
+    loop, or None when the island is not such a one or a check fails: the general path of
+    `lscm` then runs and names every fault as before.
 
     The same numbers as the general path (`MeshGeometry`, `two_pins`,
-    `conformal_energy_matrix`, `PinnedQuadratic`, `linalg.DenseFactor`) by the same
-    operations, bit for bit, without its objects: the checks in one pass
-    (`mesh.one_loop_disc`), the shortest-path sweep of the pins also giving connectivity,
-    H_ff written dense from the edge weights, LAPACK's Cholesky called directly. Only
-    below `linalg.DENSE_BELOW` free vertices under the automatic backend choice (the
-    dense factor's domain). V (n,3) float64, F (m,3) int64 as `as_mesh` gives them; t0 the
-    call's start (perf_counter). Returns (UV (n,2), SolveInfo) like `lscm`.
+    `conformal_energy_matrix`, `PinnedQuadratic`) by the same operations, bit for bit,
+    without its objects: the checks in one pass over the halfedges (`mesh.one_loop_disc`),
+    connectivity from the pins' shortest-path sweep, H's csr written from the halfedges.
+    Below `linalg.DENSE_BELOW` free vertices under the automatic backend choice H_ff is
+    written dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls). V (n,3)
+    float64, F (m,3) int64 as `as_mesh` gives them; t0 the call's start (perf_counter).
+    Returns (UV (n,2), SolveInfo) like `lscm`.
     """
-    if not (len(V) - 2 < linalg.DENSE_BELOW and linalg._automatic()):
-        return None
     timings = {}
     d = one_loop_disc(V, F)
     if d is None:
         return None
     t1 = time.perf_counter()
     timings["checks"] = t1 - t0
-    pins = _small_pins(V, d)
+    pins = _one_loop_pins(V, d)
     if pins is None:
         return None
     p, q, dist = pins
     t2 = time.perf_counter()
     timings["pins"] = t2 - t1
-    D = _small_energy_dense(d)
-    t3 = time.perf_counter()
-    timings["assemble"] = t3 - t2
-    z = _small_solve(D, p, q, dist, timings)
-    if z is None:
-        return None
-    linalg._record("dense")
+    if d.n - 2 < linalg.DENSE_BELOW and linalg._automatic():
+        D = _one_loop_energy_dense(d)
+        timings["assemble"] = time.perf_counter() - t2
+        z = _dense_pinned_solve(D, p, q, dist, timings)
+        if z is None:
+            return None
+        linalg._record("dense")
+    else:
+        H = _one_loop_energy(d)
+        t3 = time.perf_counter()
+        timings["assemble"] = t3 - t2
+        plain = PinnedQuadratic(H, [p, q])
+        t4 = time.perf_counter()
+        timings["factor"] = t4 - t3
+        z = plain.unconstrained(zc=np.array([0.0, dist + 0j]))
+        timings["solve"] = time.perf_counter() - t4
     UV = np.column_stack([z.real, z.imag])
     warnings: list[str] = []
     flipped = report_flips(UV, F, warnings, "LSCM")
@@ -224,7 +242,7 @@ def small_free_lscm(V, F, t0):
                          timings, [], flipped)
 
 
-def _small_pins(V, d):
+def _one_loop_pins(V, d):
     """(a, b, distance) of `pins.farthest_boundary_pair` on `mesh.OneLoopDisc` d (the same
     operations), or None when the sweep leaves a vertex unreached (another piece) or finds
     no second vertex."""
@@ -245,7 +263,40 @@ def _small_pins(V, d):
     return int(a), int(b), dist
 
 
-def _small_energy_dense(d):
+def _one_loop_energy(d):
+    """(n,n) complex csr H = `conformal_energy_matrix` of `mesh.OneLoopDisc` d with unit
+    weights, the same arrays (`MeshGeometry.edge_matrix`'s csr) bit for bit: per edge
+    -(c1 + c2)/4 (a sum of two terms in either order) and the area terms +-i/4 of the
+    boundary halfedges (0 on interior edges), on the diagonal the edges' sums in the order
+    of their other vertex, as the edge list's bincount adds them."""
+    n, m3, b = d.n, 3 * d.m, d.boundary_mask
+    q = -0.25 * d.cotangents
+    # halfedge t -> h: H[t, h] = -c/4 + i/4 plus its twin's -c/4 - i/4; the boundary
+    # halfedges' reversed pairs (h, t) = -c/4 - i/4
+    vals = np.empty(len(d.keys), dtype=np.complex128)
+    vals.real[:m3] = q + np.where(b, 0.0, q.take(d.twin))
+    vals.imag[:m3] = 0.25 * b
+    vals.real[m3:] = q[b]
+    vals.imag[m3:] = -0.25
+    vals = vals[d.graph_order]
+    keys, indptr = d.keys, d.indptr
+    rows = keys // n
+    cols = keys - rows * n
+    diag = np.bincount(rows, weights=-vals.real, minlength=n)
+    # the diagonal entry of row r goes after the row's columns below r
+    k = np.arange(n)
+    diag_at = np.searchsorted(keys, k * (n + 1)) + k
+    at = np.arange(len(keys)) + rows + (cols > rows)
+    data = np.empty(len(keys) + n, dtype=np.complex128)
+    data[at] = vals
+    data[diag_at] = diag
+    indices = np.empty(len(data), dtype=np.int64)
+    indices[at] = cols
+    indices[diag_at] = k
+    return compressed_matrix("csr", data, indices, indptr + np.arange(n + 1), (n, n))
+
+
+def _one_loop_energy_dense(d):
     """(n,n) complex C-ordered conj(H) = H^T, H = `conformal_energy_matrix` of
     `mesh.OneLoopDisc` d with unit weights: its transpose is H in Fortran order, what LAPACK
     reads. The same entries bit for bit: per edge -(c1 + c2)/4 (a sum of two terms in
@@ -264,7 +315,7 @@ def _small_energy_dense(d):
     return Ht.reshape(n, n)
 
 
-def _small_solve(Ht, p, q, dist, timings):
+def _dense_pinned_solve(Ht, p, q, dist, timings):
     """(n,) complex layout with z_p = 0, z_q = dist: H_ff z_f = -H_fq dist by LAPACK's
     Cholesky (`linalg.DenseFactor`'s calls); None when LAPACK finds H_ff not positive
     definite or the solution is not finite (the general path reports it)."""

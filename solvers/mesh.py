@@ -723,17 +723,20 @@ class OneLoopDisc:
     n, m : vertices, faces; tail, head : (3m,) int64 the halfedges (`MeshGeometry.halfedges`
     as columns: block k, rows k m .. (k+1) m - 1, is the edge opposite corner k);
     forward, backward : (3m,) int64 the keys tail n + head and head n + tail; boundary_mask :
-    (3m,) bool the halfedges without a twin; tails : (3m,3) float64 the tails' positions;
+    (3m,) bool the halfedges without a twin; twin : (3m,) intp the halfedge running the
+    other way (where there is one, else any); tails : (3m,3) float64 the tails' positions;
     vectors : (3m,3) head minus tail (`edge_vectors` block by block); lengths : (3m,);
     double_areas : (m,); cotangents : (3m,) of the corner opposite each halfedge
     (`cotangents.T.ravel()`); keys : (2E,) sorted int64, every directed vertex pair i n + j
-    of an edge once, and indptr : (n+1,) its rows (the symmetric edge graph's csr);
+    of an edge once (graph_order: the argsort that made it of the halfedges' keys followed by
+    the boundary halfedges' reversed ones), and indptr : (n+1,) its rows (the symmetric
+    edge graph's csr), graph_lengths : (2E,) the edges' lengths in that order;
     boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`).
     """
 
-    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "tails",
+    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "twin", "tails",
                  "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
-                 "graph_lengths", "boundary")
+                 "graph_order", "graph_lengths", "boundary")
 
 
 def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
@@ -748,8 +751,7 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     checks name the fault, and which fills holes. Connectivity is not checked here: with
     one loop a vertex is in another piece exactly when the pins' shortest-path sweep from
     the boundary does not reach it (`MeshGeometry._component_graph` counts the strong
-    components of the same graph). Costs n^2 integers (a count per vertex pair): for
-    small islands only.
+    components of the same graph).
     """
     n, m = len(V), len(F)
     if not np.abs(V).max() < ONE_LOOP_MAX_COORDINATE:
@@ -761,10 +763,14 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     backward = head * n + tail
     # a vertex pair used twice in one direction: an edge of more than two faces, or two
     # faces of opposite orientation across it
-    uses = np.bincount(forward, minlength=n * n)
-    if uses.max() > 1:
+    order = np.argsort(forward)
+    ordered = forward[order]
+    if (ordered[1:] == ordered[:-1]).any():
         return None
-    boundary = uses[backward] == 0
+    # the twin of each halfedge, the one running the other way, if any
+    at = np.searchsorted(ordered, backward)
+    np.minimum(at, 3 * m - 1, out=at)
+    boundary = ordered[at] != backward
     nb = int(np.count_nonzero(boundary))
     # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
     if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
@@ -772,6 +778,7 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     d = OneLoopDisc()
     d.n, d.m, d.tail, d.head = n, m, tail, head
     d.forward, d.backward, d.boundary_mask = forward, backward, boundary
+    d.twin = order[at]
     if not (_one_loop_walk(d) and _one_loop_faces(d, V) and _one_loop_graph(d)):
         return None
     return d
@@ -827,7 +834,7 @@ def _one_loop_graph(d: OneLoopDisc) -> bool:
     b = d.boundary_mask
     # (i, j) of every halfedge and (j, i) of the boundary ones: each pair once
     keys = np.concatenate([d.forward, d.backward[b]])
-    order = np.argsort(keys)
+    order = d.graph_order = np.argsort(keys)
     d.keys = keys[order]
     d.graph_lengths = np.concatenate([d.lengths, d.lengths[b]])[order]
     d.indptr = np.searchsorted(d.keys, np.arange(0, n * n + 1, n))

@@ -285,3 +285,161 @@ def test_small_island_free_lscm_agrees_across_factor_paths(monkeypatch):
         assert info0.backend == "cholmod"
         assert np.array_equal(info.pins, info0.pins) and info.flipped == info0.flipped
         assert np.abs(UV - UV0).max() <= 1e-12 * np.ptp(UV0, axis=0).max()
+
+
+# ------------------------------------------------------------------ one-loop islands
+
+def _patch(mesh, size):
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from meshes import patch
+    return patch(*real_mesh(mesh), size)
+
+
+def _general(monkeypatch, V, F, **kwargs):
+    """lscm on the general path (MeshGeometry, two_pins, PinnedQuadratic)."""
+    with monkeypatch.context() as m:
+        m.setattr(lscm_module, "free_one_loop_lscm", lambda *a: None)
+        return lscm(V, F, **kwargs)
+
+
+ONE_LOOP_CASES = [("grid", None), ("lion.off", 50), ("lion.off", 150),
+                  ("camelhead.off", 300), ("lion.off", 500)]
+
+
+@pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
+def test_one_loop_layout_is_the_general_paths_bit_for_bit(mesh, size, monkeypatch):
+    # the same operations on the same operands: identical layouts on the dense path
+    # (49, 86 vertices) and on CHOLMOD's (185-528)
+    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
+    calls = []
+    lean = lscm_module.free_one_loop_lscm
+    monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
+                        lambda *a: calls.append(1) or lean(*a))
+    UV, info = lscm(V, F)
+    assert calls and len(V) < lscm_module.ONE_LOOP_BELOW
+    UV0, info0 = _general(monkeypatch, V, F)
+    assert np.array_equal(UV, UV0)
+    assert np.array_equal(info.pins, info0.pins) and info.pins.dtype == info0.pins.dtype
+    assert (info.flipped, info.backend, info.warnings) == \
+        (info0.flipped, info0.backend, info0.warnings)
+    assert set(info.timings) == set(info0.timings)
+    expected = "dense" if len(V) - 2 < linalg.DENSE_BELOW else linalg.backend()
+    assert info.backend == expected
+
+
+@pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
+def test_one_loop_arrays_are_mesh_geometrys(mesh, size):
+    from constrained_unwrap.solvers.mesh import one_loop_disc
+    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
+    geom = MeshGeometry(V, F)
+    d = one_loop_disc(geom.V, geom.F)
+    m = geom.m
+    assert np.array_equal(d.vectors.reshape(3, m, 3).transpose(1, 0, 2), geom.edge_vectors)
+    assert np.array_equal(d.double_areas, geom.double_areas)
+    assert np.array_equal(d.cotangents, geom.cotangents.T.ravel())
+    assert np.array_equal(d.boundary, geom.boundary_vertices)
+    G = geom.edge_graph_symmetric
+    assert np.array_equal(d.indptr, G.indptr) and np.array_equal(d.keys % geom.n, G.indices)
+    assert np.array_equal(d.graph_lengths, G.data)
+    # H's csr as the edge matrix writes it; the dense block is its transpose
+    H = conformal_energy_matrix(geom)
+    Hd = lscm_module._one_loop_energy(d)
+    for name in ("indptr", "indices", "data"):
+        a, b = getattr(Hd, name), getattr(H, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert np.array_equal(lscm_module._one_loop_energy_dense(d), H.toarray().T)
+
+
+def _torus_with_a_hole(k=6):
+    """A k x k torus with one triangle removed: one boundary loop and a handle."""
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    u, v = 2 * np.pi * i.ravel() / k, 2 * np.pi * j.ravel() / k
+    V = np.column_stack([(2 + np.cos(v)) * np.cos(u), (2 + np.cos(v)) * np.sin(u), np.sin(v)])
+    idx = lambda a, b: (a % k) * k + b % k          # noqa: E731
+    F = []
+    for a in range(k):
+        for b in range(k):
+            F += [[idx(a, b), idx(a + 1, b), idx(a + 1, b + 1)],
+                  [idx(a, b), idx(a + 1, b + 1), idx(a, b + 1)]]
+    return V, np.array(F[1:])
+
+
+def _faulty(kind):
+    V, F = grid(3, 3, jitter=0.2)
+    if kind == "non-manifold edge":           # a third face on the interior edge 0-5
+        return np.vstack([V, [0.3, 0.3, 1.0]]), np.vstack([F, [0, 5, 16]])
+    if kind == "orientation":
+        F = F.copy()
+        F[4] = F[4, ::-1]
+        return V, F
+    if kind == "loose vertex":
+        return np.vstack([V, [5.0, 5.0, 0.0]]), F
+    if kind == "zero-area face":
+        V = V.copy()
+        V[5] = V[0]
+        return V, F
+    if kind == "two pieces":                  # a disc and a closed tetrahedron: one loop
+        T = np.array([[0, 0, 1], [1, 0, 1], [0, 1, 1], [0, 0, 2]], dtype=float)
+        TF = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]) + len(V)
+        return np.vstack([V, T]), np.vstack([F, TF])
+    if kind == "closed":
+        T = np.array([[0, 0, 1], [1, 0, 1], [0, 1, 1], [0, 0, 2]], dtype=float)
+        return T, np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    if kind == "bow-tie":
+        B = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0]], dtype=float)
+        return B, np.array([[0, 1, 2], [0, 3, 4]])
+    if kind == "handle":
+        return _torus_with_a_hole()
+    if kind == "overflow":
+        return V * 1e160, F
+    if kind == "underflow":
+        return V * 1e-170, F
+    raise ValueError(kind)
+
+
+FAULTS = ["non-manifold edge", "orientation", "loose vertex", "zero-area face", "two pieces",
+          "closed", "bow-tie", "handle", "overflow", "underflow"]
+
+
+@pytest.mark.parametrize("kind", FAULTS)
+def test_one_loop_path_leaves_faults_to_the_general_checks(kind, monkeypatch):
+    # every fault the general checks name makes the lean path step aside (the disc check
+    # or, for a second piece, the pins' sweep), so lscm raises the general path's error
+    from constrained_unwrap.solvers.errors import MeshError
+    from constrained_unwrap.solvers.mesh import as_mesh
+    V, F = _faulty(kind)
+    with pytest.raises(MeshError) as general:
+        _general(monkeypatch, V, F)
+    with pytest.raises(MeshError) as lean:
+        lscm(V, F)
+    assert str(lean.value) == str(general.value)
+    assert lscm_module.free_one_loop_lscm(*as_mesh(V, F), 0.0) is None
+
+
+def test_one_loop_path_only_for_free_unit_weight_islands(monkeypatch):
+    # pins, area weights, holes and large islands take the general path
+    V, F = grid(5, 5, jitter=0.2)
+    calls = []
+    lean = lscm_module.free_one_loop_lscm
+    monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
+                        lambda *a: calls.append(1) or lean(*a))
+    lscm(V, F, b=[0, 7], bc=[[0, 0], [1, 0]])
+    lscm(V, F, area_weighted=True)
+    assert calls == []
+    Vh, Fh = _grid_with_holes()
+    UV, info = lscm(Vh, Fh)
+    assert calls == [1]                        # tried, stepped aside: three loops
+    assert np.array_equal(UV, _general(monkeypatch, Vh, Fh)[0])
+    monkeypatch.setattr(lscm_module, "ONE_LOOP_BELOW", len(V))
+    lscm(V, F)
+    assert calls == [1]
+
+
+def test_one_loop_path_through_solve_island(monkeypatch):
+    from constrained_unwrap.solve import solve_island
+    V, F = _small_patch()
+    UV, info = solve_island("LSCM", V, F)
+    UV0, info0 = _general(monkeypatch, V, F)
+    assert np.array_equal(UV, UV0) and info.backend == info0.backend == "dense"
