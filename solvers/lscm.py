@@ -79,10 +79,10 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
 
 
 
-# Islands of fewer vertices take `free_one_loop_lscm` when they can: its sorts and
-# searches per halfedge cost less than `MeshGeometry`'s passes on small islands and more on
-# large ones (measured CPU ms, lean / general: 2.6 / 2.9 at 528 vertices, 7.5 / 8.1 at
-# 1061, 10.3 / 10.3 at 2179, 50 / 45 at 10k; README, "Benchmarks").
+# Islands of fewer vertices take `free_one_loop_lscm` when they can: its one sort and
+# per-halfedge arrays cost less than `MeshGeometry`'s passes on small islands, a little more
+# on large ones (CPU ms, lean / general, least of 12: 1.7 / 2.3 at 334 vertices, 2.3 / 2.9 at
+# 528, 4.1 / 5.0 at 1061, 9.3 / 8.9 at 2179, 14.6 / 14.3 at 3098).
 ONE_LOOP_BELOW = 2048
 
 

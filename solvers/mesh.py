@@ -723,8 +723,8 @@ class OneLoopDisc:
     n, m : vertices, faces; tail, head : (3m,) int64 the halfedges (`MeshGeometry.halfedges`
     as columns: block k, rows k m .. (k+1) m - 1, is the edge opposite corner k);
     forward, backward : (3m,) int64 the keys tail n + head and head n + tail; boundary_mask :
-    (3m,) bool the halfedges without a twin; twin : (3m,) intp the halfedge running the
-    other way (where there is one, else any); tails : (3m,3) float64 the tails' positions;
+    (3m,) bool the halfedges without a twin; twin : (3m,) int64 the halfedge running the
+    other way (itself on the boundary); tails : (3m,3) float64 the tails' positions;
     vectors : (3m,3) head minus tail (`edge_vectors` block by block); lengths : (3m,);
     double_areas : (m,); cotangents : (3m,) of the corner opposite each halfedge
     (`cotangents.T.ravel()`); keys : (2E,) sorted int64, every directed vertex pair i n + j
@@ -761,16 +761,24 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     head = np.concatenate([Ft[2], Ft[0], Ft[1]])
     forward = tail * n + head
     backward = head * n + tail
-    # a vertex pair used twice in one direction: an edge of more than two faces, or two
-    # faces of opposite orientation across it
-    order = np.argsort(forward)
-    ordered = forward[order]
-    if (ordered[1:] == ordered[:-1]).any():
-        return None
-    # the twin of each halfedge, the one running the other way, if any
-    at = np.searchsorted(ordered, backward)
-    np.minimum(at, 3 * m - 1, out=at)
-    boundary = ordered[at] != backward
+    # the halfedges of one edge next to each other (`_undirected`'s keys, min n + max; which
+    # of a pair comes first does not matter here)
+    along = tail < head
+    key = np.where(along, forward, backward)
+    order = np.argsort(key)
+    ordered = key[order]
+    pair = ordered[1:] == ordered[:-1]
+    if (pair[1:] & pair[:-1]).any():
+        return None                     # an edge of more than two faces
+    runs = along[order]
+    if (pair & (runs[1:] == runs[:-1])).any():
+        return None                     # two faces of opposite orientation across it
+    k = np.flatnonzero(pair)
+    first, second = order[k], order[k + 1]
+    twin = np.arange(3 * m)                # a boundary halfedge: itself
+    twin[first], twin[second] = second, first
+    boundary = np.ones(3 * m, dtype=bool)
+    boundary[first] = boundary[second] = False
     nb = int(np.count_nonzero(boundary))
     # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
     if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
@@ -778,7 +786,7 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     d = OneLoopDisc()
     d.n, d.m, d.tail, d.head = n, m, tail, head
     d.forward, d.backward, d.boundary_mask = forward, backward, boundary
-    d.twin = order[at]
+    d.twin = twin
     if not (_one_loop_walk(d) and _one_loop_faces(d, V) and _one_loop_graph(d)):
         return None
     return d
