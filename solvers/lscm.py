@@ -37,7 +37,7 @@ import numpy as np
 from .errors import MeshError
 from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored
 from . import linalg
-from .mesh import MeshGeometry, as_mesh, compressed_matrix, one_loop_disc, row_norms
+from .mesh import MeshGeometry, compressed_matrix, one_loop_disc, row_norms
 from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
@@ -138,10 +138,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     opt = LSCMSettings(**options)
     if rows is None and not opt.area_weighted and _no_pins(b) and _no_pins(bc):
         # free LSCM of a small one-loop island: the lean path when it applies
-        if geom is None:
-            V, F = as_mesh(V, F)
-        Vs, Fs = (V, F) if geom is None else (geom.V, geom.F)
-        out = free_one_loop_lscm(Vs, Fs, t0) if len(Vs) < ONE_LOOP_BELOW else None
+        geom = MeshGeometry(V, F) if geom is None else geom
+        out = free_one_loop_lscm(geom, t0) if geom.n < ONE_LOOP_BELOW else None
         if out is not None:
             return out
     timings = {}
@@ -193,7 +191,7 @@ def _no_pins(x) -> bool:
     return x is None or np.size(x) == 0
 
 
-def free_one_loop_lscm(V, F, t0):
+def free_one_loop_lscm(geom: MeshGeometry, t0):
     """Free LSCM (no pins given, no rows, unit weights) of an island with one boundary
     loop, or None when the island is not such a one or a check fails: the general path of
     `lscm` then runs and names every fault as before.
@@ -203,12 +201,14 @@ def free_one_loop_lscm(V, F, t0):
     without its objects: the checks in one pass over the halfedges (`mesh.one_loop_disc`),
     connectivity from the pins' shortest-path sweep, H's csr written from the halfedges.
     Below `linalg.DENSE_BELOW` free vertices under the automatic backend choice H_ff is
-    written dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls). V (n,3)
-    float64, F (m,3) int64 as `as_mesh` gives them; t0 the call's start (perf_counter).
-    Returns (UV (n,2), SolveInfo) like `lscm`.
+    written dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls). geom :
+    the island's MeshGeometry, of which only V and F are read (an island with holes leaves
+    its edges there for the general path: `mesh.one_loop_disc`); t0 the call's start
+    (perf_counter). Returns (UV (n,2), SolveInfo) like `lscm`.
     """
     timings = {}
-    d = one_loop_disc(V, F)
+    V, F = geom.V, geom.F
+    d = one_loop_disc(V, F, geom)
     if d is None:
         return None
     t1 = time.perf_counter()

@@ -739,7 +739,7 @@ class OneLoopDisc:
                  "graph_order", "graph_lengths", "boundary")
 
 
-def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
+def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None:
     """The checks of `MeshGeometry.check_disc_like` for an island with one boundary loop in
     one pass, the arrays they compute kept for the solve (a small island's set-up is
     numpy's and Python's per-call costs, not arithmetic, so every array is made once, per
@@ -751,7 +751,9 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     checks name the fault, and which fills holes. Connectivity is not checked here: with
     one loop a vertex is in another piece exactly when the pins' shortest-path sweep from
     the boundary does not reach it (`MeshGeometry._component_graph` counts the strong
-    components of the same graph).
+    components of the same graph). geom : the `MeshGeometry` of (V, F) or None; an island
+    that is manifold and oriented but has another boundary than one loop (holes, which the
+    general path fills) leaves its edges there (`_undirected`, from the sort made here).
     """
     n, m = len(V), len(F)
     if not np.abs(V).max() < ONE_LOOP_MAX_COORDINATE:
@@ -759,12 +761,10 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     Ft = np.ascontiguousarray(F.T)
     tail = np.concatenate([Ft[1], Ft[2], Ft[0]])
     head = np.concatenate([Ft[2], Ft[0], Ft[1]])
-    forward = tail * n + head
-    backward = head * n + tail
     # the halfedges of one edge next to each other (`_undirected`'s keys, min n + max; which
     # of a pair comes first does not matter here)
     along = tail < head
-    key = np.where(along, forward, backward)
+    key = np.where(along, tail * n + head, head * n + tail)
     order = np.argsort(key)
     ordered = key[order]
     pair = ordered[1:] == ordered[:-1]
@@ -774,15 +774,19 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     if (pair & (runs[1:] == runs[:-1])).any():
         return None                     # two faces of opposite orientation across it
     k = np.flatnonzero(pair)
+    nb = 3 * m - 2 * len(k)             # boundary halfedges
+    # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
+    if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
+        if geom is not None and "_undirected" not in geom.__dict__:
+            geom.__dict__["_undirected"] = _undirected_of_sorted(n, order, ordered, pair)
+        return None
     first, second = order[k], order[k + 1]
     twin = np.arange(3 * m)                # a boundary halfedge: itself
     twin[first], twin[second] = second, first
     boundary = np.ones(3 * m, dtype=bool)
     boundary[first] = boundary[second] = False
-    nb = int(np.count_nonzero(boundary))
-    # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
-    if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
-        return None
+    forward = tail * n + head
+    backward = head * n + tail
     d = OneLoopDisc()
     d.n, d.m, d.tail, d.head = n, m, tail, head
     d.forward, d.backward, d.boundary_mask = forward, backward, boundary
@@ -790,6 +794,20 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray) -> OneLoopDisc | None:
     if not (_one_loop_walk(d) and _one_loop_faces(d, V) and _one_loop_graph(d)):
         return None
     return d
+
+
+def _undirected_of_sorted(n: int, order, ordered, pair):
+    """`MeshGeometry._undirected` (edges, halfedge -> edge, faces per edge) from the
+    halfedges' keys min n + max sorted (ordered = keys[order]; pair: ordered[1:] ==
+    ordered[:-1]): the same arrays, whatever order the sort left equal keys in."""
+    first = np.empty(len(ordered), dtype=bool)
+    first[0] = True
+    np.logical_not(pair, out=first[1:])
+    ukey = ordered[first]
+    inverse = np.empty(len(ordered), dtype=np.intp)
+    inverse[order] = np.cumsum(first) - 1
+    counts = np.diff(np.append(np.flatnonzero(first), len(ordered)))
+    return np.column_stack([ukey // n, ukey % n]), inverse, counts
 
 
 def _one_loop_walk(d: OneLoopDisc) -> bool:

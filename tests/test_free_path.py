@@ -408,14 +408,13 @@ def test_one_loop_path_leaves_faults_to_the_general_checks(kind, monkeypatch):
     # every fault the general checks name makes the lean path step aside (the disc check
     # or, for a second piece, the pins' sweep), so lscm raises the general path's error
     from constrained_unwrap.solvers.errors import MeshError
-    from constrained_unwrap.solvers.mesh import as_mesh
     V, F = _faulty(kind)
     with pytest.raises(MeshError) as general:
         _general(monkeypatch, V, F)
     with pytest.raises(MeshError) as lean:
         lscm(V, F)
     assert str(lean.value) == str(general.value)
-    assert lscm_module.free_one_loop_lscm(*as_mesh(V, F), 0.0) is None
+    assert lscm_module.free_one_loop_lscm(MeshGeometry(V, F), 0.0) is None
 
 
 def test_one_loop_path_only_for_free_unit_weight_islands(monkeypatch):
@@ -430,8 +429,14 @@ def test_one_loop_path_only_for_free_unit_weight_islands(monkeypatch):
     assert calls == []
     Vh, Fh = _grid_with_holes()
     UV, info = lscm(Vh, Fh)
-    assert calls == [1]                        # tried, stepped aside: three loops
+    assert calls == [1]                        # tried, stepped aside: four loops
     assert np.array_equal(UV, _general(monkeypatch, Vh, Fh)[0])
+    # its edges are left for the general path, as MeshGeometry makes them
+    from constrained_unwrap.solvers.mesh import one_loop_disc
+    geom, fresh = MeshGeometry(Vh, Fh), MeshGeometry(Vh, Fh)
+    assert one_loop_disc(geom.V, geom.F, geom) is None
+    for got, want in zip(geom.__dict__["_undirected"], fresh._undirected):
+        assert got.dtype == want.dtype and np.array_equal(got, want)
     monkeypatch.setattr(lscm_module, "ONE_LOOP_BELOW", len(V))
     lscm(V, F)
     assert calls == [1]
