@@ -188,6 +188,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
 
 
 def _no_pins(x) -> bool:
+    """True for pins (b or bc) not given: None or empty."""
     return x is None or np.size(x) == 0
 
 

@@ -710,7 +710,6 @@ class MeshGeometry:
         return self._factors[key]
 
 
-
 # Coordinates below which no per-face product of `one_loop_disc` can overflow: edges below
 # 2e75, the cross product's components below 1e151, their squares' sum below 1e303.
 ONE_LOOP_MAX_COORDINATE = 1e75
@@ -734,8 +733,8 @@ class OneLoopDisc:
     boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`).
     """
 
-    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "twin", "tails",
-                 "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
+    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "twin",
+                 "tails", "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
                  "graph_order", "graph_lengths", "boundary")
 
 
