@@ -42,6 +42,7 @@ from .assemble import collinear_rows, constraint_rows, line_directions, lock_row
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
+from .metrics import flip_warning, flipped_triangles
 from .linalg import _lapack, records_backend
 from .rows import EdgeRelation
 
@@ -236,7 +237,7 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
         timings["factor"] = t4 - t3
         z = plain.unconstrained(zc=np.array([0.0, dist + 0j]))
         timings["solve"] = time.perf_counter() - t4
-    UV = np.column_stack([z.real, z.imag])
+    UV = z.view(np.float64).reshape(-1, 2)       # column_stack([z.real, z.imag]), no copy
     warnings: list[str] = []
     flipped = report_flips(UV, F, warnings, "LSCM")
     return UV, SolveInfo("LSCM", time.perf_counter() - t0, np.array([p, q]), warnings,
@@ -251,15 +252,17 @@ def _one_loop_pins(V, d):
     bnd, m, n = d.boundary, d.m, d.n
     P = d.tails                               # corners 1, 2, 0 of every face
     areas = 0.5 * d.double_areas
-    centroid = ((P[2 * m:] + P[:m] + P[m:2 * m]) / 3 * areas[:, None]).sum(0) / areas.sum()
+    # the reductions called directly: the wrappers of sum and argmax are a third of them
+    add = np.add.reduce
+    centroid = add((P[2 * m:] + P[:m] + P[m:2 * m]) / 3 * areas[:, None], 0) / add(areas)
     Vb = V.take(bnd, axis=0)
-    start = bnd[np.argmax(row_norms(Vb - centroid))]
-    a = bnd[np.argmax(row_norms(Vb - V[start]))]
+    start = bnd[row_norms(Vb - centroid).argmax()]
+    a = bnd[row_norms(Vb - V[start]).argmax()]
     G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
     da = dijkstra(G, directed=True, indices=np.array([a]), min_only=True)
-    b = bnd[np.argmax(da[bnd])]
+    b = bnd[da[bnd].argmax()]
     dist = float(da[b])
-    if a == b or not (np.isfinite(da).all() and dist > 0):
+    if a == b or not (np.logical_and.reduce(np.isfinite(da)) and dist > 0):
         return None
     return int(a), int(b), dist
 
@@ -335,7 +338,7 @@ def _dense_pinned_solve(Ht, p, q, dist, timings):
     # `PinnedQuadratic`'s right-hand side -H_fb zc with zc = (0, dist): H_fp 0 adds zeros
     rhs = -(Ht[q].take(fi) * dist)                   # H[f, q] = H^T[q, f]
     x, info = _lapack("potrs", np.complex128)(L, rhs, lower=1)
-    if info != 0 or not np.isfinite(x).all():
+    if info != 0 or not np.logical_and.reduce(np.isfinite(x)):
         return None
     z = np.empty(n, dtype=np.complex128)
     z[fi] = x
@@ -347,11 +350,11 @@ def _dense_pinned_solve(Ht, p, q, dist, timings):
 def report_flips(UV, F, warnings, method) -> int:
     """Number of flipped or zero-area triangles of the layout; a warning naming them is
     added unless one about flipped triangles is there already."""
-    from .metrics import flip_warning, flipped_triangles
     bad = flipped_triangles(F, UV)
-    if bad.any() and not any("flipped" in s for s in warnings):
+    count = int(np.count_nonzero(bad))
+    if count and not any("flipped" in s for s in warnings):
         warnings.append(flip_warning(bad, method))
-    return int(bad.sum())
+    return count
 
 
 # ------------------------------------------------------------------------------ constraints

@@ -44,14 +44,15 @@ def as_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
         raise MeshError("island has no faces")
     if F.dtype.kind not in "iu":       # np.issubdtype(F.dtype, np.integer), without its calls
         raise MeshError(f"face indices must be integers below 2**63, got {F.dtype}")
-    if F.min() < 0 or F.max() >= len(V):
+    # ufunc reductions, not the methods' Python wrappers (a microsecond each per island)
+    if np.minimum.reduce(F, axis=None) < 0 or np.maximum.reduce(F, axis=None) >= len(V):
         outside = (F < 0) | (F >= len(V))
         f = int(np.flatnonzero(outside.any(axis=1))[0])
         raise MeshError(f"face {f} refers to vertex {int(F[f][outside[f]][0])}, which does not "
                         f"exist (the mesh has {len(V)} vertices, 0..{len(V) - 1}): fix the "
                         "face list")
     F = np.ascontiguousarray(F, dtype=np.int64)
-    if not np.isfinite(V).all():
+    if not np.logical_and.reduce(np.isfinite(V), axis=None):
         from .errors import listing
         bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
         raise MeshError(f"vertices {listing(bad.tolist())} have NaN or infinite positions "
@@ -710,6 +711,8 @@ class MeshGeometry:
         return self._factors[key]
 
 
+_any, _all, _max = np.logical_or.reduce, np.logical_and.reduce, np.maximum.reduce
+
 # Coordinates below which no per-face product of `one_loop_disc` can overflow: edges below
 # 2e75, the cross product's components below 1e151, their squares' sum below 1e303.
 ONE_LOOP_MAX_COORDINATE = 1e75
@@ -755,7 +758,10 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     general path fills) leaves its edges there (`_undirected`, from the sort made here).
     """
     n, m = len(V), len(F)
-    if not np.abs(V).max() < ONE_LOOP_MAX_COORDINATE:
+    # reductions and sorts are called as ufunc reductions and methods throughout: numpy's
+    # Python wrappers (np.any, np.argsort, np.flatnonzero, ...) are a third of a small
+    # island's set-up
+    if not _max(np.abs(V), axis=None) < ONE_LOOP_MAX_COORDINATE:
         return None
     Ft = np.ascontiguousarray(F.T)
     tail = np.concatenate([Ft[1], Ft[2], Ft[0]])
@@ -764,15 +770,15 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     # of a pair comes first does not matter here)
     along = tail < head
     key = np.where(along, tail * n + head, head * n + tail)
-    order = np.argsort(key)
+    order = key.argsort()
     ordered = key[order]
     pair = ordered[1:] == ordered[:-1]
-    if (pair[1:] & pair[:-1]).any():
+    if _any(pair[1:] & pair[:-1]):
         return None                     # an edge of more than two faces
     runs = along[order]
-    if (pair & (runs[1:] == runs[:-1])).any():
+    if _any(pair & (runs[1:] == runs[:-1])):
         return None                     # two faces of opposite orientation across it
-    k = np.flatnonzero(pair)
+    k = pair.nonzero()[0]
     nb = 3 * m - 2 * len(k)             # boundary halfedges
     # V - E + F = 2 - 2g - 1 with E = (3m + nb) / 2: no handle, and a boundary
     if nb == 0 or 2 * (n + m) - 3 * m - nb != 2:
@@ -825,7 +831,8 @@ def _one_loop_walk(d: OneLoopDisc) -> bool:
         v = nxt.get(v, -1)              # -1: no boundary edge leaves v (a bow-tie)
     if v != start:
         return False
-    d.boundary = np.sort(np.array(tails, dtype=np.int64))
+    d.boundary = np.array(tails, dtype=np.int64)
+    d.boundary.sort()
     return True
 
 
@@ -842,7 +849,8 @@ def _one_loop_faces(d: OneLoopDisc, V: np.ndarray) -> bool:
     # np.cross's components k: a[k+1] b[k+2] - a[k+2] b[k+1]
     double = d.double_areas = row_norms(a2[:, 1:4] * b2[:, 2:5] - a2[:, 2:5] * b2[:, 1:4])
     length = d.lengths = row_norms(E)
-    if (double <= 1e-14 * max(float(length.sum()) / len(length), 1e-300) ** 2).any():
+    if np.minimum.reduce(double) <= \
+            1e-14 * max(float(np.add.reduce(length)) / len(length), 1e-300) ** 2:
         return False
     # the angle at corner k lies between -E[k+2] and E[k+1]: cot = dot / (2A)
     dots = np.einsum("ij,ij->i", -np.concatenate([E[2 * m:], E[:2 * m]]),
@@ -859,8 +867,8 @@ def _one_loop_graph(d: OneLoopDisc) -> bool:
     b = d.boundary_mask
     # (i, j) of every halfedge and (j, i) of the boundary ones: each pair once
     keys = np.concatenate([d.forward, d.backward[b]])
-    order = d.graph_order = np.argsort(keys)
+    order = d.graph_order = keys.argsort()
     d.keys = keys[order]
     d.graph_lengths = np.concatenate([d.lengths, d.lengths[b]])[order]
-    d.indptr = np.searchsorted(d.keys, np.arange(0, n * n + 1, n))
-    return bool((d.indptr[1:] > d.indptr[:-1]).all())
+    d.indptr = d.keys.searchsorted(np.arange(0, n * n + 1, n))
+    return bool(_all(d.indptr[1:] > d.indptr[:-1]))

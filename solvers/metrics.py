@@ -102,7 +102,7 @@ def flipped_triangles(F, UV) -> np.ndarray:
     P = np.asarray(UV, dtype=np.float64).take(np.asarray(F), axis=0)
     e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
     area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    sign = -1.0 if area.sum() < 0 else 1.0
+    sign = -1.0 if np.add.reduce(area) < 0 else 1.0
     return ~(sign * area > 0)
 
 
