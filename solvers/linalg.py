@@ -323,7 +323,7 @@ def _lapack(name: str, dtype):
     """LAPACK routine `name` (potrf, potrs) of dtype's precision, called directly: the
     wrappers `scipy.linalg.cho_factor` / `cho_solve` add checks worth half a small solve.
     Kept per (name, dtype): scipy's look-up costs a microsecond a call."""
-    key = (name, np.dtype(dtype).char)
+    key = (name, dtype)                 # a type or a dtype: either is a key
     routine = _LAPACK.get(key)
     if routine is None:
         from scipy.linalg import get_lapack_funcs

@@ -788,7 +788,8 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     first, second = order[k], order[k + 1]
     twin = np.arange(3 * m)                # a boundary halfedge: itself
     twin[first], twin[second] = second, first
-    boundary = np.ones(3 * m, dtype=bool)
+    boundary = np.empty(3 * m, dtype=bool)
+    boundary.fill(True)
     boundary[first] = boundary[second] = False
     forward = tail * n + head
     backward = head * n + tail
