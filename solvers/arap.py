@@ -113,8 +113,15 @@ COLLAPSE_GATE = 1e-2
 # A hard line whose UV edges next to flips are shorter than this share of their 3D length is
 # named as crushed in the flip report (`_compression_note`).
 COMPRESSION_NOTE = 0.25
-# conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
-ROUND_CG = 3
+# conjugate-gradient steps per overlap-prevention round on a free island
+# (`OverlapSettings.round_cg`), after the exact solve of the WINDOW_RINGS rings around the
+# round's flips (`OverlapSettings.window`). Measured (CG steps, SD after refinement, all
+# flip-free): face-50k 3 steps without a window 53 / 1.7596, 1 step without 35 / 1.7595,
+# 1 step after 2 / 4 / 8 rings 25 / 1.7598, 26 / 1.7593, 25 / 1.7598; face-200k 66, 52,
+# -, 30, 32. Without the steps (the window alone) the held window boundary folds its
+# neighbours and 30 rounds leave flips (face 8, face-50k 224 with 4 rings).
+ROUND_CG = 1
+WINDOW_RINGS = 4
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
 # stops after a block that did not halve the flip count when the flips sit next to a hard
 # line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
@@ -197,6 +204,7 @@ class ARAPSolver:
         self.rows = None
         self._system = None
         self.round_cg = ROUND_CG
+        self.window = WINDOW_RINGS
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
@@ -607,7 +615,8 @@ class ARAPSolver:
         # solved to cg_tolerance from the start
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
                                    cg_tolerance=cg_tolerance,
-                                   round_cg=self.round_cg if self.rows is None else 0)
+                                   round_cg=self.round_cg if self.rows is None else 0,
+                                   window=self.window if self.rows is None else 0)
         if self.rows is not None:
             return self._watched_rounds(z, r, frozen, settings, factor)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
@@ -616,7 +625,7 @@ class ARAPSolver:
             # the inexact rounds stiffened too little somewhere: every round solved to
             # cg_tolerance, from the same start
             res = prevent_overlaps(self.core, z, r, self.weight, frozen,
-                                   replace(settings, round_cg=0), factor)
+                                   replace(settings, round_cg=0, window=0), factor)
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
         self.weight[:] = res.weight
         return res.z, rounds, cg_its

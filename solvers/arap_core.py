@@ -271,6 +271,11 @@ class OverlapSettings:
     final_cg_tolerance : relative residual of that confirming solve: tighter than the
         rounds', so the layout is a function of the weights reached to about 1e-9 of its
         size, not of how many steps a looser solve happened to stop after
+    window : > 0 (with `round_cg` > 0): each round first solves the vertices within this
+        many rings of its flipped faces exactly, the others held (`_Window`, a small
+        factor), then takes its `round_cg` steps on the whole island from there; the layout
+        accepted is confirmed as above. The window carries the round's local response, so
+        one step per round does what three did without it
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -280,6 +285,7 @@ class OverlapSettings:
     refactor: bool = False
     round_cg: int = 0
     final_cg_tolerance: float = 1e-9
+    window: int = 0
 
 
 @dataclass
@@ -314,6 +320,7 @@ class _HeldPhase:
         import scipy.sparse.linalg as spla
         geom = energy.geom
         self.energy, self.settings = energy, settings
+        self.frozen = frozen
         self.mi, self.hold = np.flatnonzero(~frozen), np.flatnonzero(frozen)
         self.free_block = _BlockGather(geom.edges, self.mi, self.mi, geom.n)
         self.held_block = _BlockGather(geom.edges, self.mi, self.hold, geom.n)
@@ -472,7 +479,11 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
         mi = np.flatnonzero(~frozen)
         factor = factor_positive_definite(energy.laplacian(weight).tocsr()[mi][:, mi].tocsc())
     phase = _HeldPhase(energy, frozen, None if settings.refactor else factor, settings)
-    _stiffening_rounds(energy, phase, z, r, settings, result)
+    if (settings.window > 0 and settings.round_cg > 0 and not settings.refactor
+            and not settings.rotation_iterations):
+        _windowed_rounds(energy, phase, z, r, settings, result)
+    else:
+        _stiffening_rounds(energy, phase, z, r, settings, result)
     result.cg_iterations = phase.cg_iterations
     return result
 
@@ -505,3 +516,107 @@ def _stiffening_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: 
             z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
             bad = energy.flipped(z)
     result.z, result.r, result.flipped, result.energies = z, r, bad, energies
+
+
+class _Window:
+    """The global phase restricted to the vertices within `rings` rings of the flipped faces,
+    the others held where they are (paper ch. 6.3, a round's decision only): a Dirichlet
+    problem of the window's size, assembled from the edge weights of the window's vertices
+    alone and solved with its own small factor. Which faces a round stiffens then costs
+    O(window) instead of back-substitutions with the island's factor; the layout accepted
+    is solved on the whole island (`_windowed_rounds`)."""
+
+    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, rings: int):
+        import scipy.sparse as sp
+        geom = energy.geom
+        n, edges = geom.n, geom.edges
+        e = np.arange(len(edges))
+        # vertex adjacency with the edge number as value: a row slice gives a vertex's
+        # neighbours and the edges to them
+        self.adjacency = sp.csr_matrix(
+            (np.r_[e, e].astype(np.float64),
+             (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n))
+        m = energy.m
+        self.incidence = sp.csr_matrix(
+            (np.repeat(np.arange(m), 3).astype(np.float64),
+             (energy.F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
+        self.energy, self.frozen, self.rings = energy, frozen, rings
+
+    def free_vertices(self, bad: np.ndarray) -> np.ndarray:
+        """Sorted vertices within `rings` rings of the faces `bad` (m,) bool, not held."""
+        verts = np.unique(self.energy.F[bad].ravel())
+        for _ in range(self.rings):
+            verts = np.union1d(verts, self.adjacency[verts].indices)
+        return verts[~self.frozen[verts]]
+
+    def solve(self, z: np.ndarray, r: np.ndarray, weight: np.ndarray, ew: np.ndarray,
+              bad: np.ndarray) -> np.ndarray:
+        """(n,) z with the window's free vertices minimising E for rotations r (m,), face
+        weights `weight` (m,) and their edge weights ew (E,), the rest held."""
+        import scipy.sparse as sp
+        from .linalg import factor_positive_definite
+        energy = self.energy
+        free = self.free_vertices(bad)
+        if not len(free):
+            return z
+        k = len(free)
+        local = np.full(energy.n, -1, dtype=np.int64)
+        local[free] = np.arange(k)
+        rows_block = self.adjacency[free]
+        row = np.repeat(np.arange(k), np.diff(rows_block.indptr))
+        nbr = rows_block.indices
+        w = ew[rows_block.data.astype(np.int64)]
+        col = local[nbr]
+        inner = col >= 0
+        M = sp.csc_matrix((np.r_[-w[inner], np.bincount(row, weights=w, minlength=k)],
+                           (np.r_[row[inner], np.arange(k)], np.r_[col[inner], np.arange(k)])),
+                          shape=(k, k))
+        outer = ~inner
+        rhs = (self._divergence(r, weight, free, local, k)
+               + np.bincount(row[outer], weights=w[outer] * z[nbr[outer]].real, minlength=k)
+               + 1j * np.bincount(row[outer], weights=w[outer] * z[nbr[outer]].imag,
+                                  minlength=k))
+        z = z.copy()
+        z[free] = factor_positive_definite(M).solve(rhs)
+        return z
+
+    def _divergence(self, r, weight, free, local, k) -> np.ndarray:
+        """(k,) complex B_w r on the free vertices, from the faces around them only."""
+        energy = self.energy
+        faces = np.unique(self.incidence[free].data.astype(np.int64))
+        t = (weight[faces] * r[faces])[:, None] * energy._vertex_terms[faces]
+        corner = local[energy.F[faces]].ravel()
+        keep = corner >= 0
+        t = t.ravel()[keep]
+        return (np.bincount(corner[keep], weights=t.real, minlength=k)
+                + 1j * np.bincount(corner[keep], weights=t.imag, minlength=k))
+
+
+def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np.ndarray,
+                     settings: OverlapSettings, result: OverlapResult) -> None:
+    """The rounds of `prevent_overlaps` with `settings.window` rings: each round stiffens
+    the flipped faces, solves the window around them exactly (`_Window`), then takes
+    `settings.round_cg` conjugate-gradient steps on the whole island from there; when no
+    face is left flipped (or the rounds run out), the whole island is solved for the
+    weights reached to `final_cg_tolerance` and tested again, the rounds going on from
+    there if it flips. Fills `result` (its weights change in place)."""
+    weight = result.weight
+    window = _Window(energy, phase.frozen, settings.window)
+    ew = energy.edge_weights(weight)
+    bad = result.flipped
+    while bad.any() and result.rounds < settings.rounds:
+        before = weight[bad]
+        weight[bad] *= settings.stiffen
+        result.rounds += 1
+        ew = ew + energy.edge_weight_change(np.flatnonzero(bad), weight[bad] - before)
+        z = window.solve(z, r, weight, ew, bad)
+        # the far field's share of the round: the held window boundary alone folds the
+        # faces next to it (face: 404 flips -> 941 after a 4-ring round)
+        phase.reweight(weight, z[phase.hold])
+        z = phase.solve(z, r, settings.round_cg)
+        bad = energy.flipped(z)
+        if result.rounds == settings.rounds or not bad.any():
+            phase.reweight(weight, z[phase.hold])
+            z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
+            bad = energy.flipped(z)
+    result.z, result.r, result.flipped = z, r, bad
