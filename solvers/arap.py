@@ -210,15 +210,36 @@ class ARAPSolver:
         self.stalled = False            # `_watched_rounds` stopped early
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
+        self._positions = None          # `_vertex_positions`
 
     # --------------------------------------------------------------- phases
+    def _vertex_positions(self) -> np.ndarray | None:
+        """(n,) position of each vertex in one AMD order of the vertex graph, shared by the
+        rotation field's and the global phase's factorizations of a free island (each
+        would order its own matrix, 0.27 s of CHOLMOD's 0.36 s analysis at 200k vertices;
+        a subgraph eliminated in the whole graph's order fills no more than the whole),
+        made at the first call; None with SuperLU or below `linalg.DENSE_BELOW` vertices
+        (a dense factor there)."""
+        from .linalg import DENSE_BELOW, backend
+        if self.geom.n < DENSE_BELOW or backend() != "cholmod":
+            return None
+        if self._positions is None:
+            from .linabf import vertex_order
+            self._positions = vertex_order(self.geom, "amd")
+        return self._positions
+
     def _build_system(self):
         from .constrained import ConstrainedQuadratic
+        from .linalg import factor_positive_definite
         geom = self.geom
         L = self.core.laplacian(self.weight)
         rows = self.rows
         if rows is None:
-            self._system = ConstrainedQuadratic(L, self.b)
+            positions = self._vertex_positions()
+            factor = None if positions is None else (
+                lambda H, free: factor_positive_definite(
+                    H, ordering=np.argsort(positions[free], kind="stable")))
+            self._system = ConstrainedQuadratic(L, self.b, factor=factor)
             return
         H = L if rows.penalty is None else (L + rows.penalty).tocsr()
         self._system = ConstrainedQuadratic(H, self.b, rows.C, rows.W, rows.sources)
@@ -265,7 +286,7 @@ class ARAPSolver:
         from .rotation_field import _DualGraph
         geom = self.geom
         if self.reduction is None:
-            return rotation_field(geom)
+            return rotation_field(geom, vertex_positions=self._vertex_positions())
         red = self.reduction
         dual = _DualGraph(geom)
         r = rotation_field(geom, init_rows(red), region_turns(geom, red, dual))

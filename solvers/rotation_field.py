@@ -177,7 +177,8 @@ class _DualGraph:
         return np.array(ids[::-1], dtype=np.int64), np.array(signs[::-1])
 
 
-def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None) -> np.ndarray:
+def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None,
+                   vertex_positions=None) -> np.ndarray:
     """(m,) complex unit numbers exp(i theta_T): per-face frame rotations (ch. 6.1.3, 6.2.1).
 
     `geom` must be connected; holes should be filled beforehand (see module docstring).
@@ -195,6 +196,10 @@ def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None) -> np.ndarray:
     fixed_turns : (dual edge ids (k,), turns (k,)) prescribed field turns theta_g - theta_f
         (kept regions: the turns of their flat target), removed from the unknowns; vertex
         equations left without unknowns are dropped (ch. 6.2.1, regions).
+    vertex_positions : (n,) int position of each vertex in an elimination order of the
+        vertex graph (`linabf.vertex_order`) the caller also factors other matrices with,
+        or None: without rows and fixed turns the interior graph Laplacian is factored in
+        that order instead of ordering it again.
 
     Raises ConstraintError when a row's edges are not edges of this mesh.
     """
@@ -266,7 +271,9 @@ def rotation_field(geom: MeshGeometry, rows=(), fixed_turns=None) -> np.ndarray:
         N = (Mf @ Mf.T).tocsc()
         if not len(r_rhs) and not fixed.any():
             # d0^T d0: the graph Laplacian of the interior vertices, boundary grounded
-            y = factor_positive_definite(N).solve(rhs)
+            order = None if vertex_positions is None else \
+                np.argsort(vertex_positions[interior[live]], kind="stable")
+            y = factor_positive_definite(N, ordering=order).solve(rhs)
         else:
             y = _least_norm(N, rhs)
         omega[free] = Mf.T @ y
