@@ -187,7 +187,9 @@ class ARAPSolver:
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
         self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation,
-                               holomorphic=lambda z: geom.complex_derivatives(z)[0],
+                               # dz/dw alone: one product with the (m, n) operator, not two
+                               holomorphic=lambda z: geom._derivative_operators[0] @ np.asarray(
+                                   z, dtype=np.complex128),
                                derivatives=geom.complex_derivatives)
         self.warnings: list[str] = []
         from .pins import island_pins

@@ -616,7 +616,6 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
         z = phase.solve(z, r, settings.round_cg)
         bad = energy.flipped(z)
         if result.rounds == settings.rounds or not bad.any():
-            phase.reweight(weight, z[phase.hold])
             z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
             bad = energy.flipped(z)
     result.z, result.r, result.flipped = z, r, bad
