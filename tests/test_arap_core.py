@@ -129,7 +129,9 @@ def test_overlap_prevention_holds_the_fixed_vertices_and_removes_flips(settings)
 def test_arap_reuses_the_global_factor_when_the_free_vertices_agree():
     # with UV pins and no constraint rows, overlap prevention holds exactly the pins: the
     # global phase's factor is the unweighted preconditioner, and it gives the layout a
-    # fresh factorization gives, to the last bit
+    # fresh factorization gives: to rounding, since the global factor eliminates in the
+    # island's shared vertex order (`ARAPSolver._vertex_positions`) and the fresh one in
+    # CHOLMOD's own (a direct solve reproduces a layout to ~1e-12 of its size)
     V, F = real_mesh("lion.off")
     loop = ARAPSolver(V, F).geom.boundary_loops[0]
     b = loop[[0, len(loop) // 2]]
@@ -146,5 +148,6 @@ def test_arap_reuses_the_global_factor_when_the_free_vertices_agree():
     reused = prevent_overlaps(s.core, z, r, s.weight, frozen, settings, s._system.factor)
     fresh = prevent_overlaps(s.core, z, r, s.weight, frozen, settings)
     assert reused.rounds > 0 and not reused.flipped.any()
-    np.testing.assert_array_equal(reused.z, fresh.z)
+    size = np.abs(fresh.z - fresh.z.mean()).max()
+    assert np.abs(reused.z - fresh.z).max() <= 1e-12 * size
     np.testing.assert_array_equal(reused.z[b], bc[:, 0] + 1j * bc[:, 1])
