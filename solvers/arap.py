@@ -107,6 +107,13 @@ PROXY_UPDATE_ON_ROWS = 1
 # measured setting between failing ones, not a conditioning guarantee (README, *What make
 # demo shows*).
 PROXY_EXPONENT = 3.5
+# Exponent k of the free refinement's proxy weights 1 + 3/2 (s1^-k + s2^-k)
+# (`ARAPSolver._refinement_proxy`). Measured (refinement iterations, SD after; the plain
+# Laplacian first): lion 28 / 1.6512, k = 0.5 24 / 1.6490, k = 1 23 / 1.6474; camelhead
+# 30 / 1.9611, 30 / 1.9140, 29 / 1.8922; face 22 / 1.7603, 19 / 1.7579, 14 / 1.7582;
+# face-50k 21 / 1.7593, 17 / 1.7582, 14 / 1.7582; face-200k 21 / 1.7606, 17 / 1.7578,
+# 15 / 1.7577. k = 2 and 3.5 (the continuation's) ended higher: face 1.7628 / 1.9378.
+REFINE_PROXY_EXPONENT = 1.0
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -793,7 +800,8 @@ class ARAPSolver:
     def refine(self, z: np.ndarray, iterations: int = 30):
         """Flip-free descent of the symmetric Dirichlet energy from z, with the global
         phase's matrix and rows as the proxy (`refine.refine_symmetric_dirichlet`): every
-        step keeps the constraints and pins."""
+        step keeps the constraints and pins. Without rows the proxy is reweighted from the
+        start's singular values (`_refinement_proxy`)."""
         from .refine import refine_symmetric_dirichlet
         a, b = self.geom.complex_derivatives(z)
         degenerate = np.flatnonzero((np.abs(b) >= np.abs(a))[: self.m_real])
@@ -802,13 +810,45 @@ class ARAPSolver:
             # descent can start there; say which faces and constraints, keep the layout
             self.warnings.append(self._degenerate_note(degenerate))
             return z, None
+        free_scale = self.scale_free(z)
         system = self._system
+        if self.rows is None:
+            system = self._refinement_proxy(a, b, free_scale)
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
-                                          iterations=iterations,
-                                          free_scale=self.scale_free(z))
+                                          iterations=iterations, free_scale=free_scale)
+
+    def _refinement_proxy(self, a: np.ndarray, b: np.ndarray, free_scale: bool):
+        """The refinement's proxy on an island without rows: the cotangent Laplacian with
+        face weights 1 + 3/2 (s1^-k + s2^-k), k = REFINE_PROXY_EXPONENT, from the singular
+        values of the start (dz/dw a, dz/dw_bar b (m,); at the symmetric Dirichlet optimal
+        scale when the scale is free), on the pins. The refinement starts next to
+        det J = 0 where overlap prevention unfolded triangles: the plain Laplacian's steps
+        then end at the flip-free bound of a few faces (t ~ 1e-2 of the proxy step for
+        most of the 21 iterations at face-200k), the weighted one moves those faces less.
+        The global phase's factor is refactored in place (numeric only; its pattern is the
+        same), so the global phase is rebuilt should it be needed again."""
+        from .constrained import ConstrainedQuadratic
+        if self._system is None:
+            self._build_system()
+        m = self.m_real
+        alpha, beta = np.abs(a[:m]) ** 2, np.abs(b[:m]) ** 2
+        scale = 1.0
+        if free_scale:
+            area = self.geom.areas[:m]
+            scale = float(((area * (alpha + beta) / (alpha - beta) ** 2).sum()
+                           / (area * (alpha + beta)).sum()) ** 0.25)
+        s1 = scale * (np.abs(a[:m]) + np.abs(b[:m]))
+        s2 = scale * (np.abs(a[:m]) - np.abs(b[:m]))
+        k = REFINE_PROXY_EXPONENT
+        weight = self._base_weight.copy()
+        weight[:m] *= 1.0 + 1.5 * (s1 ** -k + s2 ** -k)
+        old = self._system.factor
+        self._system = None
+        return ConstrainedQuadratic(self.core.laplacian(weight), self.b,
+                                    factor=lambda H, free: old.refactor(H))
 
     def _degenerate_note(self, faces: np.ndarray) -> str:
         """Report text for real faces of zero UV area (the refinement is skipped), naming
