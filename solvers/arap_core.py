@@ -274,7 +274,8 @@ class OverlapSettings:
     window : > 0 (with `round_cg` > 0): each round first solves the vertices within this
         many rings of its flipped faces exactly, the others held (`_Window`, a small
         factor), then takes its `round_cg` steps on the whole island from there; the layout
-        accepted is confirmed as above. The window carries the round's local response, so
+        accepted is confirmed by an exact solve for the weights reached (a factorization)
+        instead of `final_cg_tolerance`. The window carries the round's local response, so
         one step per round does what three did without it
     """
     rounds: int = 30
@@ -328,6 +329,8 @@ class _HeldPhase:
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
+        self._ordering = None if factor is None else factor.ordering
+        self.exact = None    # the factor of `solve_exact`
         self.factor = None   # the round's factor with refactor
         self.ew = None
         self._weight = None                     # the weights self.ew was made for
@@ -384,6 +387,20 @@ class _HeldPhase:
                        maxiter=maxiter, M=self.precond, callback=tick)
         self.cg_iterations += count[0]
         z[mi] = x
+        return z
+
+    def solve_exact(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(n,) z with its free vertices minimising E for rotations r, by a factor of the
+        current free block (refactored when called again; ordered as the preconditioner
+        when it was given an order): for the layout a round accepts, one factorization
+        instead of the conjugate-gradient steps from the rounds' residual down to
+        `final_cg_tolerance` (face-200k: 12 steps of 50 ms against 0.4 s)."""
+        from .linalg import factor_positive_definite
+        M = self.free_block.assembled(self.ew).tocsc()
+        self.exact = (factor_positive_definite(M, ordering=self._ordering)
+                      if self.exact is None else self.exact.refactor(M))
+        z = z.copy()
+        z[self.mi] = self.exact.solve(self._divergence_of(r)[self.mi] - self.held)
         return z
 
     def _divergence_of(self, r: np.ndarray) -> np.ndarray:
@@ -597,9 +614,9 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     """The rounds of `prevent_overlaps` with `settings.window` rings: each round stiffens
     the flipped faces, solves the window around them exactly (`_Window`), then takes
     `settings.round_cg` conjugate-gradient steps on the whole island from there; when no
-    face is left flipped (or the rounds run out), the whole island is solved for the
-    weights reached to `final_cg_tolerance` and tested again, the rounds going on from
-    there if it flips. Fills `result` (its weights change in place)."""
+    face is left flipped (or the rounds run out), the whole island is solved exactly for
+    the weights reached (`_HeldPhase.solve_exact`) and tested again, the rounds going on
+    from there if it flips. Fills `result` (its weights change in place)."""
     weight = result.weight
     window = _Window(energy, phase.frozen, settings.window)
     ew = energy.edge_weights(weight)
@@ -616,6 +633,6 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
         z = phase.solve(z, r, settings.round_cg)
         bad = energy.flipped(z)
         if result.rounds == settings.rounds or not bad.any():
-            z = phase.solve(z, r, tolerance=settings.final_cg_tolerance)
+            z = phase.solve_exact(z, r)
             bad = energy.flipped(z)
     result.z, result.r, result.flipped = z, r, bad

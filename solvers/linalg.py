@@ -199,6 +199,13 @@ class Factor:
         """Non-zeros in the factors (a measure of fill and memory)."""
         return int(self._lu.L.nnz + self._lu.U.nnz)
 
+    @property
+    def ordering(self) -> np.ndarray | None:
+        """(n,) the elimination order this factor was made with when one was given
+        (`factor_positive_definite`'s ordering), else None (the backend's own): a matrix
+        of the same pattern is factored in it without ordering again."""
+        return getattr(self, "_p", None)
+
     def _solve(self, b: np.ndarray) -> np.ndarray:
         """x of A x = b for b (n,) or (n,k) of the factor's dtype."""
         return self._lu.solve(b)
