@@ -619,10 +619,11 @@ class ARAPSolver:
           plain Dirichlet problem on the other vertices;
         - that problem is solved by conjugate gradients preconditioned with the unweighted
           factor (the global phase's own when it has the same free vertices), and a round
-          only decides which triangles to stiffen: it takes `round_cg` steps (ROUND_CG),
-          warm started at the previous round's layout, and a layout without flips is
-          solved to a relative residual of 1e-9 and tested again before it is accepted
-          (`OverlapSettings.round_cg`). Should those rounds end with flips, the prevention
+          only decides which triangles to stiffen: it solves the WINDOW_RINGS rings around
+          its flips exactly (a small factor, the rest held), then takes `round_cg` steps
+          (ROUND_CG) on the island from there, and a layout without flips is solved
+          exactly for the weights reached and tested again before it is accepted
+          (`OverlapSettings.window`, `round_cg`). Should those rounds end with flips, the prevention
           runs again from the same start with every round solved to `cg_tolerance`; an
           island with constraint rows has every round solved to `cg_tolerance` from the
           start (flips held by its constrained vertices can outlast every round).

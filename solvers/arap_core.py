@@ -34,7 +34,10 @@ times with one matrix, with a factor of the reweighted matrix itself. A round ch
 weights of few faces, so the edge weights and the right-hand side are updated on those faces
 only; and since a round only decides which faces to stiffen, it may stop its conjugate
 gradients after a few steps (`OverlapSettings.round_cg`: each step lowers the round's energy,
-so the layout still improves) as long as the layout it accepts is solved tightly.
+so the layout still improves) as long as the layout it accepts is solved tightly. With
+`OverlapSettings.window` a round first solves the few rings around its flips exactly, the
+rest held, with a factor of that window's size (`_Window`): the stiffening's local response
+then costs O(window), and one step on the whole island from there carries the far field.
 """
 from __future__ import annotations
 

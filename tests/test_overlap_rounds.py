@@ -1,10 +1,11 @@
-"""Overlap prevention with inexact rounds (paper ch. 6.3; solvers/arap_core.py `round_cg`) and
-the flip-free refinement step after it (solvers/refine.py)."""
+"""Overlap prevention with inexact rounds (paper ch. 6.3; solvers/arap_core.py `round_cg`, on
+free islands after an exact solve of the rings around the flips, `window`) and the flip-free
+refinement step after it (solvers/refine.py)."""
 import numpy as np
 import pytest
 
 from constrained_unwrap.solvers.arap import ARAPSolver
-from constrained_unwrap.solvers.arap_core import OverlapSettings, _HeldPhase
+from constrained_unwrap.solvers.arap_core import OverlapSettings, _HeldPhase, _Window
 from constrained_unwrap.solvers.linalg import factor_positive_definite
 from constrained_unwrap.solvers.mesh import MeshGeometry
 from constrained_unwrap.solvers.metrics import distortion, jacobians
@@ -84,13 +85,45 @@ def test_a_round_lowers_its_energy_with_every_conjugate_gradient_step():
     assert (np.diff(e) <= 1e-12 * e[0]).all()
     assert e[-1] < e[0]
     # the direct minimiser with the held vertices where z has them
+    exact = _held_minimiser(core, phase, z, r, weight)
+    e_exact = core.energy(exact, r, weight)
+    assert e_exact <= e[-1] <= e_exact + 1e-8 * abs(e_exact)
+
+
+def _held_minimiser(core, phase, z, r, weight):
+    """z with the free vertices of `phase` minimising E for r and weight, by a fresh direct
+    factorization of L_w's free block (the held vertices where z has them)."""
     mi = phase.mi
     L = core.laplacian(weight).tocsr()
     rhs = core.divergence(r, weight) - L[:, phase.hold] @ z[phase.hold]
     exact = z.copy()
     exact[mi] = factor_positive_definite(L[mi][:, mi].tocsc()).solve(rhs[mi])
-    e_exact = core.energy(exact, r, weight)
-    assert e_exact <= e[-1] <= e_exact + 1e-8 * abs(e_exact)
+    return exact
+
+
+def test_window_and_exact_solves_are_the_held_minimiser():
+    """A window covering the island (more rings than the mesh is wide) is the held problem
+    itself, assembled from the window's edges alone, and `solve_exact` factors the same
+    matrix: both give the direct minimiser to rounding (1e-12 of the layout's size, two
+    direct solves of one system); a 2-ring window moves only vertices within 2 rings of
+    the flipped faces."""
+    s, z, r = _after_iterations("lion.off")
+    core = s.core
+    frozen = s._frozen()
+    weight = s.weight.copy()
+    bad = core.flipped(z)
+    weight[bad] *= 2.0
+    phase = _HeldPhase(core, frozen, s._system.factor, OverlapSettings())
+    phase.reweight(weight, z[phase.hold])
+    exact = _held_minimiser(core, phase, z, r, weight)
+    size = np.abs(exact - exact.mean()).max()
+    whole = _Window(core, frozen, 10 ** 4).solve(z, r, weight, core.edge_weights(weight), bad)
+    assert np.abs(whole - exact).max() <= 1e-12 * size
+    assert np.abs(phase.solve_exact(z, r) - exact).max() <= 1e-12 * size
+    window = _Window(core, frozen, 2)
+    local = window.solve(z, r, weight, core.edge_weights(weight), bad)
+    moved = np.flatnonzero(local != z)
+    assert len(moved) and np.isin(moved, window.free_vertices(bad)).all()
 
 
 @pytest.mark.parametrize("name", ["lion.off", "halftunnel.off",
