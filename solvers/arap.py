@@ -623,8 +623,9 @@ class ARAPSolver:
           its flips exactly (a small factor, the rest held), then takes `round_cg` steps
           (ROUND_CG) on the island from there, and a layout without flips is solved
           exactly for the weights reached and tested again before it is accepted
-          (`OverlapSettings.window`, `round_cg`). Should those rounds end with flips, the prevention
-          runs again from the same start with every round solved to `cg_tolerance`; an
+          (`OverlapSettings.window`, `round_cg`). Should those rounds end with flips, the
+          prevention runs again from the same start with every round solved to
+          `cg_tolerance`; an
           island with constraint rows has every round solved to `cg_tolerance` from the
           start (flips held by its constrained vertices can outlast every round).
         The rotations stay those of the last iteration. Known limit: flips held by the
