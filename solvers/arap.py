@@ -107,14 +107,28 @@ PROXY_UPDATE_ON_ROWS = 1
 # measured setting between failing ones, not a conditioning guarantee (README, *What make
 # demo shows*).
 PROXY_EXPONENT = 3.5
+# Exponent k of the free refinement's proxy weights 1 + 3/2 (s1^-k + s2^-k)
+# (`ARAPSolver._refinement_proxy`). Measured (refinement iterations, SD after; the plain
+# Laplacian first): lion 28 / 1.6512, k = 0.5 24 / 1.6490, k = 1 23 / 1.6474; camelhead
+# 30 / 1.9611, 30 / 1.9140, 29 / 1.8922; face 22 / 1.7603, 19 / 1.7579, 14 / 1.7582;
+# face-50k 21 / 1.7593, 17 / 1.7582, 14 / 1.7582; face-200k 21 / 1.7606, 17 / 1.7578,
+# 15 / 1.7577. k = 2 and 3.5 (the continuation's) ended higher: face 1.7628 / 1.9378.
+REFINE_PROXY_EXPONENT = 1.0
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
 # A hard line whose UV edges next to flips are shorter than this share of their 3D length is
 # named as crushed in the flip report (`_compression_note`).
 COMPRESSION_NOTE = 0.25
-# conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
-ROUND_CG = 3
+# conjugate-gradient steps per overlap-prevention round on a free island
+# (`OverlapSettings.round_cg`), after the exact solve of the WINDOW_RINGS rings around the
+# round's flips (`OverlapSettings.window`). Measured (CG steps, SD after refinement, all
+# flip-free): face-50k 3 steps without a window 53 / 1.7596, 1 step without 35 / 1.7595,
+# 1 step after 2 / 4 / 8 rings 25 / 1.7598, 26 / 1.7593, 25 / 1.7598; face-200k 66, 52,
+# -, 30, 32. Without the steps (the window alone) the held window boundary folds its
+# neighbours and 30 rounds leave flips (face 8, face-50k 224 with 4 rings).
+ROUND_CG = 1
+WINDOW_RINGS = 4
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
 # stops after a block that did not halve the flip count when the flips sit next to a hard
 # line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
@@ -180,7 +194,9 @@ class ARAPSolver:
         orientation = np.zeros(geom.m)
         orientation[: self.m_real] = 1.0
         self.core = ARAPEnergy(geom, self.E, geom.cotangents, orientation,
-                               holomorphic=lambda z: geom.complex_derivatives(z)[0],
+                               # dz/dw alone: one product with the (m, n) operator, not two
+                               holomorphic=lambda z: geom._derivative_operators[0] @ np.asarray(
+                                   z, dtype=np.complex128),
                                derivatives=geom.complex_derivatives)
         self.warnings: list[str] = []
         from .pins import island_pins
@@ -197,20 +213,42 @@ class ARAPSolver:
         self.rows = None
         self._system = None
         self.round_cg = ROUND_CG
+        self.window = WINDOW_RINGS
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
+        self._positions = None          # `_vertex_positions`
 
     # --------------------------------------------------------------- phases
+    def _vertex_positions(self) -> np.ndarray | None:
+        """(n,) position of each vertex in one AMD order of the vertex graph, shared by the
+        rotation field's and the global phase's factorizations of a free island (each
+        would order its own matrix, 0.27 s of CHOLMOD's 0.36 s analysis at 200k vertices;
+        a subgraph eliminated in the whole graph's order fills no more than the whole),
+        made at the first call; None with SuperLU or below `linalg.DENSE_BELOW` vertices
+        (a dense factor there)."""
+        from .linalg import DENSE_BELOW, backend
+        if self.geom.n < DENSE_BELOW or backend() != "cholmod":
+            return None
+        if self._positions is None:
+            from .linabf import vertex_order
+            self._positions = vertex_order(self.geom, "amd")
+        return self._positions
+
     def _build_system(self):
         from .constrained import ConstrainedQuadratic
+        from .linalg import factor_positive_definite
         geom = self.geom
         L = self.core.laplacian(self.weight)
         rows = self.rows
         if rows is None:
-            self._system = ConstrainedQuadratic(L, self.b)
+            positions = self._vertex_positions()
+            factor = None if positions is None else (
+                lambda H, free: factor_positive_definite(
+                    H, ordering=np.argsort(positions[free], kind="stable")))
+            self._system = ConstrainedQuadratic(L, self.b, factor=factor)
             return
         H = L if rows.penalty is None else (L + rows.penalty).tocsr()
         self._system = ConstrainedQuadratic(H, self.b, rows.C, rows.W, rows.sources)
@@ -257,7 +295,7 @@ class ARAPSolver:
         from .rotation_field import _DualGraph
         geom = self.geom
         if self.reduction is None:
-            return rotation_field(geom)
+            return rotation_field(geom, vertex_positions=self._vertex_positions())
         red = self.reduction
         dual = _DualGraph(geom)
         r = rotation_field(geom, init_rows(red), region_turns(geom, red, dual))
@@ -581,11 +619,13 @@ class ARAPSolver:
           plain Dirichlet problem on the other vertices;
         - that problem is solved by conjugate gradients preconditioned with the unweighted
           factor (the global phase's own when it has the same free vertices), and a round
-          only decides which triangles to stiffen: it takes `round_cg` steps (ROUND_CG),
-          warm started at the previous round's layout, and a layout without flips is
-          solved to a relative residual of 1e-9 and tested again before it is accepted
-          (`OverlapSettings.round_cg`). Should those rounds end with flips, the prevention
-          runs again from the same start with every round solved to `cg_tolerance`; an
+          only decides which triangles to stiffen: it solves the WINDOW_RINGS rings around
+          its flips exactly (a small factor, the rest held), then takes `round_cg` steps
+          (ROUND_CG) on the island from there, and a layout without flips is solved
+          exactly for the weights reached and tested again before it is accepted
+          (`OverlapSettings.window`, `round_cg`). Should those rounds end with flips, the
+          prevention runs again from the same start with every round solved to
+          `cg_tolerance`; an
           island with constraint rows has every round solved to `cg_tolerance` from the
           start (flips held by its constrained vertices can outlast every round).
         The rotations stay those of the last iteration. Known limit: flips held by the
@@ -607,7 +647,8 @@ class ARAPSolver:
         # solved to cg_tolerance from the start
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
                                    cg_tolerance=cg_tolerance,
-                                   round_cg=self.round_cg if self.rows is None else 0)
+                                   round_cg=self.round_cg if self.rows is None else 0,
+                                   window=self.window if self.rows is None else 0)
         if self.rows is not None:
             return self._watched_rounds(z, r, frozen, settings, factor)
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
@@ -616,7 +657,7 @@ class ARAPSolver:
             # the inexact rounds stiffened too little somewhere: every round solved to
             # cg_tolerance, from the same start
             res = prevent_overlaps(self.core, z, r, self.weight, frozen,
-                                   replace(settings, round_cg=0), factor)
+                                   replace(settings, round_cg=0, window=0), factor)
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
         self.weight[:] = res.weight
         return res.z, rounds, cg_its
@@ -761,7 +802,8 @@ class ARAPSolver:
     def refine(self, z: np.ndarray, iterations: int = 30):
         """Flip-free descent of the symmetric Dirichlet energy from z, with the global
         phase's matrix and rows as the proxy (`refine.refine_symmetric_dirichlet`): every
-        step keeps the constraints and pins."""
+        step keeps the constraints and pins. Without rows the proxy is reweighted from the
+        start's singular values (`_refinement_proxy`)."""
         from .refine import refine_symmetric_dirichlet
         a, b = self.geom.complex_derivatives(z)
         degenerate = np.flatnonzero((np.abs(b) >= np.abs(a))[: self.m_real])
@@ -770,13 +812,45 @@ class ARAPSolver:
             # descent can start there; say which faces and constraints, keep the layout
             self.warnings.append(self._degenerate_note(degenerate))
             return z, None
+        free_scale = self.scale_free(z)
         system = self._system
+        if self.rows is None:
+            system = self._refinement_proxy(a, b, free_scale)
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
-                                          iterations=iterations,
-                                          free_scale=self.scale_free(z))
+                                          iterations=iterations, free_scale=free_scale)
+
+    def _refinement_proxy(self, a: np.ndarray, b: np.ndarray, free_scale: bool):
+        """The refinement's proxy on an island without rows: the cotangent Laplacian with
+        face weights 1 + 3/2 (s1^-k + s2^-k), k = REFINE_PROXY_EXPONENT, from the singular
+        values of the start (dz/dw a, dz/dw_bar b (m,); at the symmetric Dirichlet optimal
+        scale when the scale is free), on the pins. The refinement starts next to
+        det J = 0 where overlap prevention unfolded triangles: the plain Laplacian's steps
+        then end at the flip-free bound of a few faces (t ~ 1e-2 of the proxy step for
+        most of the 21 iterations at face-200k), the weighted one moves those faces less.
+        The global phase's factor is refactored in place (numeric only; its pattern is the
+        same), so the global phase is rebuilt should it be needed again."""
+        from .constrained import ConstrainedQuadratic
+        if self._system is None:
+            self._build_system()
+        m = self.m_real
+        alpha, beta = np.abs(a[:m]) ** 2, np.abs(b[:m]) ** 2
+        scale = 1.0
+        if free_scale:
+            area = self.geom.areas[:m]
+            scale = float(((area * (alpha + beta) / (alpha - beta) ** 2).sum()
+                           / (area * (alpha + beta)).sum()) ** 0.25)
+        s1 = scale * (np.abs(a[:m]) + np.abs(b[:m]))
+        s2 = scale * (np.abs(a[:m]) - np.abs(b[:m]))
+        k = REFINE_PROXY_EXPONENT
+        weight = self._base_weight.copy()
+        weight[:m] *= 1.0 + 1.5 * (s1 ** -k + s2 ** -k)
+        old = self._system.factor
+        self._system = None
+        return ConstrainedQuadratic(self.core.laplacian(weight), self.b,
+                                    factor=lambda H, free: old.refactor(H))
 
     def _degenerate_note(self, faces: np.ndarray) -> str:
         """Report text for real faces of zero UV area (the refinement is skipped), naming
