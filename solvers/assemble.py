@@ -44,6 +44,20 @@ def constraint_rows(reduction, n: int, geom_F):
     return C, np.array(src, dtype=object), np.array(hard, dtype=bool), weight
 
 
+def row_vertices(reduction, geom_F) -> np.ndarray:
+    """(k,) int sorted: every vertex a row of `reduction` (`rows.IslandRows`) can touch —
+    its relations (soft ones included), similar triangles' faces (geom_F), hard lines and
+    direction locks: the columns of `constraint_rows`, `collinear_rows` and `lock_rows`
+    and of the relations `lscm` adds between locks."""
+    F = np.asarray(geom_F)
+    parts = [np.array([[e.i, e.j, e.k, e.l] for e in reduction.relations],
+                      dtype=np.int64).reshape(-1),
+             F[np.array([t.face for t in reduction.triangles], dtype=np.int64)].reshape(-1),
+             np.array([v for _, i, j, _ in reduction.locks for v in (i, j)], dtype=np.int64)]
+    parts += [np.asarray(path, dtype=np.int64) for _, path, _ in reduction.collinear]
+    return np.unique(np.concatenate(parts))
+
+
 def line_directions(reduction):
     """Directions of the hard lines, grouped by the hard angles that tie them.
 

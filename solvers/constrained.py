@@ -62,6 +62,10 @@ COLLAPSE_TOL = 1e-6
 # eigendecomposition dominate: a 384-row kept region on a 26k-vertex island took 3.4 s by
 # Schur, 0.5 s by KKT). Real rows (lines, locks) always use the Schur complement.
 SCHUR_MAX_ROWS = 200
+# Free vertices touched by rows up to which the rows-last path (`ConstrainedQuadratic`,
+# border=True) applies: its dense part (the last t columns of the factor, a QR of 2t x
+# (2t - rows) reals) grows as t^3, about 0.05 s at t = 500.
+BORDER_MAX_VERTICES = 1000
 # Memory the dense Schur blocks may take, GiB (refused with a clear error beyond).
 SCHUR_MAX_GIB = 4.0
 
@@ -88,12 +92,20 @@ class ConstrainedQuadratic:
         default) the rows are eliminated by substitution (`substitution.eliminate`): one
         factorization of the reduced system, none of H_ff unless `unconstrained` is called
 
-    Attributes callers read: substituted (the rows eliminated), use_kkt (the complex rows
-    in a KKT matrix, not among `line_rows`' columns), k, kr, fi, bi, free, factor.
+    border : try the rows-last path first (`_border_setup`; LSCM's constrained solves): the
+        rows' free vertices eliminated last in the factor of H_ff itself (complex
+        Hermitian), the rows solved on the dense Schur complement of the others that the
+        factor holds in its last columns. `factor` may be one whose last pivots hold those
+        vertices (`rows_last`: the same factor then serves `unconstrained`); otherwise one
+        is made. When it does not apply the default paths follow
+
+    Attributes callers read: substituted (the rows eliminated), bordered (the rows-last
+    path), use_kkt (the complex rows in a KKT matrix, not among `line_rows`' columns), k,
+    kr, fi, bi, free, factor.
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, turning=False):
+                 schur_max_rows=None, turning=False, border=False):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -135,8 +147,10 @@ class ConstrainedQuadratic:
         # turning real rows on a Schur complement of the reduced system; else none
         self.real_split = False
         allowed = not getattr(self, "_multipliers_only", False)
+        self.bordered = (allowed and border and self.k + self.kr > 0 and not turning
+                         and self._border_setup())
         self.substituted = (allowed and self.k + self.kr > 0 and not turning
-                            and self._substitute(True))
+                            and not self.bordered and self._substitute(True))
         self.real_split = self.substituted
         if allowed and turning and self.k:
             self.substituted = self._substitute(False)
@@ -148,10 +162,11 @@ class ConstrainedQuadratic:
             self.Wa = (self._Th @ sparse_columns(self.Wf)).tocsc()
             self.Y = np.asarray(self._reduced.solve(self.Wa.toarray())).reshape(
                 self.Wa.shape)
-        elif not self.substituted:
+        elif not self.substituted and not self.bordered:
             self._schur_setup(schur_max_rows)
         # leading columns of `line_rows` that never turn (the complex rows on the Schur path)
-        self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
+        self.fixed_columns = 0 if (self.substituted or self.use_kkt or self.bordered) \
+            else 2 * self.k
 
     @classmethod
     def refactoring(cls, reduced_factor, *args, product=None, **kwargs) \
@@ -252,6 +267,92 @@ class ConstrainedQuadratic:
         else:
             self._product = ReducedProduct(T, self.Hff)
         return True
+
+    def _row_positions(self) -> np.ndarray:
+        """(t,) int the free positions some row touches (columns of C_f, rows of W_f)."""
+        import scipy.sparse as sp
+        cols = np.flatnonzero(np.diff(self.Cf.indptr))
+        W = self.Wf
+        rows = (np.flatnonzero(np.diff(sp.csr_matrix(W).indptr)) if sp.issparse(W)
+                else np.flatnonzero((np.asarray(W) != 0).any(axis=1)))
+        return np.union1d(cols, rows)
+
+    def _border_factor(self, J):
+        """(factor, t, pivots): a CHOLMOD factor of H_ff whose last t pivots hold the free
+        positions J (the given `factor` when its pivots do, else one made with J last,
+        `last_order`), or None (another backend, or J spread over too many pivots)."""
+        from .linalg import CholmodFactor, backend
+        candidates = []
+        if self._factor_arg is not None:
+            candidates.append(lambda: self.factor)
+        if backend() == "cholmod":
+            candidates.append(lambda: factor_positive_definite(
+                self.Hff, ordering=last_order(self.Hff, J)))
+        for make in candidates:
+            factor = make()
+            pivots = factor.pivots() if isinstance(factor, CholmodFactor) else None
+            if pivots is None:
+                continue
+            where = np.empty(len(pivots), dtype=np.int64)
+            where[pivots] = np.arange(len(pivots))
+            t = len(pivots) - int(where[J].min())
+            if t <= BORDER_MAX_VERTICES:
+                self._factor = factor
+                return factor, t, pivots
+        return None
+
+    def _border_setup(self) -> bool:
+        """The rows-last path (paper ch. 4.2 by block elimination, `border`).
+
+        With P H_ff P^T = L L^H and the t row vertices q last, L_tt L_tt^H is the Schur
+        complement S of the other vertices, and for any right-hand side w = L^-1 P rhs the
+        energy is, up to a constant, ||L_tt^H y - w_t||^2 in the row vertices' values y
+        (the others at their optimum for y; z = P^T L^-H [w_R; L_tt^H y]). The rows act on
+        y only: substituted on its real unknowns (`substitution.eliminate` of the rows
+        restricted to q, y = T eta + t0), the least-squares problem in eta is solved by one
+        dense QR of L_tt^H T (2t x p) made here. One complex factorization of n unknowns
+        instead of the real 2n of the substitution, and it is H_ff's own.
+
+        False when it does not apply: H_ff real, no CHOLMOD, more than
+        BORDER_MAX_VERTICES row vertices, a row component too big for the dense
+        elimination, or rows leaving no unknown (the default paths then)."""
+        import scipy.linalg as sla
+        from .substitution import eliminate, real_rows
+        J = self._row_positions()
+        if (not np.iscomplexobj(self.Hff.data) or not 0 < len(J) <= BORDER_MAX_VERTICES):
+            return False
+        found = self._border_factor(J)
+        if found is None:
+            return False
+        factor, t, pivots = found
+        L = factor.trailing(t)
+        q = pivots[len(pivots) - t:]
+        el = eliminate(real_rows(self.Cf[:, q], self.Wf[q])) if L is not None else None
+        if el is None or el.T.shape[1] == 0:
+            return False
+        B = L.conj().T
+        M = np.block([[B.real, -B.imag], [B.imag, B.real]])   # L_tt^H on [Re y; Im y]
+        Q, R = sla.qr(np.asarray((el.T.T @ M.T).T), mode="economic")
+        self._border = (factor, q, B, M, el, Q, R)
+        return True
+
+    def _border_solve(self, rhs, dd, ee) -> np.ndarray:
+        """(nf,) complex free vertices on the rows-last path (`_border_setup`) for the
+        linear term rhs (nf,) with the pins moved over and the rows' right-hand sides dd
+        (k,), ee (kr,)."""
+        import scipy.linalg as sla
+        factor, q, B, M, el, Q, R = self._border
+        t = len(q)
+        w = factor.forward(rhs)
+        t0 = el.offset(np.concatenate([dd.real, dd.imag, ee]))
+        wt = w[len(w) - t:]
+        eta = sla.solve_triangular(R, Q.T @ (np.concatenate([wt.real, wt.imag]) - M @ t0))
+        x = el.T @ eta + t0
+        y = x[:t] + 1j * x[t:]
+        w[len(w) - t:] = B @ y
+        zf = factor.backward(w)
+        zf[q] = y          # the rows' values as solved (the back-substitution rounds them)
+        return zf
 
     def _hs_times(self, t) -> np.ndarray:
         """(2nf,) real_matrix(H_ff) @ t for t = [t_u; t_v] (real split). Without the split
@@ -367,6 +468,8 @@ class ConstrainedQuadratic:
         problem (a step that keeps every constraint and pin).
         """
         zc = self._pins(zc)
+        if self.bordered:
+            return self.full(self._border_solve(*self._right_sides(r, zc, d, e)), zc)
         z0, ea, t = self._base(r, zc, d, e)
         zf = z0
         if self.Wa.shape[1]:
@@ -434,19 +537,22 @@ class ConstrainedQuadratic:
         """(z0, ea (K,), t): the minimiser without the Schur rows (the KKT rows included on
         that path) on the free vertices (t None) or in the reduced unknowns (t the offset of
         the substitution), and the Schur rows' right-hand sides with the pins moved over."""
-        nf = len(self.fi)
-        hz, cz, wz = self._pinned_terms(zc)
-        rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
-        rhs = rhs - hz
-        dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
-        dd = dd - cz
-        ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
-        ee = ee - wz
+        rhs, dd, ee = self._right_sides(r, zc, d, e)
         if self.substituted:
             return self._reduced_base(rhs, dd, ee)
         if self.use_kkt:
             return self._kkt_solve(rhs, dd), ee, None
         return self.factor.solve(rhs), np.concatenate([dd.real, dd.imag, ee]), None
+
+    def _right_sides(self, r, zc, d, e):
+        """(rhs (nf,), dd (k,), ee (kr,)): the linear term on the free vertices and the
+        rows' right-hand sides, with what the pins zc contribute moved over."""
+        nf = len(self.fi)
+        hz, cz, wz = self._pinned_terms(zc)
+        rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
+        dd = np.zeros(self.k, dtype=np.complex128) if d is None else np.asarray(d)
+        ee = np.zeros(self.kr) if e is None else np.asarray(e, dtype=np.float64)
+        return rhs - hz, dd - cz, ee - wz
 
     def _pinned_terms(self, zc):
         """(H_fb zc, C_b zc, Re(W_b^H zc)): what the pins add to the right-hand sides, kept
@@ -645,6 +751,39 @@ def ordered(ordering):
     `ConstrainedQuadratic`'s ``factor=`` for several matrices on one mesh graph."""
     order = np.asarray(ordering)
     return lambda Hff, fi: factor_positive_definite(Hff, ordering=np.argsort(order[fi]))
+
+
+def last_order(Hff, last) -> np.ndarray | None:
+    """(nf,) int elimination order of H_ff (nf,nf): the AMD order of its graph
+    (`substitution.vertex_order`) with the positions `last` moved to the end in their
+    order there (the rows-last path: their Schur complement is then the factor's last
+    columns), or None without cvxopt."""
+    from .substitution import vertex_order
+    order = vertex_order(Hff)
+    if order is None:
+        return None
+    is_last = np.zeros(Hff.shape[0], dtype=bool)
+    is_last[np.asarray(last, dtype=np.int64)] = True
+    return np.concatenate([order[~is_last[order]], order[is_last[order]]])
+
+
+def rows_last(vertices):
+    """Factor H_ff with the free ones of `vertices` (all N vertices' indices; pins skipped)
+    eliminated last (`last_order`): `ConstrainedQuadratic`'s ``factor=`` for a pinned-only
+    problem whose factor the rows-last path of a constrained one (``border=True``) on the
+    same vertices then reuses. Without CHOLMOD, or below `linalg.DENSE_BELOW` unknowns,
+    the default factor."""
+    vertices = np.asarray(vertices, dtype=np.int64)
+
+    def make(Hff, fi):
+        from .linalg import DENSE_BELOW, backend
+        pos = np.searchsorted(fi, vertices)
+        pos = pos[(pos < len(fi)) & (fi[np.minimum(pos, len(fi) - 1)] == vertices)]
+        order = None
+        if backend() == "cholmod" and len(fi) >= DENSE_BELOW and len(pos):
+            order = last_order(Hff, pos)
+        return factor_positive_definite(Hff, ordering=order)
+    return make
 
 
 def refactored(previous):

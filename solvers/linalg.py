@@ -466,6 +466,56 @@ class CholmodFactor(Factor):
         _record("superlu", _fallback_note(self.n, failure))
         return factor
 
+    def pivots(self) -> np.ndarray | None:
+        """(n,) int the unknown eliminated k-th (CHOLMOD's final order: the given one,
+        postordered), or None when the factor's layout is not readable."""
+        layout = _numeric_layout(self._F, self.n)
+        return None if layout is None else _read(int(layout[0][2]), self.n, np.int64)
+
+    def trailing(self, t: int) -> np.ndarray | None:
+        """(t,t) L_tt, the last t rows and columns of L (P A P^T = L L^H): L_tt L_tt^H is the
+        Schur complement of the other n - t pivots. Read from the supernodes (each a dense
+        column-major block of its rows, `cholmod_factor.super/pi/px/s/x`), no copy of L;
+        None when the layout is not readable."""
+        layout = _numeric_layout(self._F, self.n)
+        if layout is None or not 0 < t <= self.n:
+            return None
+        words, complex_values = layout
+        nsuper = int(words[13])
+        first = self.n - t
+        sup, pi, px = (_read(int(words[k]), nsuper + 1, np.int64) for k in (18, 19, 20))
+        item = 16 if complex_values else 8
+        out = np.zeros((t, t), dtype=np.complex128 if complex_values else np.float64)
+        for k in range(int(np.searchsorted(sup, first, side="right")) - 1, nsuper):
+            c0, c1, nr = int(sup[k]), int(sup[k + 1]), int(pi[k + 1] - pi[k])
+            rows = _read(int(words[21]) + 8 * int(pi[k]), nr, np.int64)
+            block = _read(int(words[8]) + item * int(px[k]), nr * (c1 - c0),
+                          out.dtype).reshape(c1 - c0, nr).T
+            cols = np.arange(max(c0, first), c1)
+            keep = rows >= first
+            out[np.ix_(rows[keep] - first, cols - first)] = block[np.ix_(keep, cols - c0)]
+        return np.tril(out)
+
+    def forward(self, b: np.ndarray) -> np.ndarray:
+        """w = L^-1 P b for b (n,) or (n,k): the first half of `solve`."""
+        return self._systems(b, (7, 4))
+
+    def backward(self, w: np.ndarray) -> np.ndarray:
+        """x = P^T L^-H w: the second half of `solve` (backward(forward(b)) solves A x = b)."""
+        return self._systems(w, (5, 8))
+
+    def _systems(self, b, systems) -> np.ndarray:
+        """b run through cvxopt's `cholmod.solve` with each `sys` code in turn (7: P b,
+        4: L^-1 b, 5: L^-H b, 8: P^T b)."""
+        import cvxopt
+        b = np.asarray(b)
+        B = cvxopt.matrix(np.asfortranarray(b.reshape(self.n, -1), dtype=self.dtype))
+        with _CHOLMOD_LOCK:
+            for system in systems:
+                self._cholmod.solve(self._F, B, sys=system)
+        x = np.asarray(B)
+        return x.reshape(-1) if b.ndim == 1 else x
+
 
 def _superlu_for(A, p) -> Factor:
     """The SuperLU factor `factor_positive_definite` makes of checked A with ordering p."""
@@ -549,11 +599,12 @@ def _cholmod(A, p) -> tuple[Factor | None, str | None]:
     return CholmodFactor(cholmod, F, A, p, lower, sizes), None
 
 
-def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
-    """(entries of L, largest update block, integers of the supernodes' row indices) of a
-    supernodal CHOLMOD factor from its symbolic analysis (fields `xsize`, `maxcsize`,
-    `ssize` of `cholmod_factor`, read through the
-    capsule cvxopt wraps it in), or None when the layout is not the expected one."""
+def _factor_struct(F):
+    """(words (22,) size_t, flags (8,) int) of the `cholmod_factor` a cvxopt CHOLMOD factor
+    wraps (read through its capsule), or None when F is not one. The struct (CHOLMOD 3):
+    size_t n, minor; Perm, ColCount, IPerm; size_t nzmax; p, i, x, z, nz, next, prev;
+    size_t nsuper, ssize, xsize, maxcsize, maxesize; super, pi, px, s; int ordering,
+    is_ll, is_super, is_monotonic, itype, xtype, dtype, useGPU."""
     import ctypes
     try:
         name_of = ctypes.pythonapi.PyCapsule_GetName
@@ -565,17 +616,48 @@ def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
         if not name or not name.startswith(b"CHOLMOD FACTOR"):
             return None
         address = pointer_of(F, name)
-        # cholmod_factor: size_t n, minor; 11 pointers and size_t nzmax between; then
-        # size_t nsuper, ssize, xsize, maxcsize, maxesize; 4 pointers; int ordering, is_ll,
-        # is_super, ...
         words = (ctypes.c_size_t * 22).from_address(address)
-        flags = (ctypes.c_int * 3).from_address(address + 22 * ctypes.sizeof(ctypes.c_size_t))
+        flags = (ctypes.c_int * 8).from_address(address + 22 * ctypes.sizeof(ctypes.c_size_t))
     except (AttributeError, TypeError, ValueError, OSError):
         return None
+    return words, flags
+
+
+def factor_sizes(F, n: int) -> tuple[int, int, int] | None:
+    """(entries of L, largest update block, integers of the supernodes' row indices) of a
+    supernodal CHOLMOD factor from its symbolic analysis (fields `xsize`, `maxcsize`,
+    `ssize` of `cholmod_factor`, `_factor_struct`), or None when the layout is not the
+    expected one."""
+    struct = _factor_struct(F)
+    if struct is None:
+        return None
+    words, flags = struct
     ssize, xsize, maxcsize = int(words[14]), int(words[15]), int(words[16])
     if int(words[0]) != n or flags[2] != 1 or xsize < n:
         return None
     return xsize, maxcsize, ssize
+
+
+def _numeric_layout(F, n: int):
+    """(words, complex) of a numeric supernodal LL^H CHOLMOD factor of n unknowns with 64-bit
+    integers and double values (the layout `CholmodFactor.trailing` reads), else None."""
+    struct = _factor_struct(F)
+    if struct is None:
+        return None
+    words, flags = struct
+    _, is_ll, is_super, _, itype, xtype, dtype, _ = list(flags)
+    # CHOLMOD_LONG = 2; xtype REAL = 1, COMPLEX = 2; DOUBLE = 0; minor == n: factored
+    if (int(words[0]) != n or int(words[1]) != n or is_ll != 1 or is_super != 1
+            or itype != 2 or xtype not in (1, 2) or dtype != 0 or not words[8]):
+        return None
+    return words, xtype == 2
+
+
+def _read(address: int, count: int, dtype) -> np.ndarray:
+    """A copy of `count` values of `dtype` at `address` (CHOLMOD's arrays)."""
+    import ctypes
+    size = np.dtype(dtype).itemsize * count
+    return np.frombuffer((ctypes.c_char * size).from_address(address), dtype=dtype).copy()
 
 
 def available_memory() -> int | None:

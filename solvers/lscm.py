@@ -35,9 +35,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MeshError
-from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored
+from .constrained import (CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored,
+                          rows_last)
 from .mesh import MeshGeometry
-from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
+from .assemble import (collinear_rows, constraint_rows, line_directions, lock_rows,
+                       row_vertices)
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
@@ -147,8 +149,11 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     H = conformal_energy_matrix(geom, None if unit else weight)
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    # without rows the pins alone: blocks by index arithmetic, no constrained set-up
-    plain = ConstrainedQuadratic(H, b) if rows is not None else PinnedQuadratic(H, b)
+    # without rows the pins alone: blocks by index arithmetic, no constrained set-up; with
+    # rows the rows' vertices are eliminated last, so the constrained solves reuse this
+    # factor (`ConstrainedQuadratic`'s rows-last path)
+    plain = (ConstrainedQuadratic(H, b, factor=rows_last(row_vertices(rows, geom.F)))
+             if rows is not None else PinnedQuadratic(H, b))
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
     z = plain.unconstrained(zc=zc)
@@ -433,7 +438,7 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
                                                 schur_max_rows=p.schur_max_rows,
-                                                product=product)
+                                                product=product, border=True)
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
             p.reduced_product = quad.reduced_product

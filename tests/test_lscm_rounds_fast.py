@@ -25,7 +25,7 @@ def _reduced_system(name):
     from constrained_unwrap.solve import solve_island
     V, F = real_mesh(name)
     got = []
-    original = C.ConstrainedQuadratic._substitute
+    original, border = C.ConstrainedQuadratic._substitute, C.ConstrainedQuadratic._border_setup
 
     def spy(self, real):
         ok = original(self, real)
@@ -33,10 +33,12 @@ def _reduced_system(name):
             got.append(self)
         return ok
     C.ConstrainedQuadratic._substitute = spy
+    C.ConstrainedQuadratic._border_setup = lambda self: False
     try:
         solve_island("LSCM", V, F, constraints=constraint_set(V, F), reweight_iterations=0)
     finally:
         C.ConstrainedQuadratic._substitute = original
+        C.ConstrainedQuadratic._border_setup = border
     quad = got[0]
     return sp.csr_matrix(quad._T), quad.Hff, quad, V, F
 
@@ -113,6 +115,7 @@ def test_rounds_layout_equals_the_generic_path(monkeypatch):
     from constrained_unwrap.solve import solve_island
     V, F = real_mesh("lion.off")
     cons = constraint_set(V, F)
+    monkeypatch.setattr(C.ConstrainedQuadratic, "_border_setup", lambda self: False)
     UV, info = solve_island("LSCM", V, F, constraints=cons)
     monkeypatch.setattr(C.ConstrainedQuadratic, "_product_wanted", lambda self, T: False)
     UV0, info0 = solve_island("LSCM", V, F, constraints=cons)
