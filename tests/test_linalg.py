@@ -324,3 +324,30 @@ def test_every_method_names_its_backend(name_):
         UV = lscm(V, F)[0]
         _, d = deform(UV, F, [0, 1], UV[[0, 1]] + [[0.0, 0.0], [0.05, 0.0]])
     assert [i.backend for i in infos + [d]] == [name_] * 4
+
+
+@pytest.mark.parametrize("complex_hermitian", [False, True], ids=["real", "complex"])
+def test_trailing_block_is_the_schur_complement_and_halves_make_a_solve(complex_hermitian):
+    """`CholmodFactor.trailing`: the last t columns of L, read from the supernodes, give
+    L_tt L_tt^H = the Schur complement of the other pivots (dense, to rounding: 1e-12 of
+    its largest entry on a well conditioned matrix); `forward` then `backward` is `solve`."""
+    pytest.importorskip("cvxopt")
+    n, t = 400, 60
+    rng = np.random.default_rng(4)
+    A = sp.random(n, n, 0.01, random_state=5)
+    if complex_hermitian:
+        A = A + 1j * sp.random(n, n, 0.01, random_state=6)
+    A = sp.csc_matrix(A @ A.conj().T + 4.0 * sp.eye(n))
+    with linalg.use_backend("cholmod"):
+        f = linalg.factor_positive_definite(A, ordering=rng.permutation(n))
+    piv = f.pivots()
+    assert sorted(piv) == list(range(n))
+    D = A.toarray()[np.ix_(piv, piv)]
+    R, J = slice(0, n - t), slice(n - t, n)
+    S = D[J, J] - D[J, R] @ np.linalg.solve(D[R, R], D[R, J])
+    L = f.trailing(t)
+    assert np.array_equal(L, np.tril(L))
+    assert np.abs(L @ L.conj().T - S).max() <= 1e-12 * np.abs(S).max()
+    b = rng.standard_normal(n) + (1j * rng.standard_normal(n) if complex_hermitian else 0)
+    x = f.backward(f.forward(b))
+    assert np.abs(x - f.solve(b)).max() <= 1e-12 * np.abs(x).max()

@@ -367,3 +367,30 @@ def test_edge_reduction_is_the_reduced_matrix_and_reweighting_the_fresh_system()
     assert np.abs(x - fresh).max() <= REL_TOL * np.abs(fresh).max()
     res = again.row_residuals(x, rows.d * 0)
     assert res.max() <= CONSISTENCY_TOL * float(np.abs(x - x.mean()).max())
+
+
+@pytest.mark.parametrize("name", CASES[1:])
+def test_rows_last_solve_equals_dense(name):
+    """The rows-last path (`ConstrainedQuadratic(border=True)`, LSCM's complex energy): the
+    rows' vertices last in H_ff's own factor, the rows on the Schur complement its last
+    columns hold, equal to the dense null-space solve (module docstring's tolerance), rows
+    holding; a pinned-only problem factored by `rows_last` hands its factor over (no
+    other factorization), and a real Laplacian keeps the substitution."""
+    from constrained_unwrap.solvers.constrained import rows_last
+    H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
+    quad = ConstrainedQuadratic(H, pins, C, W, src, border=True)
+    assert quad.bordered and not quad.substituted
+    z = quad.solve(r, zc, d)
+    ref = dense_reference(H, pins, zc, C, d, W, r)
+    assert np.linalg.norm(z - ref) <= REL_TOL * np.linalg.norm(ref)
+    diam = np.abs(z - z.mean()).max()
+    assert quad.row_residuals(z, d).max(initial=0.0) <= CONSISTENCY_TOL * diam
+    touched = np.flatnonzero(np.asarray(abs(C).sum(axis=0)).ravel() + np.abs(W).sum(axis=1))
+    plain = ConstrainedQuadratic(H, pins, factor=rows_last(touched))
+    again = ConstrainedQuadratic(H, pins, C, W, src, border=True, factor=plain.factor)
+    assert again.bordered and again.factor is plain.factor
+    assert np.linalg.norm(again.solve(r, zc, d) - ref) <= REL_TOL * np.linalg.norm(ref)
+    free = plain.unconstrained(r, zc)
+    assert np.linalg.norm(again.unconstrained(r, zc) - free) <= 1e-14 * np.linalg.norm(free)
+    Hl, *_ = problem(name)
+    assert not ConstrainedQuadratic(Hl, pins, C, W, src, border=True).bordered
