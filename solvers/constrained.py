@@ -339,20 +339,32 @@ class ConstrainedQuadratic:
     def _border_solve(self, rhs, dd, ee) -> np.ndarray:
         """(nf,) complex free vertices on the rows-last path (`_border_setup`) for the
         linear term rhs (nf,) with the pins moved over and the rows' right-hand sides dd
-        (k,), ee (kr,)."""
+        (k,), ee (kr,); or (nf,m) for m columns of each, by one pass over the factor."""
         import scipy.linalg as sla
         factor, q, B, M, el, Q, R = self._border
-        t = len(q)
+        t, nf = len(q), len(self.fi)
         w = factor.forward(rhs)
+        dd, ee = np.asarray(dd), np.asarray(ee, dtype=np.float64)
         t0 = el.offset(np.concatenate([dd.real, dd.imag, ee]))
-        wt = w[len(w) - t:]
+        wt = w[nf - t:]
         eta = sla.solve_triangular(R, Q.T @ (np.concatenate([wt.real, wt.imag]) - M @ t0))
         x = el.T @ eta + t0
         y = x[:t] + 1j * x[t:]
-        w[len(w) - t:] = B @ y
+        w[nf - t:] = B @ y
         zf = factor.backward(w)
         zf[q] = y          # the rows' values as solved (the back-substitution rounds them)
         return zf
+
+    def solve_pins(self, zcs) -> list:
+        """[(N,) complex minimiser for each pin position zc (len(bi),) of zcs], the other
+        terms zero (`lscm._rotated_solution`'s two): on the rows-last path by one pass over
+        the factor for all of them, else `solve` each."""
+        if not self.bordered:
+            return [self.solve(zc=zc) for zc in zcs]
+        Z = np.column_stack([self._pins(zc) for zc in zcs])
+        wz = self.Wb.conj().T @ Z
+        zf = self._border_solve(-(self.Hfb @ Z), -(self.Cb @ Z), -np.real(wz))
+        return [self.full(zf[:, j], Z[:, j]) for j in range(Z.shape[1])]
 
     def _hs_times(self, t) -> np.ndarray:
         """(2nf,) real_matrix(H_ff) @ t for t = [t_u; t_v] (real split). Without the split

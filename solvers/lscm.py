@@ -500,7 +500,7 @@ def _rotated_solution(quad, H, zc, group):
     where the Schur path needs one back-substitution per row and a descent over psi.
     H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
     """
-    x = [quad.solve(zc=zc), quad.solve(zc=-1j * np.asarray(zc))]
+    x = quad.solve_pins([zc, -1j * np.asarray(zc)])
     Hx = [H @ v for v in x]
     E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
     _, vec = np.linalg.eigh((E + E.T) / 2)

@@ -56,8 +56,10 @@ class Elimination:
         self.T, self.M, self.dep, self.kept, self.n = T, M, dep, kept, n
 
     def offset(self, c) -> np.ndarray:
-        """(n,) t for the right-hand sides c (m,): zero on the kept unknowns."""
-        t = np.zeros(self.n, dtype=np.result_type(self.M.dtype, np.asarray(c).dtype))
+        """(n,) t for the right-hand sides c (m,), or (n,j) for j columns c (m,j): zero on
+        the kept unknowns."""
+        c = np.asarray(c)
+        t = np.zeros((self.n,) + c.shape[1:], dtype=np.result_type(self.M.dtype, c.dtype))
         t[self.dep] = self.M @ c
         return t
 

@@ -394,3 +394,15 @@ def test_rows_last_solve_equals_dense(name):
     assert np.linalg.norm(again.unconstrained(r, zc) - free) <= 1e-14 * np.linalg.norm(free)
     Hl, *_ = problem(name)
     assert not ConstrainedQuadratic(Hl, pins, C, W, src, border=True).bordered
+
+
+@pytest.mark.parametrize("name", ["line crossing kept region", "pinned vertex on a line"])
+def test_rows_last_solves_several_pin_positions_at_once(name):
+    """`solve_pins` on the rows-last path (one pass over the factor for all columns) gives
+    each `solve(zc=...)` to rounding."""
+    H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
+    quad = ConstrainedQuadratic(H, pins, C, W, src, border=True)
+    zcs = [zc, -1j * zc, np.array([0.3, -2.0 + 0.5j])]
+    for z, one in zip(quad.solve_pins(zcs), zcs):
+        ref = quad.solve(zc=one)
+        assert np.linalg.norm(z - ref) <= 1e-12 * np.linalg.norm(ref)
