@@ -261,10 +261,14 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
 # (measured on three meshes: README, "Measured choices").
 REWEIGHT_CLAMP = 10.0
 # A reweighting round that lowers the scale-invariant objective by less than this fraction
-# ends the rounds: per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2, so a
-# relative fall of 1e-3 changes the faces' singular-value ratios by about 0.05 % — invisible
-# — while every round costs one refactorization and one constrained solve.
-REWEIGHT_MIN_FALL = 1e-3
+# ends the rounds (per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2): the
+# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %), and on the benchmark
+# meshes the round after one below 5 % rose or fell by at most 1 % (camelhead with a line
+# and a kept part: 0.5 % then 1.0, 0.7, 0.5 %), while every round costs one
+# refactorization and one constrained solve. It was 1e-3, which ran one round more on lion
+# and face-200k to the same layout, and three more on camelhead for 2.2 % (README,
+# "Benchmarks").
+REWEIGHT_MIN_FALL = 0.05
 
 
 def conformal_objective(geom, z, m_real, derivatives=None) -> float:
@@ -289,8 +293,8 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2; each round is one numeric refactorization (the
     pattern never changes: `constrained.refactored` of `factor`, the plain solve's factor,
     which is not used after) and one constrained solve. The rounds stop after the first one
-    that does not lower the best objective by at least `REWEIGHT_MIN_FALL` of it (a round
-    costs as much as the constrained solve itself), and the round with the smallest
+    that does not lower the best objective by at least `REWEIGHT_MIN_FALL` (5 %) of it (a
+    round costs as much as the constrained solve itself), and the round with the smallest
     objective is kept, so the result is never worse than plain constrained LSCM by that
     measure.
 
