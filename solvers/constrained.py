@@ -62,9 +62,9 @@ COLLAPSE_TOL = 1e-6
 # eigendecomposition dominate: a 384-row kept region on a 26k-vertex island took 3.4 s by
 # Schur, 0.5 s by KKT). Real rows (lines, locks) always use the Schur complement.
 SCHUR_MAX_ROWS = 200
-# Free vertices touched by rows up to which the rows-last path (`ConstrainedQuadratic`,
-# border=True) applies: its dense part (the last t columns of the factor, a QR of 2t x
-# (2t - rows) reals) grows as t^3, about 0.05 s at t = 500.
+# Free vertices touched by rows up to which the rows-last path (`ConstrainedQuadratic`
+# made by `refactoring(..., border=True)`) applies: its dense part (the factor's last t
+# columns, a QR of 2t x (2t - rows) reals) grows as t^3.
 BORDER_MAX_VERTICES = 1000
 # Memory the dense Schur blocks may take, GiB (refused with a clear error beyond).
 SCHUR_MAX_GIB = 4.0
@@ -92,12 +92,8 @@ class ConstrainedQuadratic:
         default) the rows are eliminated by substitution (`substitution.eliminate`): one
         factorization of the reduced system, none of H_ff unless `unconstrained` is called
 
-    border : try the rows-last path first (`_border_setup`; LSCM's constrained solves): the
-        rows' free vertices eliminated last in the factor of H_ff itself (complex
-        Hermitian), the rows solved on the dense Schur complement of the others that the
-        factor holds in its last columns. `factor` may be one whose last pivots hold those
-        vertices (`rows_last`: the same factor then serves `unconstrained`); otherwise one
-        is made. When it does not apply the default paths follow
+    Made by `refactoring(..., border=True)` it tries the rows-last path first (LSCM's
+    constrained solves, `_border_setup`).
 
     Attributes callers read: substituted (the rows eliminated), bordered (the rows-last
     path), use_kkt (the complex rows in a KKT matrix, not among `line_rows`' columns), k,
@@ -105,7 +101,7 @@ class ConstrainedQuadratic:
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
-                 schur_max_rows=None, turning=False, border=False):
+                 schur_max_rows=None, turning=False):
         import scipy.sparse as sp
         self.N = H.shape[0]
         self.bi = np.asarray(pinned, dtype=np.int64).ravel()
@@ -147,8 +143,8 @@ class ConstrainedQuadratic:
         # turning real rows on a Schur complement of the reduced system; else none
         self.real_split = False
         allowed = not getattr(self, "_multipliers_only", False)
-        self.bordered = (allowed and border and self.k + self.kr > 0 and not turning
-                         and self._border_setup())
+        self.bordered = (allowed and getattr(self, "_border_arg", False) and not turning
+                         and self.k + self.kr > 0 and self._border_setup())
         self.substituted = (allowed and self.k + self.kr > 0 and not turning
                             and not self.bordered and self._substitute(True))
         self.real_split = self.substituted
@@ -169,7 +165,7 @@ class ConstrainedQuadratic:
             else 2 * self.k
 
     @classmethod
-    def refactoring(cls, reduced_factor, *args, product=None, **kwargs) \
+    def refactoring(cls, reduced_factor, *args, product=None, border=False, **kwargs) \
             -> "ConstrainedQuadratic":
         """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
         refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
@@ -179,10 +175,17 @@ class ConstrainedQuadratic:
         product : the `reduced_product` of an earlier round (used when T and H_ff's
             pattern are the same), or True: build one (a complex H split real: the next
             rounds then form T^T H T by one gather, `substitution.ReducedProduct`); None:
-            sparse products."""
+            sparse products.
+        border : try the rows-last path first (`_border_setup`): the rows' free vertices
+            eliminated last in the factor of H_ff itself (complex Hermitian), the rows
+            solved on the dense Schur complement of the others that the factor holds in its
+            last columns. ``factor=`` may be one whose last pivots hold those vertices
+            (`rows_last`: the same factor then serves `unconstrained`); otherwise one is
+            made. Where it does not apply the other paths follow."""
         quad = cls.__new__(cls)
         quad._reduced_arg = reduced_factor
         quad._product_arg = product
+        quad._border_arg = border
         quad.__init__(*args, **kwargs)
         return quad
 
@@ -302,7 +305,7 @@ class ConstrainedQuadratic:
         return None
 
     def _border_setup(self) -> bool:
-        """The rows-last path (paper ch. 4.2 by block elimination, `border`).
+        """The rows-last path (paper ch. 4.2 by block elimination, `refactoring`'s `border`).
 
         With P H_ff P^T = L L^H and the t row vertices q last, L_tt L_tt^H is the Schur
         complement S of the other vertices, and for any right-hand side w = L^-1 P rhs the
@@ -782,9 +785,9 @@ def last_order(Hff, last) -> np.ndarray | None:
 def rows_last(vertices):
     """Factor H_ff with the free ones of `vertices` (all N vertices' indices; pins skipped)
     eliminated last (`last_order`): `ConstrainedQuadratic`'s ``factor=`` for a pinned-only
-    problem whose factor the rows-last path of a constrained one (``border=True``) on the
-    same vertices then reuses. Without CHOLMOD, or below `linalg.DENSE_BELOW` unknowns,
-    the default factor."""
+    problem whose factor the rows-last path of a constrained one
+    (``refactoring(..., border=True)``) on the same vertices then reuses. Without CHOLMOD,
+    or below `linalg.DENSE_BELOW` unknowns, the default factor."""
     vertices = np.asarray(vertices, dtype=np.int64)
 
     def make(Hff, fi):

@@ -1,7 +1,10 @@
 """The reweighting rounds' fixed-pattern shortcuts equal the generic path bit for bit:
 the cached lower triangle handed to CHOLMOD (`linalg._lower_update`) and the reduced
 product T^T Hr T (`substitution.ReducedProduct`), on real meshes with the benchmark's
-constraint set (a hard line and a kept boundary part)."""
+constraint set (a hard line and a kept boundary part), with LSCM's rows-last path
+(`ConstrainedQuadratic.refactoring(..., border=True)`, which needs neither) turned off:
+they serve the substituted path, which LSCM keeps for rows on more than
+`constrained.BORDER_MAX_VERTICES` vertices or without CHOLMOD."""
 import sys
 from pathlib import Path
 

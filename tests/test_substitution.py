@@ -371,14 +371,15 @@ def test_edge_reduction_is_the_reduced_matrix_and_reweighting_the_fresh_system()
 
 @pytest.mark.parametrize("name", CASES[1:])
 def test_rows_last_solve_equals_dense(name):
-    """The rows-last path (`ConstrainedQuadratic(border=True)`, LSCM's complex energy): the
-    rows' vertices last in H_ff's own factor, the rows on the Schur complement its last
-    columns hold, equal to the dense null-space solve (module docstring's tolerance), rows
-    holding; a pinned-only problem factored by `rows_last` hands its factor over (no
-    other factorization), and a real Laplacian keeps the substitution."""
+    """The rows-last path (`ConstrainedQuadratic.refactoring(..., border=True)`, LSCM's
+    complex energy): the rows' vertices last in H_ff's own factor, the rows on the Schur
+    complement its last columns hold, equal to the dense null-space solve (module
+    docstring's tolerance), rows holding; a pinned-only problem factored by `rows_last`
+    hands its factor over (no other factorization), and a real Laplacian keeps the
+    substitution."""
     from constrained_unwrap.solvers.constrained import rows_last
     H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
-    quad = ConstrainedQuadratic(H, pins, C, W, src, border=True)
+    quad = ConstrainedQuadratic.refactoring(None, H, pins, C, W, src, border=True)
     assert quad.bordered and not quad.substituted
     z = quad.solve(r, zc, d)
     ref = dense_reference(H, pins, zc, C, d, W, r)
@@ -387,13 +388,14 @@ def test_rows_last_solve_equals_dense(name):
     assert quad.row_residuals(z, d).max(initial=0.0) <= CONSISTENCY_TOL * diam
     touched = np.flatnonzero(np.asarray(abs(C).sum(axis=0)).ravel() + np.abs(W).sum(axis=1))
     plain = ConstrainedQuadratic(H, pins, factor=rows_last(touched))
-    again = ConstrainedQuadratic(H, pins, C, W, src, border=True, factor=plain.factor)
+    again = ConstrainedQuadratic.refactoring(None, H, pins, C, W, src, border=True,
+                                             factor=plain.factor)
     assert again.bordered and again.factor is plain.factor
     assert np.linalg.norm(again.solve(r, zc, d) - ref) <= REL_TOL * np.linalg.norm(ref)
     free = plain.unconstrained(r, zc)
     assert np.linalg.norm(again.unconstrained(r, zc) - free) <= 1e-14 * np.linalg.norm(free)
     Hl, *_ = problem(name)
-    assert not ConstrainedQuadratic(Hl, pins, C, W, src, border=True).bordered
+    assert not ConstrainedQuadratic.refactoring(None, Hl, pins, C, W, src, border=True).bordered
 
 
 @pytest.mark.parametrize("name", ["line crossing kept region", "pinned vertex on a line"])
@@ -401,7 +403,7 @@ def test_rows_last_solves_several_pin_positions_at_once(name):
     """`solve_pins` on the rows-last path (one pass over the factor for all columns) gives
     each `solve(zc=...)` to rounding."""
     H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
-    quad = ConstrainedQuadratic(H, pins, C, W, src, border=True)
+    quad = ConstrainedQuadratic.refactoring(None, H, pins, C, W, src, border=True)
     zcs = [zc, -1j * zc, np.array([0.3, -2.0 + 0.5j])]
     for z, one in zip(quad.solve_pins(zcs), zcs):
         ref = quad.solve(zc=one)
