@@ -768,13 +768,13 @@ def ordered(ordering):
     return lambda Hff, fi: factor_positive_definite(Hff, ordering=np.argsort(order[fi]))
 
 
-def last_order(Hff, last) -> np.ndarray | None:
-    """(nf,) int elimination order of H_ff (nf,nf): the AMD order of its graph
-    (`substitution.vertex_order`) with the positions `last` moved to the end in their
-    order there (the rows-last path: their Schur complement is then the factor's last
-    columns), or None without cvxopt."""
+def last_order(Hff, last, order=None) -> np.ndarray | None:
+    """(nf,) int elimination order of H_ff (nf,nf): `order` (nf,), by default the AMD order
+    of its graph (`substitution.vertex_order`), with the positions `last` moved to the end
+    in their order there (the rows-last path: their Schur complement is then the factor's
+    last columns); None without cvxopt and `order`."""
     from .substitution import vertex_order
-    order = vertex_order(Hff)
+    order = vertex_order(Hff) if order is None else np.asarray(order, dtype=np.int64)
     if order is None:
         return None
     is_last = np.zeros(Hff.shape[0], dtype=bool)
@@ -782,21 +782,23 @@ def last_order(Hff, last) -> np.ndarray | None:
     return np.concatenate([order[~is_last[order]], order[is_last[order]]])
 
 
-def rows_last(vertices):
+def rows_last(vertices, ranks=None):
     """Factor H_ff with the free ones of `vertices` (all N vertices' indices; pins skipped)
     eliminated last (`last_order`): `ConstrainedQuadratic`'s ``factor=`` for a pinned-only
     problem whose factor the rows-last path of a constrained one
-    (``refactoring(..., border=True)``) on the same vertices then reuses. Without CHOLMOD,
-    or below `linalg.DENSE_BELOW` unknowns, the default factor."""
+    (``refactoring(..., border=True)``) on the same vertices then reuses.
+    ranks : (N,) position of each vertex in an elimination order to follow otherwise (as
+    `ordered`: LinABF's vertex order), else the AMD order of H_ff. Without CHOLMOD, or below
+    `linalg.DENSE_BELOW` unknowns, the vertices are not moved."""
     vertices = np.asarray(vertices, dtype=np.int64)
 
     def make(Hff, fi):
         from .linalg import DENSE_BELOW, backend
         pos = np.searchsorted(fi, vertices)
         pos = pos[(pos < len(fi)) & (fi[np.minimum(pos, len(fi) - 1)] == vertices)]
-        order = None
+        order = None if ranks is None else np.argsort(np.asarray(ranks)[fi])
         if backend() == "cholmod" and len(fi) >= DENSE_BELOW and len(pos):
-            order = last_order(Hff, pos)
+            order = last_order(Hff, pos, order)
         return factor_positive_definite(Hff, ordering=order)
     return make
 

@@ -906,7 +906,8 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     MeshError for an island that cannot be unwrapped (including nearly degenerate
     triangles); ConstraintError naming over-determined or contradictory hard constraints.
     """
-    from .constrained import ConstrainedQuadratic, ordered
+    from .assemble import row_vertices
+    from .constrained import ConstrainedQuadratic, ordered, rows_last
     from .info import SolveInfo
     from .lscm import (ConstrainedLSCM, conformal_energy_matrix, report_flips,
                        solve_constrained)
@@ -954,7 +955,10 @@ def linabf(V, F, b=None, bc=None, rows=None, geom=None, return_angles: bool = Fa
     ang = np.maximum(sol.angles, MIN_FLAT_ANGLE)
     ang = ang * (np.pi / ang.sum(axis=1, keepdims=True))
     H = conformal_energy_matrix(work, weight, cotangents=1 / np.tan(ang))
-    plain = ConstrainedQuadratic(H, b, factor=ordered(order))
+    # with rows their vertices go last: the constrained solve reuses this factor
+    # (`ConstrainedQuadratic`'s rows-last path)
+    plain = ConstrainedQuadratic(H, b, factor=ordered(order) if rows is None else
+                                 rows_last(row_vertices(rows, work.F), order))
     z = plain.unconstrained(zc=zc)
     timings["rebuild"] = time.perf_counter() - t1
     if rows is not None:
