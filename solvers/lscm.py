@@ -35,10 +35,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MeshError
-from .constrained import CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored
+from .constrained import (CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored,
+                          rows_last)
 from . import linalg
 from .mesh import MeshGeometry, compressed_matrix, one_loop_disc, row_norms
-from .assemble import collinear_rows, constraint_rows, line_directions, lock_rows
+from .assemble import (collinear_rows, constraint_rows, line_directions, lock_rows,
+                       row_vertices)
 from .pins import geodesic_distance, island_pins, two_pins
 from .planar import fitted_direction
 from .info import SolveInfo
@@ -162,8 +164,11 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     H = conformal_energy_matrix(geom, None if unit else weight)
     t1 = time.perf_counter()
     timings["assemble"] = t1 - t0 - timings["checks"] - timings["pins"]
-    # without rows the pins alone: blocks by index arithmetic, no constrained set-up
-    plain = ConstrainedQuadratic(H, b) if rows is not None else PinnedQuadratic(H, b)
+    # without rows the pins alone: blocks by index arithmetic, no constrained set-up; with
+    # rows the rows' vertices are eliminated last, so the constrained solves reuse this
+    # factor (`ConstrainedQuadratic`'s rows-last path)
+    plain = (ConstrainedQuadratic(H, b, factor=rows_last(row_vertices(rows, geom.F)))
+             if rows is not None else PinnedQuadratic(H, b))
     t2 = time.perf_counter()
     timings["factor"] = t2 - t1
     z = plain.unconstrained(zc=zc)
@@ -430,10 +435,14 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
 # (measured on three meshes: README, "Measured choices").
 REWEIGHT_CLAMP = 10.0
 # A reweighting round that lowers the scale-invariant objective by less than this fraction
-# ends the rounds: per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2, so a
-# relative fall of 1e-3 changes the faces' singular-value ratios by about 0.05 % — invisible
-# — while every round costs one refactorization and one constrained solve.
-REWEIGHT_MIN_FALL = 1e-3
+# ends the rounds (per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2): the
+# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %), and on the benchmark
+# meshes the round after one below 5 % rose or fell by at most 1 % (camelhead with a line
+# and a kept part: 0.5 % then 1.0, 0.7, 0.5 %), while every round costs one
+# refactorization and one constrained solve. It was 1e-3, which ran one round more on lion
+# and face-200k to the same layout, and three more on camelhead for 2.2 % (README,
+# "Benchmarks").
+REWEIGHT_MIN_FALL = 0.05
 
 
 def conformal_objective(geom, z, m_real, derivatives=None) -> float:
@@ -458,8 +467,8 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     sum_T A_T |dz/dw_bar|^2 / |dz/dw|^2; each round is one numeric refactorization (the
     pattern never changes: `constrained.refactored` of `factor`, the plain solve's factor,
     which is not used after) and one constrained solve. The rounds stop after the first one
-    that does not lower the best objective by at least `REWEIGHT_MIN_FALL` of it (a round
-    costs as much as the constrained solve itself), and the round with the smallest
+    that does not lower the best objective by at least `REWEIGHT_MIN_FALL` (5 %) of it (a
+    round costs as much as the constrained solve itself), and the round with the smallest
     objective is kept, so the result is never worse than plain constrained LSCM by that
     measure.
 
@@ -607,7 +616,7 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
                                                 schur_max_rows=p.schur_max_rows,
-                                                product=product)
+                                                product=product, border=True)
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
             p.reduced_product = quad.reduced_product
@@ -669,7 +678,7 @@ def _rotated_solution(quad, H, zc, group):
     where the Schur path needs one back-substitution per row and a descent over psi.
     H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
     """
-    x = [quad.solve(zc=zc), quad.solve(zc=-1j * np.asarray(zc))]
+    x = quad.solve_pins([zc, -1j * np.asarray(zc)])
     Hx = [H @ v for v in x]
     E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
     _, vec = np.linalg.eigh((E + E.T) / 2)

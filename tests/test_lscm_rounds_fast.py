@@ -1,7 +1,10 @@
 """The reweighting rounds' fixed-pattern shortcuts equal the generic path bit for bit:
 the cached lower triangle handed to CHOLMOD (`linalg._lower_update`) and the reduced
 product T^T Hr T (`substitution.ReducedProduct`), on real meshes with the benchmark's
-constraint set (a hard line and a kept boundary part)."""
+constraint set (a hard line and a kept boundary part), with LSCM's rows-last path
+(`ConstrainedQuadratic.refactoring(..., border=True)`, which needs neither) turned off:
+they serve the substituted path, which LSCM keeps for rows on more than
+`constrained.BORDER_MAX_VERTICES` vertices or without CHOLMOD."""
 import sys
 from pathlib import Path
 
@@ -25,7 +28,7 @@ def _reduced_system(name):
     from constrained_unwrap.solve import solve_island
     V, F = real_mesh(name)
     got = []
-    original = C.ConstrainedQuadratic._substitute
+    original, border = C.ConstrainedQuadratic._substitute, C.ConstrainedQuadratic._border_setup
 
     def spy(self, real):
         ok = original(self, real)
@@ -33,10 +36,12 @@ def _reduced_system(name):
             got.append(self)
         return ok
     C.ConstrainedQuadratic._substitute = spy
+    C.ConstrainedQuadratic._border_setup = lambda self: False
     try:
         solve_island("LSCM", V, F, constraints=constraint_set(V, F), reweight_iterations=0)
     finally:
         C.ConstrainedQuadratic._substitute = original
+        C.ConstrainedQuadratic._border_setup = border
     quad = got[0]
     return sp.csr_matrix(quad._T), quad.Hff, quad, V, F
 
@@ -113,6 +118,7 @@ def test_rounds_layout_equals_the_generic_path(monkeypatch):
     from constrained_unwrap.solve import solve_island
     V, F = real_mesh("lion.off")
     cons = constraint_set(V, F)
+    monkeypatch.setattr(C.ConstrainedQuadratic, "_border_setup", lambda self: False)
     UV, info = solve_island("LSCM", V, F, constraints=cons)
     monkeypatch.setattr(C.ConstrainedQuadratic, "_product_wanted", lambda self, T: False)
     UV0, info0 = solve_island("LSCM", V, F, constraints=cons)
