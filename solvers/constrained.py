@@ -70,6 +70,35 @@ BORDER_MAX_VERTICES = 1000
 SCHUR_MAX_GIB = 4.0
 
 
+
+# dtypes whose trailing block `_trailing_holds` has checked once in this process
+_TRAILING_CHECKED: set = set()
+
+
+def _trailing_holds(factor, A, L, pivots) -> bool:
+    """True when L (t,t), read from the factor's memory (`CholmodFactor.trailing`), is the
+    factor's own trailing block; checked once per process and dtype, since the reading
+    depends on how this CHOLMOD build lays out its struct. With P A P^T = L_full L_full^H
+    and w = [0; u], x = P^T L_full^-H w gives (A x)[pivots] = L_full w = [0; L u], as
+    L_full is lower triangular. A misread block is off by O(|A| |x|); a true one by
+    rounding, bounded here by 1e-8 |A|_inf |x|_inf (back-substitution is backward stable).
+    """
+    if A.dtype in _TRAILING_CHECKED:
+        return True
+    n, t = A.shape[0], len(L)
+    u = np.linspace(1.0, 2.0, t)
+    w = np.zeros(n, dtype=A.dtype)
+    w[n - t:] = u
+    x = factor.backward(w)
+    r = (A @ x)[pivots]
+    r[n - t:] -= L @ u
+    scale = abs(A).sum(axis=1).max() * np.abs(x).max()
+    if not np.abs(r).max() <= 1e-8 * scale:
+        return False
+    _TRAILING_CHECKED.add(A.dtype)
+    return True
+
+
 class ConstrainedQuadratic:
     """Factor H on the free vertices once, and the constraint blocks once; then `solve`.
 
@@ -329,6 +358,8 @@ class ConstrainedQuadratic:
             return False
         factor, t, pivots = found
         L = factor.trailing(t)
+        if L is not None and not _trailing_holds(factor, self.Hff, L, pivots):
+            return False
         q = pivots[len(pivots) - t:]
         el = eliminate(real_rows(self.Cf[:, q], self.Wf[q])) if L is not None else None
         if el is None or el.T.shape[1] == 0:

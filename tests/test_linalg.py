@@ -351,3 +351,28 @@ def test_trailing_block_is_the_schur_complement_and_halves_make_a_solve(complex_
     b = rng.standard_normal(n) + (1j * rng.standard_normal(n) if complex_hermitian else 0)
     x = f.backward(f.forward(b))
     assert np.abs(x - f.solve(b)).max() <= 1e-12 * np.abs(x).max()
+
+
+@pytest.mark.parametrize("complex_hermitian", [False, True], ids=["real", "complex"])
+def test_trailing_block_check_accepts_the_read_block_and_refuses_a_wrong_one(complex_hermitian):
+    """`constrained._trailing_holds`, the once-per-process check of the struct reading:
+    the block `trailing` reads passes; the same block with one entry off by 1 % of the
+    largest (what a misread layout gives, and far above rounding) is refused, and nothing
+    is remembered from the refusal."""
+    pytest.importorskip("cvxopt")
+    from constrained_unwrap.solvers import constrained
+    n, t = 300, 40
+    A = sp.random(n, n, 0.02, random_state=7)
+    if complex_hermitian:
+        A = A + 1j * sp.random(n, n, 0.02, random_state=8)
+    A = sp.csc_matrix(A @ A.conj().T + 4.0 * sp.eye(n))
+    with linalg.use_backend("cholmod"):
+        f = linalg.factor_positive_definite(A)
+    piv, L = f.pivots(), f.trailing(t)
+    constrained._TRAILING_CHECKED.discard(A.dtype)
+    wrong = L.copy()
+    wrong[t - 1, t // 2] += 0.01 * np.abs(L).max()
+    assert not constrained._trailing_holds(f, A, wrong, piv)
+    assert A.dtype not in constrained._TRAILING_CHECKED
+    assert constrained._trailing_holds(f, A, L, piv)
+    assert A.dtype in constrained._TRAILING_CHECKED
