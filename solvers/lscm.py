@@ -83,9 +83,8 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
 
 
 # Islands of fewer vertices take `free_one_loop_lscm` when they can: its one sort and
-# per-halfedge arrays cost less than `MeshGeometry`'s passes on small islands, a little more
-# on large ones (CPU ms, lean / general, least of 12: 1.7 / 2.3 at 334 vertices, 2.3 / 2.9 at
-# 528, 4.1 / 5.0 at 1061, 9.3 / 8.9 at 2179, 14.6 / 14.3 at 3098).
+# per-halfedge arrays cost less than `MeshGeometry`'s passes on small islands and a little
+# more on large ones; the crossover is measured in the README ("One-loop islands").
 ONE_LOOP_BELOW = 2048
 
 
