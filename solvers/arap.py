@@ -344,7 +344,12 @@ class ARAPSolver:
         when the relative energy decrease is below `tolerance`; the energy never rises),
         overlap prevention (at most `max_reweight` rounds, weights times `stiffen`), then
         (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
-        (UV (n_real,2), ARAPInfo)."""
+        (UV (n_real,2), ARAPInfo).
+
+        The plain local-global method of ch. 6.1 (what libigl's ARAP runs) is
+        ``max_reweight=0, refine=False``: no prevention round (nothing factored for it), no
+        flip-free start, no refinement, so UV is the last global phase's layout, flips
+        included; ``tolerance=0`` runs every iteration while the energy falls."""
         t0 = time.perf_counter()
         timings = {}
         r = self.initial_rotations()
@@ -632,9 +637,9 @@ class ARAPSolver:
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.
 
-        Returns (z, rounds, cg_iterations).
+        Returns (z, rounds, cg_iterations); max_rounds <= 0 returns z as given.
         """
-        if not self.flipped(z).any():
+        if max_rounds <= 0 or not self.flipped(z).any():
             return z, 0, 0
         frozen = self._frozen()
         system = self._system

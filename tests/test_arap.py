@@ -54,6 +54,54 @@ def test_energy_never_increases_with_fixed_weights():
     assert (np.diff(e) <= 1e-12 * e[0]).all()
 
 
+def _local_global(solver, iterations):
+    """(n,2) the plain ch. 6.1 method by hand: the rotation field, its global phase, then
+    `iterations` local and global phases."""
+    r = solver.initial_rotations()
+    z = solver.global_phase(r)
+    for _ in range(iterations):
+        z = solver.global_phase(solver.local_phase(z))
+    return np.column_stack([z.real, z.imag])
+
+
+def test_plain_local_global_runs_no_prevention_and_no_refinement():
+    """max_reweight=0, refine=False (libigl's ARAP's work, benchmarks/arap_bench.py): the
+    layout is the iterations' own, flips kept, nothing stiffened or refined. The same
+    operations in the same order: equal to rounding of one solve (1e-12 of the extent)."""
+    V, F = real_mesh("lion.off")
+    solver = ARAPSolver(V, F)
+    UV, info = solver.solve(iterations=10, tolerance=0.0, max_reweight=0, refine=False)
+    assert info.iterations == 10 and info.reweight_rounds == 0 and info.cg_iterations == 0
+    assert info.refine is None and "refinement" not in info.timings
+    assert info.flipped == distortion(V, F, UV)["flipped"] > 100   # the folds are kept
+    np.testing.assert_array_equal(solver.weight, solver._base_weight)
+    by_hand = _local_global(ARAPSolver(V, F), 10)
+    extent = np.ptp(by_hand, axis=0).max()
+    np.testing.assert_allclose(UV, by_hand, rtol=0, atol=1e-12 * extent)
+
+
+def test_plain_local_global_with_rows_factors_nothing_for_prevention():
+    """With constraint rows, max_reweight=0 skips the prevention's blocks and the factor of
+    their preconditioner: no prevention state is left, the weights are the base ones and
+    the layout is the iterations' (the rows' rotations are the rotation field's)."""
+    from constrained_unwrap.constraints.compile import compile_island
+    from constrained_unwrap.constraints.model import Constraint
+    V, F = real_mesh("lion.off")
+    loop = MeshGeometry(V, F).boundary_loops[0]
+    cons = [Constraint(type="line", name="S", vertices=loop[: len(loop) // 4])]
+    geom = MeshGeometry(V, F)
+    rows = compile_island(V, F, cons, geom)
+    solver = ARAPSolver(V, F, rows=rows, geom=geom)
+    UV, info = solver.solve(iterations=10, tolerance=0.0, max_reweight=0, refine=False)
+    assert info.reweight_rounds == 0 and info.cg_iterations == 0 and info.refine is None
+    assert solver._prevention is None and solver.flip_counts == []
+    np.testing.assert_array_equal(solver.weight, solver._base_weight)
+    geom = MeshGeometry(V, F)
+    by_hand = _local_global(ARAPSolver(V, F, rows=compile_island(V, F, cons, geom),
+                                       geom=geom), 10)
+    np.testing.assert_allclose(UV, by_hand, rtol=0, atol=1e-12 * np.ptp(by_hand, axis=0).max())
+
+
 def test_overlap_prevention_removes_all_flips_on_lion():
     V, F = real_mesh("lion.off")
     plain, _ = ARAPSolver(V, F).solve(iterations=10, max_reweight=0)
