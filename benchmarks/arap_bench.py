@@ -11,6 +11,11 @@ so maps of any scale compare). Methods per mesh:
   least 30 edges touching no boundary vertex) and a kept boundary part (keep_shape on the
   first fifth of the outer boundary loop). Its ``max residual`` column is the largest
   constraint residual the solver reports;
+- ``ours ARAP, libigl's work``: our ARAP doing what the libigl row does, for a like-for-like
+  time: the rotation-field start and 10 local-global iterations (``tolerance=0``: no early
+  stop while the energy falls), no overlap prevention (``max_reweight=0``), no refinement
+  (``refine=False``), through the same `solve.solve_island`; its flips are its own too.
+  ``x libigl`` is its time divided by the libigl row's (below 1: we are faster);
 - ``Blender MINIMUM_STRETCH``: Blender's SLIM through ``bpy.ops.uv.unwrap`` (its time includes
   Blender's packing);
 - ``libigl ARAP``: libigl's ARAP parameterization as its tutorial 503 sets it up (harmonic map
@@ -21,7 +26,9 @@ so maps of any scale compare). Methods per mesh:
   tutorial relies on when mesh and initial map have the same size (unscaled, face.obj, of
   area 1850, ends with far more flipped triangles). Scaling the mesh changes nothing else in
   ARAP (the metrics rescale), and it is timed. libigl's ARAP has no overlap prevention, so
-  its flips are its own.
+  its flips are its own. It and ``ours ARAP, libigl's work`` run alternately `--repeat`
+  times (default 3) and each keeps its least CPU time (with that run's wall time): on a
+  shared machine one run of a sub-second solve is mostly the neighbours' noise.
 
 ``x ours`` is the row's time divided by ours unconstrained on the same mesh (above 1: we are
 faster); ``SD / SLIM`` is the row's symmetric Dirichlet mean divided by SLIM's on that mesh
@@ -61,7 +68,7 @@ sys.path.insert(0, str(HERE))
 from meshes import bench_cases  # noqa: E402
 from timing import Clock, backend  # noqa: E402
 
-REAL = ["camelhead.off", "face.obj"]
+REAL = ["lion.off", "camelhead.off", "face.obj"]
 SIZES = [10_000, 25_000, 50_000, 100_000, 200_000]
 FULL_EXTRA = 800_000
 SLIM_QUICK_LIMIT = 51_000          # face-50k has 50 044 vertices
@@ -71,6 +78,10 @@ KEPT_FRACTION = 0.2
 SD_TARGET = 1.10
 OURS, OURS_C, SLIM, IGL = ("ours ARAP", "ours ARAP + line + kept", "Blender MINIMUM_STRETCH",
                            "libigl ARAP")
+OURS_IGL = "ours ARAP, libigl's work"
+# `ARAPSolver.solve`'s options for the plain local-global method (libigl's work)
+LIBIGL_WORK = dict(tolerance=0.0, max_reweight=0, refine=False)
+REPEAT = 3
 KEYS = ("symmetric_dirichlet_mean", "conformal_mean", "flipped")
 
 
@@ -100,10 +111,12 @@ def constraint_set(V, F) -> list:
 # the methods: each returns (UV (n,2), seconds, extra dict)
 
 
-def ours(V, F, constraints=None):
+def ours(V, F, constraints=None, **options):
+    """Our ARAP through `solve.solve_island` (`options`: `ARAPSolver.solve`'s)."""
     from constrained_unwrap.solve import solve_island
     with Clock() as clock:
-        UV, info = solve_island("ARAP", V, F, constraints=constraints, iterations=ITERATIONS)
+        UV, info = solve_island("ARAP", V, F, constraints=constraints, iterations=ITERATIONS,
+                                **options)
     elapsed = clock.wall
     profile = dict(info.timings)
     profile["setup"] = elapsed - sum(info.timings.values())
@@ -140,6 +153,18 @@ def libigl_arap(V, F, iterations: int = ITERATIONS):
     return np.asarray(UV), time.perf_counter() - t0, time.process_time() - c0, {}
 
 
+def like_for_like(V, F, repeat: int = REPEAT):
+    """(ours at libigl's work, libigl): each a method's (UV, wall, cpu, extra), the run of
+    least CPU time of `repeat` alternating runs (module docstring)."""
+    best = [None, None]
+    for _ in range(repeat):
+        for k, run in enumerate((lambda: ours(V, F, **LIBIGL_WORK), lambda: libigl_arap(V, F))):
+            out = run()
+            if best[k] is None or out[2] < best[k][2]:
+                best[k] = out
+    return best
+
+
 def slim(V, F):
     from blender_peers import blender_unwrap
     UV, t, c = blender_unwrap(V, F, "MINIMUM_STRETCH")
@@ -150,7 +175,8 @@ def slim(V, F):
 # running
 
 
-def run_case(label, V, F, run_slim: bool, run_constrained: bool = True) -> list[dict]:
+def run_case(label, V, F, run_slim: bool, run_constrained: bool = True,
+             repeat: int = REPEAT) -> list[dict]:
     """Every method on one mesh (SLIM and ours with constraints only when asked); one row
     dict per method."""
     from constrained_unwrap.solvers.metrics import distortion
@@ -178,13 +204,17 @@ def run_case(label, V, F, run_slim: bool, run_constrained: bool = True) -> list[
                              **sizes, error=str(exc)))
     if run_slim:
         row(SLIM, *slim(V, F))
-    row(IGL, *libigl_arap(V, F))
+    lean, igl = like_for_like(V, F, repeat)
+    row(OURS_IGL, *lean)
+    row(IGL, *igl)
     t_ours, c_ours = rows[0]["time_s"], rows[0]["cpu_s"]
+    rows[-2]["vs_igl"] = rows[-2]["time_s"] / rows[-1]["time_s"]
+    rows[-2]["cpu_vs_igl"] = rows[-2]["cpu_s"] / rows[-1]["cpu_s"]
     sd_slim = next((r["symmetric_dirichlet_mean"] for r in rows if r["method"] == SLIM), None)
     for r in rows:
         r["ratio"] = r["time_s"] / t_ours
         r["cpu_ratio"] = r["cpu_s"] / c_ours
-        r["backend"] = backend() if r["method"] in (OURS, OURS_C) else ""
+        r["backend"] = backend() if r["method"] in (OURS, OURS_C, OURS_IGL) else ""
         sd = r["symmetric_dirichlet_mean"]
         r["sd_vs_slim"] = sd / sd_slim if sd_slim and sd is not None else None
     return rows
@@ -227,8 +257,9 @@ def _g(x, fmt=".4g"):
 
 def markdown(rows) -> str:
     lines = ["| mesh | verts | method | backend | wall s | cpu s | x ours | x ours cpu | "
-             "symmetric Dirichlet | SD / SLIM | conformal | flips | max residual |",
-             "|" + "---|" * 13]
+             "symmetric Dirichlet | SD / SLIM | conformal | flips | max residual | "
+             "x libigl (cpu) |",
+             "|" + "---|" * 14]
     for r in rows:
         head = (f"| {r['mesh']} | {r['n']} | {r['method']} | {r.get('backend', '')} | "
                 f"{r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['ratio']:.2f} | "
@@ -236,9 +267,10 @@ def markdown(rows) -> str:
         if r.get("error"):
             lines.append(head + f"error: {r['error']} | | | | |")
             continue
+        vs = (f"{r['vs_igl']:.2f} ({r['cpu_vs_igl']:.2f})" if "vs_igl" in r else "")
         lines.append(head + f"{r['symmetric_dirichlet_mean']:.4g} | "
                      f"{_g(r['sd_vs_slim'], '.3f')} | {r['conformal_mean']:.4g} | "
-                     f"{r['flipped']} | {_g(r.get('max_residual'), '.1e')} |")
+                     f"{r['flipped']} | {_g(r.get('max_residual'), '.1e')} | {vs} |")
     return "\n".join(lines)
 
 
@@ -249,12 +281,12 @@ def profile_lines(rows) -> list[str]:
             continue
         p = r["profile"]
         worst = max(p, key=p.get)
-        tag = "ours" if r["method"] == OURS else "ours+c"
+        tag = {OURS: "ours", OURS_C: "ours+c", OURS_IGL: "igl's"}[r["method"]]
         s = (f"  {r['mesh']:<10}{tag:<7}{r['time_s']:7.2f} s = "
              + "  ".join(f"{k} {v:.2f}" for k, v in p.items())
              + f"  | {r['iterations']} iterations, {r['reweight_rounds']} reweighting rounds "
                f"({r['cg_iterations']} CG iterations)")
-        if r["refine"]:
+        if r.get("refine"):
             ref = r["refine"]
             s += (f", refinement {ref['iterations']} its (gradient {ref['gradient']:.2f}, "
                   f"proxy solve {ref['proxy solve']:.2f}, line search {ref['line search']:.2f})")
@@ -268,6 +300,10 @@ def summary(rows) -> list[str]:
         e = fit_exponent(rows, method)
         if e is not None:
             out.append(f"{method}: time ~ n^{e:.2f} over the face ladder (target <= 1.2)")
+    for r in rows:
+        if r["method"] == OURS_IGL:
+            out.append(f"{r['mesh']}: ours at libigl's work takes {r['cpu_vs_igl']:.2f}x "
+                       f"libigl's CPU time ({r['vs_igl']:.2f}x its wall time)")
     for r in rows:
         if r["method"] == OURS and r["sd_vs_slim"] is not None:
             ok = "within" if r["sd_vs_slim"] <= SD_TARGET else "NOT within"
@@ -294,7 +330,9 @@ def main(argv=None):
     ap.add_argument("--full", action="store_true",
                     help="SLIM at every size (about 20 minutes more) and the 800k rung")
     ap.add_argument("--sizes", type=int, nargs="*", default=SIZES)
-    ap.add_argument("--no-real", action="store_true", help="skip camelhead and face")
+    ap.add_argument("--no-real", action="store_true", help="skip lion, camelhead and face")
+    ap.add_argument("--repeat", type=int, default=REPEAT,
+                    help="alternating runs of ours at libigl's work and libigl (least kept)")
     ap.add_argument("--blas-threads", action="store_true",
                     help="leave OpenBLAS threading as the environment sets it")
     ap.add_argument("--out", default=str(HERE.parent / "bench_out" / "arap_bench.json"))
@@ -315,7 +353,7 @@ def main(argv=None):
             print(f"  {label}: same mesh as {key}, rows copied", flush=True)
             continue
         rows += run_case(label, V, F, args.full or len(V) <= SLIM_QUICK_LIMIT,
-                         args.full or len(V) <= CONSTRAINED_QUICK_LIMIT)
+                         args.full or len(V) <= CONSTRAINED_QUICK_LIMIT, args.repeat)
         done[label] = (V, F)
         print(f"  done {label} ({len(V)} vertices, {time.perf_counter() - t_start:.0f} s)",
               flush=True)
