@@ -113,6 +113,14 @@ COLLAPSE_GATE = 1e-2
 # A hard line whose UV edges next to flips are shorter than this share of their 3D length is
 # named as crushed in the flip report (`_compression_note`).
 COMPRESSION_NOTE = 0.25
+# The continuation start (`ARAPSolver.continuation_start`) is tried before overlap
+# prevention when the ARAP map's flips sit next to a hard line crushed below
+# COMPRESSION_NOTE (`_crushed_line_folds`); prevention runs only if it fails. The start is
+# the slit layout moved towards the folded map as far as that stays flip-free, which is
+# hardly at all (its thinnest det J is the slit layout's), so the rounds' layout did not
+# change the result: face-50k + bench set SD 2.0219 and 54 continuation steps either way,
+# face-200k 1.9333 against 1.9326, and the 9-12 rounds (2 / 6 CPU s) are saved.
+CONTINUATION_FIRST = True
 # conjugate-gradient steps per overlap-prevention round (`OverlapSettings.round_cg`)
 ROUND_CG = 3
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
@@ -200,6 +208,7 @@ class ARAPSolver:
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
+        self._slit = None               # (`_slit_layout`,) once built
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
 
@@ -327,9 +336,6 @@ class ARAPSolver:
             if converged:
                 break
         timings["iterations"] = time.perf_counter() - t1
-        t2 = time.perf_counter()
-        z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
-        timings["overlap prevention"] = time.perf_counter() - t2
         refine_info = None
         refine_iterations = 30
         soft = self.rows is not None and self.rows.penalty is not None
@@ -338,16 +344,27 @@ class ARAPSolver:
             self.warnings.append("distortion refinement skipped: the island has soft "
                                  "constraints")
         flip_notes = []
-        if refine and not soft and self.flipped(z).any():
+        z_start, rounds, cg_its = None, 0, 0
+        if refine and not soft and self._crushed_line_folds(z):
+            # overlap prevention cannot unfold these, and the continuation start does not
+            # use its layout (`CONTINUATION_FIRST`): it is tried first
             t3 = time.perf_counter()
             z_start, note = self.continuation_start(z)
             timings["continuation start"] = time.perf_counter() - t3
             if z_start is not None:
-                self.warnings.append(
-                    f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
-                    "next to the constraints: the distortion refinement started from a "
-                    "flip-free layout with the line straight, carried onto the constraints "
-                    "without flips, instead")
+                self._continuation_warning(z, "the ARAP map folds")
+                z, refine_iterations = z_start, CONTINUATION_ITERATIONS
+        if z_start is None:
+            t2 = time.perf_counter()
+            z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
+            timings["overlap prevention"] = time.perf_counter() - t2
+        if refine and not soft and z_start is None and self.flipped(z).any():
+            t3 = time.perf_counter()
+            z_start, note = self.continuation_start(z)
+            timings["continuation start"] = timings.get("continuation start", 0.0) + \
+                time.perf_counter() - t3
+            if z_start is not None:
+                self._continuation_warning(z, "overlap prevention left")
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
             else:
                 flip_notes.append(note)
@@ -395,6 +412,24 @@ class ARAPSolver:
             info.warnings.append("the island's boundary overlaps itself in UV (a region "
                                  "spills over a concave boundary)")
         return UV, info
+
+    def _continuation_warning(self, z: np.ndarray, what: str) -> None:
+        self.warnings.append(
+            f"{what} {int(self.flipped(z).sum())} flipped triangles next to the "
+            "constraints: the distortion refinement started from a flip-free layout with "
+            "the line straight, carried onto the constraints without flips, instead")
+
+    def _crushed_line_folds(self, z: np.ndarray) -> bool:
+        """Whether the continuation start is tried before overlap prevention
+        (`CONTINUATION_FIRST`): hard rows only, a hard line, no UV pins, and z (the
+        constrained ARAP map) has flips next to a hard line crushed below
+        COMPRESSION_NOTE of its 3D length (`_compression_note`)."""
+        if (not CONTINUATION_FIRST or self.rows is None or self.rows.penalty is not None
+                or self.n_user_pins or not self.reduction.collinear):
+            return False
+        bad = self.flipped(z)
+        return bool(bad.any()) and bool(self._compression_note(
+            z, self.geom.F[: self.m_real][bad[: self.m_real]]))
 
     def _flip_warning(self, z: np.ndarray, rounds: int, notes: list[str]) -> str:
         """The report of flips left: how many, the constraints whose vertices they touch
@@ -455,10 +490,18 @@ class ARAPSolver:
         its rows put it (`slit_embedding`, as `slit_start` builds it), the other rows
         not held; None with UV pins, without a hard line, or when the embedding does not
         apply or flips."""
-        from .slit_embedding import slit_embedding
         red = self.reduction
         if self.n_user_pins or not red.collinear:
             return None
+        if self._slit is not None:
+            return self._slit[0]        # a second continuation start (after prevention)
+        self._slit = (self._built_slit_layout(),)
+        return self._slit[0]
+
+    def _built_slit_layout(self) -> np.ndarray | None:
+        """`_slit_layout` computed."""
+        from .slit_embedding import slit_embedding
+        red = self.reduction
         name, path, _ = self.rows.reduction.collinear[0]
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.V[path], axis=0), axis=1))]
         try:
@@ -879,13 +922,15 @@ class _RowsProxy:
     def descent(self, g):
         return self.system.solve(r=-np.asarray(g))
 
-    def restore(self, x):
+    def restore(self, x, tolerance: float = 0.0):
         rows, system = self.solver.rows, self.system
+        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        # descend_onto_rows' tolerance for being on the rows: there its step is not taken
+        self.on_rows = res <= tolerance * (float(np.abs(x - x.mean()).max()) or 1.0)
+        if self.on_rows:
+            return None, res
         p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
                          d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
-        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
-        # descend_onto_rows' default tolerance for being on the rows
-        self.on_rows = res <= 1e-12 * (float(np.abs(x - x.mean()).max()) or 1.0)
         return p, res
 
 

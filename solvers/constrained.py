@@ -179,18 +179,40 @@ class ConstrainedQuadratic:
         its pattern), so this problem must not be used after."""
         import copy
         import scipy.sparse as sp
-        from .substitution import real_matrix
         if not self.real_split:
             raise ValueError("reweighted needs the rows eliminated on the real unknowns")
         new = copy.copy(self)
-        rows = sp.csr_matrix(H)[self.fi]
-        new.Hff = rows[:, self.fi].tocsc()
-        new.Hfb = rows[:, self.bi].tocsc()
-        new._Hs = real_matrix(new.Hff)
-        new._H, new._factor_arg, new._factor, new._plain = H, None, None, None
+        # H's blocks on the free vertices are cut out only if a solve needs them (pins or
+        # eliminated rows with values: `_hs_times`, `_pinned_terms`); a descent step on the
+        # reduced unknowns needs K's factor alone (at 200k vertices the cuts and the split
+        # matrix took 0.1 s per reweighting, a quarter of the refactorization)
+        new._Hff = new._Hfb = new._Hs = None
+        new._H, new._factor_arg, new._factor, new._plain = sp.csr_matrix(H), None, None, None
         new._pinned = None
         new._reduced = self._reduced.refactor(K)
         return new
+
+    @property
+    def Hff(self):
+        """(nf,nf) csc H on the free vertices (cut from H when first asked for)."""
+        if self._Hff is None:
+            self._Hff = self._H[self.fi][:, self.fi].tocsc()
+        return self._Hff
+
+    @Hff.setter
+    def Hff(self, value):
+        self._Hff = value
+
+    @property
+    def Hfb(self):
+        """(nf,k) csc H's free rows and pinned columns (cut from H when first asked for)."""
+        if self._Hfb is None:
+            self._Hfb = self._H[:, self.bi][self.fi].tocsc()
+        return self._Hfb
+
+    @Hfb.setter
+    def Hfb(self, value):
+        self._Hfb = value
 
     @property
     def factor(self):
@@ -264,7 +286,9 @@ class ConstrainedQuadratic:
         nf = len(self.fi)
         cols = np.flatnonzero(t)
         vertices = np.unique(cols % nf)
-        part = real_matrix(self.Hff[:, vertices])           # (2nf, 2k)
+        columns = self._Hff[:, vertices] if self._Hff is not None else \
+            self._H[:, self.fi[vertices]][self.fi]
+        part = real_matrix(columns)                          # (2nf, 2k)
         where = np.searchsorted(vertices, cols % nf) + (cols >= nf) * len(vertices)
         return part[:, where] @ t[cols]
 

@@ -523,7 +523,8 @@ less than `refine_tolerance` of it per iteration on average, or `iterations`.
     geom : MeshGeometry; z : (n,) complex flip-free start; m_real : real faces (default all)
     proxy : object with update(a, b) (the faces' derivatives (m_real,) complex: set the
         metric), descent(g) -> p (homogeneous rows, g the gradient (n,) complex) and
-        restore(x) -> (p_r (n,) complex, R = |A x - c| absolute)
+        restore(x, tolerance) -> (p_r (n,) complex, R = |A x - c| absolute), p_r None
+        when R is at most `tolerance` times the diameter of x (on the rows: not taken)
     iterations : maximum iterations; growth : penalty factor per iteration;
     tolerance : relative misfit that counts as on the rows
 
@@ -557,13 +558,13 @@ less than `refine_tolerance` of it per iteration on average, or `iterations`.
 
     proxy.update(a, b)
     proxy.update(a, b)
-    p_r, res = proxy.restore(z)
+    p_r, res = proxy.restore(z, tolerance)
     mu0 = e / max(res * res, 1e-300)
     info = RowsInfo(energies=[e], misfits=[relative(z, res)])
     reach_by = _REACH_BY
     for it in range(1, iterations + 1):
         info.iterations = it
-        on_rows = info.misfits[-1] <= tolerance
+        on_rows = info.misfits[-1] <= tolerance or p_r is None
         p = proxy.descent(faces.gradient(a, b))
         t, da, db = search(p, 0.0)
         if t:
@@ -579,7 +580,7 @@ less than `refine_tolerance` of it per iteration on average, or `iterations`.
         if not on_rows and it >= reach_by:
             break                           # not converging onto the rows: give up
         proxy.update(a, b)
-        p_r, res = proxy.restore(z)
+        p_r, res = proxy.restore(z, tolerance)
         info.energies.append(e)
         info.misfits.append(relative(z, res))
         info.steps.append(t_r)

@@ -135,8 +135,9 @@ def test_prevention_in_blocks_is_the_single_run_until_it_stalls():
 def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
     """Lion with the bench set: flips after rounds 0, 3, 6, 9 measured 466, 101, 25, 22 next
     to the line crushed to < 25 % (`_compression_note`): the block 6-9 does not halve the
-    count, so prevention stops after 9 rounds, and the solve still ends ok from the
-    continuation start (the first test). A free island never takes the watched path."""
+    count, so prevention stops after 9 rounds. The solve itself tries the continuation
+    start first on such flips (`arap.CONTINUATION_FIRST`): no round runs and it ends ok
+    from that start (the first test). A free island never takes the watched path."""
     from constrained_unwrap.solvers.arap import WATCH_ROUNDS
     V, F, cons = _lion()
     solver, z, r = _prevention_start(V, F, cons)
@@ -146,7 +147,8 @@ def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
     assert 2 * counts[-1] > counts[-2] > 0 and all(
         2 * b <= a for a, b in zip(counts[:-2], counts[1:-1]))
     _, info = solve_island("ARAP", V, F, constraints=cons)
-    assert info.reweight_rounds == rounds
+    assert info.reweight_rounds == 0 and "overlap prevention" not in info.timings
+    assert any(w.startswith("the ARAP map folds") for w in info.warnings), info.warnings
     from constrained_unwrap.solvers.arap import ARAPSolver
     free = ARAPSolver(V, F)
     UV, free_info = free.solve()
