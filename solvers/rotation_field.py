@@ -87,6 +87,17 @@ class _DualGraph:
                                    np.concatenate([self.g, self.f]))), shape=(geom.m,) * 2)
 
     @cached_property
+    def vertex_faces(self):
+        """(n, m) csr incidence of vertices and faces (each row's faces ascending)."""
+        import scipy.sparse as sp
+        F = self.geom.F
+        m = len(F)
+        inc = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))),
+                            shape=(self.geom.n, m))
+        inc.sort_indices()
+        return inc
+
+    @cached_property
     def hkey(self) -> np.ndarray:
         """(3m,) int64 tail * n + head of every halfedge."""
         H = self.geom.halfedges
@@ -158,7 +169,10 @@ class _DualGraph:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         A = self.adj
         if around is not None:
-            faces = np.flatnonzero((self.geom.F == around).any(axis=1))
+            # the incidence row, not a scan of every face per row (a 183-edge line has a
+            # row per vertex: 255 scans of 400k faces took 5 s at 200k vertices)
+            inc = self.vertex_faces
+            faces = inc.indices[inc.indptr[around]:inc.indptr[around + 1]].astype(np.int64)
             A = A[faces][:, faces]
             local = {int(x): t for t, x in enumerate(faces)}
             s, t = local[f1], local[f2]
