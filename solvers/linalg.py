@@ -358,7 +358,7 @@ class _PermutedFactor(Factor):
         return factor_positive_definite(A, ordering=self._p)
 
 
-def factor_general(A) -> Factor:
+def factor_general(A, ordering=None) -> Factor:
     """Factorize a sparse square matrix that may be indefinite (a KKT system).
 
     SuperLU in symmetric mode with threshold pivoting: the minimum degree ordering on
@@ -368,14 +368,36 @@ def factor_general(A) -> Factor:
     symmetric mode (COLAMD-style free pivoting) a face.obj KKT system took 450 s instead of
     0.5 s, from fill.
 
+    ordering : (n,) int a fill-reducing order of A's unknowns computed by the caller (an
+        AMD order of a mesh's vertex graph, shared by several systems on it): SuperLU then
+        factors A permuted by it in its natural order. SuperLU's own minimum degree
+        ordering took 1.4 of the 2.1 CPU s of a 200k-vertex Tutte system; the same
+        system in cvxopt's AMD order took 0.5 s to order and 0.7 s to factor, with as
+        many non-zeros in the factors (9.92e6 against 9.99e6).
+
     Raises
     ------
     MeshError if the matrix is exactly singular or not finite.
     """
-    factor = _superlu(_checked(A), pivot_threshold=0.1)
+    A = _checked(A)
+    if ordering is None:
+        factor = _superlu(A, pivot_threshold=0.1)
+    else:
+        import scipy.sparse as sp
+        p = np.asarray(ordering, dtype=np.int64)
+        factor = _PermutedGeneral(_superlu(sp.csc_matrix(sp.csr_matrix(A)[p][:, p]),
+                                           pivot_threshold=0.1, permc_spec="NATURAL"), p)
     factor.definite = False
     _record("superlu")
     return factor
+
+
+class _PermutedGeneral(_PermutedFactor):
+    """`_PermutedFactor` of a general (LU) factorization: refactored by `factor_general`
+    in the same order."""
+
+    def refactor(self, A) -> Factor:
+        return factor_general(A, ordering=self._p)
 
 
 def _checked(A):

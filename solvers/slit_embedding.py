@@ -157,6 +157,15 @@ def _wedge_cost(A, cut: np.ndarray, start: int, cost: np.ndarray | None) -> np.n
     return out
 
 
+# The plain extensions are tried only when the avoiding ones' thinnest triangle has det J
+# below this share of the layout's mean (its UV over 3D area): the second choice costs a
+# second LU factorization of the whole disc and wins only when the first is thin (measured,
+# smallest det J avoiding / plain: lion 8.0e-4 / 9.9e-5, camelhead's 33-edge line
+# 8.6e-4 / 5.0e-5, its 98-edge chain 2.3e-3 / 1.2e-5, face-50k 1.8e-3 / 1.4e-3, face-200k
+# 1.1e-6 / 5.9e-4)
+_WIDE_ENOUGH = 1e-4
+
+
 def _chain_is_induced(A, cut: np.ndarray) -> bool:
     """True when the only edges among the cut's vertices join consecutive ones."""
     sub = A[cut][:, cut].tocoo()
@@ -199,6 +208,8 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     if not _chain_is_induced(A, path):
         raise MeshError("an edge joins two vertices of the line that are not consecutive")
     best, best_det, error = None, 0.0, None
+    from .substitution import vertex_order
+    order = vertex_order(A.tocsc())     # one fill-reducing order for both choices' systems
     # two choices of extension (`_away_cost`, and plain shortest paths): the layout
     # kept is the flip-free one whose thinnest triangle is widest (smallest det J largest).
     # On face-200k's bench line the avoiding paths give the thinner layout (smallest det J
@@ -219,11 +230,15 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
         if not _chain_is_induced(A, cut):
             error = MeshError("the line's extensions to the boundary touch each other")
             continue
-        z = _tutte_with_cut(geom, loop, cut, _cut_positions(geom.V, head, tail, along))
+        z = _tutte_with_cut(geom, loop, cut, _cut_positions(geom.V, head, tail, along),
+                            order)
         a, b = geom.complex_derivatives(z)
-        det = float((np.abs(a) ** 2 - np.abs(b) ** 2).min())
-        if det > best_det:
-            best, best_det = z, det
+        det = np.abs(a) ** 2 - np.abs(b) ** 2
+        if det.min() > best_det:
+            best, best_det = z, float(det.min())
+        if away and best_det >= _WIDE_ENOUGH * float(
+                (det * geom.areas).sum() / geom.areas.sum()):
+            break
     if best is None:
         raise error if error is not None else MeshError(
             "the slit embedding flips (its extensions to the boundary cross)")
@@ -256,9 +271,10 @@ def _cut_positions(V, head, tail, along):
     return np.concatenate(pos), R
 
 
-def _tutte_with_cut(geom, loop, cut, positions):
+def _tutte_with_cut(geom, loop, cut, positions, order=None):
     """Floater map (mean-value weights, `_mean_value_weights`) with the boundary on a circle
-    and `cut` on its diameter."""
+    and `cut` on its diameter. order : (n,) int a fill-reducing order of the mesh's
+    vertices (restricted to the free ones for the LU), or None (SuperLU's own)."""
     import scipy.sparse as sp
     from .linalg import factor_general
     x, R = positions
@@ -283,7 +299,12 @@ def _tutte_with_cut(geom, loop, cut, positions):
     Lg = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
     free = np.flatnonzero(~fixed)
     fix = np.flatnonzero(fixed)
-    factor = factor_general(Lg[free][:, free].tocsc())
+    within = None
+    if order is not None:
+        rank = np.empty(geom.n, dtype=np.int64)
+        rank[order] = np.arange(geom.n)
+        within = np.argsort(rank[free], kind="stable")
+    factor = factor_general(Lg[free][:, free].tocsc(), ordering=within)
     z[free] = factor.solve(-(Lg[free][:, fix] @ z[fix]))
     return z
 
