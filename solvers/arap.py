@@ -914,8 +914,11 @@ class _RowsProxy:
             self.system = self.system.reweighted(L, self.reduction.matrix(ew))
             return
         previous = None if self.system is None else self.system.reduced_factor
+        # the global phase's system has the same rows, pins and pattern: its order serves
+        ordering = None if sv._system is None or sv._system.reduced_factor is None else \
+            sv._system.reduced_factor.ordering
         self.system = ConstrainedQuadratic.refactoring(
-            previous, L, sv.b, rows.C, rows.W, rows.sources)
+            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering=ordering)
         if self.system.real_split:
             self.reduction = EdgeReduction(self.system, sv.geom.edges)
 

@@ -154,7 +154,7 @@ class ConstrainedQuadratic:
         self.fixed_columns = 0 if (self.substituted or self.use_kkt) else 2 * self.k
 
     @classmethod
-    def refactoring(cls, reduced_factor, *args, product=None, **kwargs) \
+    def refactoring(cls, reduced_factor, *args, product=None, ordering=None, **kwargs) \
             -> "ConstrainedQuadratic":
         """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
         refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
@@ -164,10 +164,15 @@ class ConstrainedQuadratic:
         product : the `reduced_product` of an earlier round (used when T and H_ff's
             pattern are the same), or True: build one (a complex H split real: the next
             rounds then form T^T H T by one gather, `substitution.ReducedProduct`); None:
-            sparse products."""
+            sparse products.
+        ordering : the elimination order of the reduced unknowns of a system with the same
+            rows, pins and pattern (`linalg.Factor.ordering` of its reduced factor), used
+            when the reduced matrix is factored anew instead of a new minimum degree order
+            (0.6 CPU s at 200k vertices); None: computed."""
         quad = cls.__new__(cls)
         quad._reduced_arg = reduced_factor
         quad._product_arg = product
+        quad._ordering_arg = ordering
         quad.__init__(*args, **kwargs)
         return quad
 
@@ -256,8 +261,10 @@ class ConstrainedQuadratic:
         if previous is not None and previous.n == K.shape[0]:
             self._reduced = previous.refactor(K)
         else:
-            self._reduced = factor_positive_definite(K, ordering=self._reduced_ordering(
-                el, real))
+            given = getattr(self, "_ordering_arg", None)
+            order = given if given is not None and len(given) == K.shape[0] else \
+                self._reduced_ordering(el, real)
+            self._reduced = factor_positive_definite(K, ordering=order)
         return True
 
     def _product_wanted(self, T) -> bool:

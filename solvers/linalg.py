@@ -199,6 +199,11 @@ class Factor:
         """Non-zeros in the factors (a measure of fill and memory)."""
         return int(self._lu.L.nnz + self._lu.U.nnz)
 
+    @property
+    def ordering(self):
+        """(n,) int the elimination order this factor was given, or None (its own)."""
+        return getattr(self, "_p", None)
+
     def _solve(self, b: np.ndarray) -> np.ndarray:
         """x of A x = b for b (n,) or (n,k) of the factor's dtype."""
         return self._lu.solve(b)
