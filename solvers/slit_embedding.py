@@ -215,7 +215,8 @@ def slit_embedding(geom: MeshGeometry, path: np.ndarray, along: np.ndarray) -> n
     # On face-200k's bench line the avoiding paths give the thinner layout (smallest det J
     # 1.5e-6 against the plain ones' 5.9e-4; by hops the avoiding head went round the
     # line's end and collapsed a region onto the diameter); plain hop paths crushed
-    # camelhead's 33-edge line.
+    # camelhead's 33-edge line. The plain ones are tried only when the avoiding ones'
+    # layout is thin (`_WIDE_ENOUGH`).
     for away in (True, False):
         try:
             head = _extension(A, int(path[0]), path, on_boundary, _wedge_cost(
