@@ -313,9 +313,10 @@ class ARAPSolver:
               stiffen: float = 2.0, refine: bool = True):
         """Initialisation, `iterations` local-global rounds with fixed weights (stopping early
         when the relative energy decrease is below `tolerance`; the energy never rises),
-        overlap prevention (at most `max_reweight` rounds, weights times `stiffen`), then
-        (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
-        (UV (n_real,2), ARAPInfo)."""
+        overlap prevention (at most `max_reweight` rounds, weights times `stiffen`; skipped
+        when the continuation start, tried first on flips next to a crushed hard line,
+        applies: `CONTINUATION_FIRST`), then (refine=True) the flip-free
+        symmetric-Dirichlet refinement. Returns (UV (n_real,2), ARAPInfo)."""
         t0 = time.perf_counter()
         timings = {}
         r = self.initial_rotations()
@@ -352,7 +353,7 @@ class ARAPSolver:
             z_start, note = self.continuation_start(z)
             timings["continuation start"] = time.perf_counter() - t3
             if z_start is not None:
-                self._continuation_warning(z, "the ARAP map folds")
+                self._continuation_warning(z, "the ARAP map has")
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
         if z_start is None:
             t2 = time.perf_counter()

@@ -148,7 +148,7 @@ def test_prevention_stops_when_flips_next_to_a_crushed_line_stop_halving():
         2 * b <= a for a, b in zip(counts[:-2], counts[1:-1]))
     _, info = solve_island("ARAP", V, F, constraints=cons)
     assert info.reweight_rounds == 0 and "overlap prevention" not in info.timings
-    assert any(w.startswith("the ARAP map folds") for w in info.warnings), info.warnings
+    assert any(w.startswith("the ARAP map has") for w in info.warnings), info.warnings
     from constrained_unwrap.solvers.arap import ARAPSolver
     free = ARAPSolver(V, F)
     UV, free_info = free.solve()
