@@ -15,6 +15,28 @@ def test_singular_matrix_says_what_to_pin(factor):
         factor(A)
 
 
+def test_general_factor_in_a_given_order_solves_the_same_system():
+    """`factor_general(A, ordering=p)` (SuperLU in natural order on A permuted by p, the
+    slit layout's shared AMD order) solves A x = b as SuperLU's own order does: both
+    backward stable on a non-symmetric, row-diagonally dominant matrix (cond ~ 10), so they
+    agree to 1e-12 of |x|; its refactor keeps the order."""
+    rng = np.random.default_rng(3)
+    n = 300
+    R = sp.random(n, n, density=0.02, random_state=4, format="csr")
+    R = R + R.T                                    # symmetric pattern, unequal values
+    R.data = rng.uniform(0.1, 1.0, R.nnz)
+    A = (sp.diags(np.asarray(R.sum(axis=1)).ravel() + 1.0) - R).tocsc()
+    b = rng.standard_normal(n)
+    p = rng.permutation(n)
+    x_own = factor_general(A).solve(b)
+    ordered = factor_general(A, ordering=p)
+    x = ordered.solve(b)
+    assert np.abs(x - x_own).max() <= 1e-12 * np.abs(x_own).max()
+    assert np.array_equal(ordered.ordering, p) and not ordered.definite
+    x2 = ordered.refactor(2 * A).solve(b)
+    assert np.abs(2 * x2 - x_own).max() <= 1e-12 * np.abs(x_own).max()
+
+
 def test_non_finite_entries_are_located():
     A = sp.csc_matrix(np.array([[2.0, 0.0, 0.0], [0.0, 2.0, np.inf], [0.0, np.inf, 2.0]]))
     with pytest.raises(MeshError, match=r"NaN or infinite entries \(2, first in row 2, column "

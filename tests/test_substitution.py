@@ -367,3 +367,11 @@ def test_edge_reduction_is_the_reduced_matrix_and_reweighting_the_fresh_system()
     assert np.abs(x - fresh).max() <= REL_TOL * np.abs(fresh).max()
     res = again.row_residuals(x, rows.d * 0)
     assert res.max() <= CONSISTENCY_TOL * float(np.abs(x - x.mean()).max())
+    # with values on the rows and the pin (the continuation's restoring step): the
+    # reweighted system cuts H's blocks for them only then, from the same H
+    x0 = rng.standard_normal(geom.n) + 1j * rng.standard_normal(geom.n)
+    args = dict(zc=np.full(len(sv.b), 0.25 - 0.5j), d=rows.d - rows.C @ x0,
+                e=-np.real(rows.W.conj().T @ x0))
+    fresh = ConstrainedQuadratic(L2, sv.b, rows.C, rows.W, rows.sources).solve(**args)
+    x = again.solve(**args)
+    assert np.abs(x - fresh).max() <= REL_TOL * np.abs(fresh).max()
