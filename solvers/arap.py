@@ -120,13 +120,17 @@ COLLAPSE_GATE = 1e-2
 # A hard line whose UV edges next to flips are shorter than this share of their 3D length is
 # named as crushed in the flip report (`_compression_note`).
 COMPRESSION_NOTE = 0.25
+# The continuation start (`ARAPSolver.continuation_start`) is tried before overlap
+# prevention when the ARAP map's flips sit next to a hard line crushed below
+# COMPRESSION_NOTE (`_crushed_line_folds`); prevention runs only if it fails. The start is
+# the slit layout moved towards the folded map as far as that stays flip-free, which is
+# hardly at all (its thinnest det J is the slit layout's), so the rounds' layout does not
+# change the result and their cost is saved (measured in the README's flip-free bullets).
+CONTINUATION_FIRST = True
 # conjugate-gradient steps per overlap-prevention round on a free island
 # (`OverlapSettings.round_cg`), after the exact solve of the WINDOW_RINGS rings around the
-# round's flips (`OverlapSettings.window`). Measured (CG steps, SD after refinement, all
-# flip-free): face-50k 3 steps without a window 53 / 1.7596, 1 step without 35 / 1.7595,
-# 1 step after 2 / 4 / 8 rings 25 / 1.7598, 26 / 1.7593, 25 / 1.7598; face-200k 66, 52,
-# -, 30, 32. Without the steps (the window alone) the held window boundary folds its
-# neighbours and 30 rounds leave flips (face 8, face-50k 224 with 4 rings).
+# round's flips (`OverlapSettings.window`). Without the steps (the window alone) the held
+# window boundary folds its neighbours; step and ring counts are measured in the README.
 ROUND_CG = 1
 WINDOW_RINGS = 4
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
@@ -217,6 +221,7 @@ class ARAPSolver:
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
+        self._slit = None               # (`_slit_layout`,) once built
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
         self._positions = None          # `_vertex_positions`
@@ -342,9 +347,10 @@ class ARAPSolver:
               stiffen: float = 2.0, refine: bool = True):
         """Initialisation, `iterations` local-global rounds with fixed weights (stopping early
         when the relative energy decrease is below `tolerance`; the energy never rises),
-        overlap prevention (at most `max_reweight` rounds, weights times `stiffen`), then
-        (refine=True) the flip-free symmetric-Dirichlet refinement. Returns
-        (UV (n_real,2), ARAPInfo).
+        overlap prevention (at most `max_reweight` rounds, weights times `stiffen`; skipped
+        when the continuation start, tried first on flips next to a crushed hard line,
+        applies: `CONTINUATION_FIRST`), then (refine=True) the flip-free
+        symmetric-Dirichlet refinement. Returns (UV (n_real,2), ARAPInfo).
 
         The plain local-global method of ch. 6.1 (what libigl's ARAP runs) is
         ``max_reweight=0, refine=False``: no prevention round (nothing factored for it), no
@@ -370,9 +376,6 @@ class ARAPSolver:
             if converged:
                 break
         timings["iterations"] = time.perf_counter() - t1
-        t2 = time.perf_counter()
-        z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
-        timings["overlap prevention"] = time.perf_counter() - t2
         refine_info = None
         refine_iterations = 30
         soft = self.rows is not None and self.rows.penalty is not None
@@ -381,16 +384,27 @@ class ARAPSolver:
             self.warnings.append("distortion refinement skipped: the island has soft "
                                  "constraints")
         flip_notes = []
-        if refine and not soft and self.flipped(z).any():
+        z_start, rounds, cg_its = None, 0, 0
+        if refine and not soft and self._crushed_line_folds(z):
+            # overlap prevention cannot unfold these, and the continuation start does not
+            # use its layout (`CONTINUATION_FIRST`): it is tried first
             t3 = time.perf_counter()
             z_start, note = self.continuation_start(z)
             timings["continuation start"] = time.perf_counter() - t3
             if z_start is not None:
-                self.warnings.append(
-                    f"overlap prevention left {int(self.flipped(z).sum())} flipped triangles "
-                    "next to the constraints: the distortion refinement started from a "
-                    "flip-free layout with the line straight, carried onto the constraints "
-                    "without flips, instead")
+                self._continuation_warning(z, "the ARAP map has")
+                z, refine_iterations = z_start, CONTINUATION_ITERATIONS
+        if z_start is None:
+            t2 = time.perf_counter()
+            z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
+            timings["overlap prevention"] = time.perf_counter() - t2
+        if refine and not soft and z_start is None and self.flipped(z).any():
+            t3 = time.perf_counter()
+            z_start, note = self.continuation_start(z)
+            timings["continuation start"] = timings.get("continuation start", 0.0) + \
+                time.perf_counter() - t3
+            if z_start is not None:
+                self._continuation_warning(z, "overlap prevention left")
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
             else:
                 flip_notes.append(note)
@@ -438,6 +452,24 @@ class ARAPSolver:
             info.warnings.append("the island's boundary overlaps itself in UV (a region "
                                  "spills over a concave boundary)")
         return UV, info
+
+    def _continuation_warning(self, z: np.ndarray, what: str) -> None:
+        self.warnings.append(
+            f"{what} {int(self.flipped(z).sum())} flipped triangles next to the "
+            "constraints: the distortion refinement started from a flip-free layout with "
+            "the line straight, carried onto the constraints without flips, instead")
+
+    def _crushed_line_folds(self, z: np.ndarray) -> bool:
+        """Whether the continuation start is tried before overlap prevention
+        (`CONTINUATION_FIRST`): hard rows only, a hard line, no UV pins, and z (the
+        constrained ARAP map) has flips next to a hard line crushed below
+        COMPRESSION_NOTE of its 3D length (`_compression_note`)."""
+        if (not CONTINUATION_FIRST or self.rows is None or self.rows.penalty is not None
+                or self.n_user_pins or not self.reduction.collinear):
+            return False
+        bad = self.flipped(z)
+        return bool(bad.any()) and bool(self._compression_note(
+            z, self.geom.F[: self.m_real][bad[: self.m_real]]))
 
     def _flip_warning(self, z: np.ndarray, rounds: int, notes: list[str]) -> str:
         """The report of flips left: how many, the constraints whose vertices they touch
@@ -498,10 +530,18 @@ class ARAPSolver:
         its rows put it (`slit_embedding`, as `slit_start` builds it), the other rows
         not held; None with UV pins, without a hard line, or when the embedding does not
         apply or flips."""
-        from .slit_embedding import slit_embedding
         red = self.reduction
         if self.n_user_pins or not red.collinear:
             return None
+        if self._slit is not None:
+            return self._slit[0]        # a second continuation start (after prevention)
+        self._slit = (self._built_slit_layout(),)
+        return self._slit[0]
+
+    def _built_slit_layout(self) -> np.ndarray | None:
+        """`_slit_layout` computed."""
+        from .slit_embedding import slit_embedding
+        red = self.reduction
         name, path, _ = self.rows.reduction.collinear[0]
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.V[path], axis=0), axis=1))]
         try:
@@ -950,21 +990,26 @@ class _RowsProxy:
             self.system = self.system.reweighted(L, self.reduction.matrix(ew))
             return
         previous = None if self.system is None else self.system.reduced_factor
+        # the global phase's system has the same rows, pins and pattern: its order serves
+        ordering = None if sv._system is None or sv._system.reduced_factor is None else \
+            sv._system.reduced_factor.ordering
         self.system = ConstrainedQuadratic.refactoring(
-            previous, L, sv.b, rows.C, rows.W, rows.sources)
+            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering=ordering)
         if self.system.real_split:
             self.reduction = EdgeReduction(self.system, sv.geom.edges)
 
     def descent(self, g):
         return self.system.solve(r=-np.asarray(g))
 
-    def restore(self, x):
+    def restore(self, x, tolerance: float = 0.0):
         rows, system = self.solver.rows, self.system
+        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
+        # descend_onto_rows' tolerance for being on the rows: there its step is not taken
+        self.on_rows = res <= tolerance * (float(np.abs(x - x.mean()).max()) or 1.0)
+        if self.on_rows:
+            return None, res
         p = system.solve(zc=np.zeros(len(self.solver.b), dtype=np.complex128),
                          d=rows.d - rows.C @ x, e=-np.real(rows.W.conj().T @ x))
-        res = float(np.linalg.norm(system.row_residuals(x, rows.d)))
-        # descend_onto_rows' default tolerance for being on the rows
-        self.on_rows = res <= 1e-12 * (float(np.abs(x - x.mean()).max()) or 1.0)
         return p, res
 
 

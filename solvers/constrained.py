@@ -194,7 +194,8 @@ class ConstrainedQuadratic:
             else 2 * self.k
 
     @classmethod
-    def refactoring(cls, reduced_factor, *args, product=None, border=False, **kwargs) \
+    def refactoring(cls, reduced_factor, *args, product=None, border=False, ordering=None,
+                    **kwargs) \
             -> "ConstrainedQuadratic":
         """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
         refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
@@ -210,11 +211,16 @@ class ConstrainedQuadratic:
             solved on the dense Schur complement of the others that the factor holds in its
             last columns. ``factor=`` may be one whose last pivots hold those vertices
             (`rows_last`: the same factor then serves `unconstrained`); otherwise one is
-            made. Where it does not apply the other paths follow."""
+            made. Where it does not apply the other paths follow.
+        ordering : the elimination order of the reduced unknowns of a system with the same
+            rows, pins and pattern (`linalg.Factor.ordering` of its reduced factor), used
+            when the reduced matrix is factored anew instead of a new minimum degree order;
+            None: computed."""
         quad = cls.__new__(cls)
         quad._reduced_arg = reduced_factor
         quad._product_arg = product
         quad._border_arg = border
+        quad._ordering_arg = ordering
         quad.__init__(*args, **kwargs)
         return quad
 
@@ -226,18 +232,40 @@ class ConstrainedQuadratic:
         its pattern), so this problem must not be used after."""
         import copy
         import scipy.sparse as sp
-        from .substitution import real_matrix
         if not self.real_split:
             raise ValueError("reweighted needs the rows eliminated on the real unknowns")
         new = copy.copy(self)
-        rows = sp.csr_matrix(H)[self.fi]
-        new.Hff = rows[:, self.fi].tocsc()
-        new.Hfb = rows[:, self.bi].tocsc()
-        new._Hs = real_matrix(new.Hff)
-        new._H, new._factor_arg, new._factor, new._plain = H, None, None, None
+        # H's blocks on the free vertices are cut out only if a solve needs them (pins or
+        # eliminated rows with values: `_hs_times`, `_pinned_terms`); a descent step on the
+        # reduced unknowns needs K's factor alone (at 200k vertices the cuts and the split
+        # matrix took 0.1 s per reweighting, a quarter of the refactorization)
+        new._Hff = new._Hfb = new._Hs = None
+        new._H, new._factor_arg, new._factor, new._plain = sp.csr_matrix(H), None, None, None
         new._pinned = None
         new._reduced = self._reduced.refactor(K)
         return new
+
+    @property
+    def Hff(self):
+        """(nf,nf) csc H on the free vertices (cut from H when first asked for)."""
+        if self._Hff is None:
+            self._Hff = self._H[self.fi][:, self.fi].tocsc()
+        return self._Hff
+
+    @Hff.setter
+    def Hff(self, value):
+        self._Hff = value
+
+    @property
+    def Hfb(self):
+        """(nf,k) csc H's free rows and pinned columns (cut from H when first asked for)."""
+        if self._Hfb is None:
+            self._Hfb = self._H[:, self.bi][self.fi].tocsc()
+        return self._Hfb
+
+    @Hfb.setter
+    def Hfb(self, value):
+        self._Hfb = value
 
     @property
     def factor(self):
@@ -281,8 +309,10 @@ class ConstrainedQuadratic:
         if previous is not None and previous.n == K.shape[0]:
             self._reduced = previous.refactor(K)
         else:
-            self._reduced = factor_positive_definite(K, ordering=self._reduced_ordering(
-                el, real))
+            given = getattr(self, "_ordering_arg", None)
+            order = given if given is not None and len(given) == K.shape[0] else \
+                self._reduced_ordering(el, real)
+            self._reduced = factor_positive_definite(K, ordering=order)
         return True
 
     def _product_wanted(self, T) -> bool:
@@ -411,7 +441,9 @@ class ConstrainedQuadratic:
         nf = len(self.fi)
         cols = np.flatnonzero(t)
         vertices = np.unique(cols % nf)
-        part = real_matrix(self.Hff[:, vertices])           # (2nf, 2k)
+        columns = self._Hff[:, vertices] if self._Hff is not None else \
+            self._H[:, self.fi[vertices]][self.fi]
+        part = real_matrix(columns)                          # (2nf, 2k)
         where = np.searchsorted(vertices, cols % nf) + (cols >= nf) * len(vertices)
         return part[:, where] @ t[cols]
 
