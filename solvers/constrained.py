@@ -99,6 +99,48 @@ def _trailing_holds(factor, A, L, pivots) -> bool:
     return True
 
 
+class FreeCut:
+    """H's blocks on the free vertices, H_ff (nf,nf) and H_fb (nf,k) csc, cut out of any
+    matrix of one csr pattern by one gather of its values each: the cut's index work (two
+    fancy-index passes and a transposition, a tenth of a numeric refactorization at 200k
+    vertices) is done once per pattern and pins, on the entries' positions.
+
+    H : (N,N) csr with canonical (sorted, no duplicate) indices; pinned : (k,) int."""
+
+    def __init__(self, H, pinned):
+        import scipy.sparse as sp
+        self.pinned = np.array(pinned, dtype=np.int64).ravel()
+        self.indptr, self.indices = H.indptr.copy(), H.indices.copy()
+        free = np.ones(H.shape[0], dtype=bool)
+        free[self.pinned] = False
+        fi = np.flatnonzero(free)
+        # each entry's position + 1 as its value (exact in float64; + 1: no stored zero)
+        position = sp.csr_matrix((np.arange(1.0, len(H.indices) + 1), self.indices.copy(),
+                                  self.indptr.copy()), shape=H.shape)
+        rows = position[fi]
+        self._parts = tuple(self._part(rows[:, cols].tocsc())
+                            for cols in (fi, self.pinned))
+
+    @staticmethod
+    def _part(block):
+        """(gather, indices, indptr, shape) of one csc block of position values."""
+        return (block.data.astype(np.int64) - 1, block.indices, block.indptr, block.shape)
+
+    def matches(self, H, pinned) -> bool:
+        """Whether H (csr) has this cut's pattern and `pinned` its pins."""
+        pinned = np.asarray(pinned, dtype=np.int64).ravel()
+        return (np.array_equal(pinned, self.pinned) and len(H.indices) == len(self.indices)
+                and np.array_equal(H.indptr, self.indptr)
+                and np.array_equal(H.indices, self.indices))
+
+    def blocks(self, H):
+        """(H_ff, H_fb) csc of H (csr, `matches`): H's values gathered, own index arrays (an
+        in-place index operation on one block must not change the next)."""
+        return tuple(compressed_matrix("csc", H.data[gather], indices.copy(), indptr.copy(),
+                                       shape)
+                     for gather, indices, indptr, shape in self._parts)
+
+
 class ConstrainedQuadratic:
     """Factor H on the free vertices once, and the constraint blocks once; then `solve`.
 
@@ -140,9 +182,12 @@ class ConstrainedQuadratic:
             raise ValueError("a vertex is pinned twice")
         self.fi = np.flatnonzero(self.free)
         H = sp.csr_matrix(H)
-        rows = H[self.fi]
-        self.Hff = rows[:, self.fi].tocsc()
-        self.Hfb = rows[:, self.bi].tocsc()
+        previous = getattr(self, "_previous_arg", None)
+        cut = None if previous is None else previous.cut
+        if cut is None or not cut.matches(H, self.bi):
+            cut = FreeCut(H, self.bi)
+        self.cut = cut
+        self.Hff, self.Hfb = cut.blocks(H)
         C = sp.csr_matrix((0, self.N), dtype=np.complex128) if C is None else sp.csr_matrix(C)
         if W is None:
             W = np.zeros((self.N, 0), dtype=np.complex128)
@@ -195,7 +240,7 @@ class ConstrainedQuadratic:
 
     @classmethod
     def refactoring(cls, reduced_factor, *args, product=None, border=False, ordering=None,
-                    **kwargs) \
+                    previous=None, **kwargs) \
             -> "ConstrainedQuadratic":
         """`ConstrainedQuadratic(*args, **kwargs)` whose substituted reduced matrix T^H H T
         refactors `reduced_factor` (`linalg.Factor` of an earlier reduced matrix of the
@@ -215,8 +260,13 @@ class ConstrainedQuadratic:
         ordering : the elimination order of the reduced unknowns of a system with the same
             rows, pins and pattern (`linalg.Factor.ordering` of its reduced factor), used
             when the reduced matrix is factored anew instead of a new minimum degree order;
-            None: computed."""
+            None: computed.
+        previous : an earlier `ConstrainedQuadratic` on a matrix of the same pattern (a
+            reweighting round): its `FreeCut` cuts H's free blocks when the pins are the
+            same, and on the rows-last path its elimination of the rows serves when the
+            rows restricted to the row vertices are the same. None: both made anew."""
         quad = cls.__new__(cls)
+        quad._previous_arg = previous
         quad._reduced_arg = reduced_factor
         quad._product_arg = product
         quad._border_arg = border
@@ -391,14 +441,30 @@ class ConstrainedQuadratic:
         if L is not None and not _trailing_holds(factor, self.Hff, L, pivots):
             return False
         q = pivots[len(pivots) - t:]
-        el = eliminate(real_rows(self.Cf[:, q], self.Wf[q])) if L is not None else None
+        A = real_rows(self.Cf[:, q], self.Wf[q]) if L is not None else None
+        el = None if A is None else self._previous_elimination(q, A)
+        el = eliminate(A) if el is None and A is not None else el
         if el is None or el.T.shape[1] == 0:
             return False
         B = L.conj().T
         M = np.block([[B.real, -B.imag], [B.imag, B.real]])   # L_tt^H on [Re y; Im y]
         Q, R = sla.qr(np.asarray((el.T.T @ M.T).T), mode="economic")
         self._border = (factor, q, B, M, el, Q, R)
+        self._border_rows = (q, A)
         return True
+
+    def _previous_elimination(self, q, A):
+        """The `substitution.eliminate` of rows A (csr, on the real unknowns of the row
+        vertices q) that `refactoring`'s ``previous`` made, when its rows-last path had the
+        same q and A (a function of A alone); else None."""
+        previous = getattr(self, "_previous_arg", None)
+        rows = getattr(previous, "_border_rows", None)
+        if rows is None or not np.array_equal(rows[0], q):
+            return None
+        B = rows[1]
+        same = (A.shape == B.shape and np.array_equal(A.indptr, B.indptr)
+                and np.array_equal(A.indices, B.indices) and np.array_equal(A.data, B.data))
+        return previous._border[4] if same else None
 
     def _border_solve(self, rhs, dd, ee) -> np.ndarray:
         """(nf,) complex free vertices on the rows-last path (`_border_setup`) for the

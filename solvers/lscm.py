@@ -176,7 +176,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     if rows is not None:
         problem = ConstrainedLSCM(geom, b, zc, rows, n_real, m_real, n_user_pins,
                                   opt.schur_max_rows,
-                                  rounds_follow=opt.reweight_iterations > 0)
+                                  rounds_follow=opt.reweight_iterations > 0,
+                                  previous=plain)
         z_unc = z
         problem.z_free = z_unc
         local = []
@@ -494,8 +495,9 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
         H = conformal_energy_matrix(geom, w)
         if problem.z_free is None or _needs_reweighted_free(problem):
             # same pattern every round: one symbolic analysis for all of them
-            plain = ConstrainedQuadratic(
-                H, problem.b, factor=None if factor is None else refactored(factor))
+            plain = ConstrainedQuadratic.refactoring(
+                None, H, problem.b, factor=None if factor is None else refactored(factor),
+                previous=problem.previous)
             factor = round_factor = plain.factor
             z_w = plain.unconstrained(zc=problem.zc)
         else:
@@ -568,6 +570,10 @@ class ConstrainedLSCM:
     # (N,) the plain solve's free layout (pins only), the reweighting rounds' reference
     # unless `_needs_reweighted_free`; None: every round solves its own
     z_free: object = None
+    # the last `constrained.ConstrainedQuadratic` of this island (H of the same pattern,
+    # the same pins): the next one reuses its cut of H's free blocks and, on the rows-last
+    # path, its elimination of the same rows (`ConstrainedQuadratic.refactoring`)
+    previous: object = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
@@ -615,7 +621,9 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
         quad = ConstrainedQuadratic.refactoring(p.reduced_factor, Hs, p.b, C[hard], Wl,
                                                 sources, factor=factor,
                                                 schur_max_rows=p.schur_max_rows,
-                                                product=product, border=True)
+                                                product=product, border=True,
+                                                previous=p.previous)
+        p.previous = quad
         if quad.substituted:
             p.reduced_factor = quad.reduced_factor
             p.reduced_product = quad.reduced_product
