@@ -77,7 +77,10 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
         cot = cot if w is None else cot * w[:, None]
         cot_weights = np.bincount(inverse, weights=0.5 * cot.T.ravel(),
                                   minlength=len(geom.edges))
-    weights = cot_weights / 2 - 1j * area_term
+    # cot_weights / 2 - 1j * area_term by parts (the same numbers, no complex temporaries)
+    weights = np.empty(len(cot_weights), dtype=np.complex128)
+    weights.real = cot_weights / 2
+    weights.imag = 0.0 - area_term
     return geom.edge_matrix(weights, fmt="csr")
 
 
@@ -574,6 +577,8 @@ class ConstrainedLSCM:
     # the same pins): the next one reuses its cut of H's free blocks and, on the rows-last
     # path, its elimination of the same rows (`ConstrainedQuadratic.refactoring`)
     previous: object = None
+    # (z_unc, its `_signed_areas`) of the last solve's free layout, for the next one's notes
+    free_areas: tuple | None = None
 
 
 def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, factor=None):
@@ -652,7 +657,10 @@ def solve_constrained(problem: ConstrainedLSCM, H, z_unc, warnings, timings, fac
                    p.n_real, p.n_user_pins)
     z = _final_rotation(z, p, lines, psi)
     timings["constraints"] = time.perf_counter() - t0
-    _degeneration_notes(geom.F[:p.m_real], z_unc, z, warnings)
+    F = geom.F[:p.m_real]
+    if p.free_areas is None or p.free_areas[0] is not z_unc:
+        p.free_areas = (z_unc, _signed_areas(F, z_unc))    # the same free layout each round
+    _degeneration_notes(F, z_unc, z, warnings, p.free_areas[1])
     return z
 
 
@@ -771,13 +779,18 @@ def _final_rotation(z, p: ConstrainedLSCM, lines: _Lines, psi: dict):
     return z
 
 
-def _degeneration_notes(F, z_unc, z, warnings) -> None:
+def _signed_areas(F, w) -> np.ndarray:
+    """(m,) signed UV area of each face of F (m,3) in the layout w (N,) complex."""
+    q = w[F]
+    return np.imag(np.conj(q[:, 1] - q[:, 0]) * (q[:, 2] - q[:, 0])) / 2
+
+
+def _degeneration_notes(F, z_unc, z, warnings, a_unc=None) -> None:
     """Warnings when the constraints shrink the island or flip triangles that the
-    unconstrained solve did not flip (F: the real faces)."""
-    def signed_area(w):
-        q = w[F]
-        return np.imag(np.conj(q[:, 1] - q[:, 0]) * (q[:, 2] - q[:, 0])) / 2
-    a_unc, a_con = signed_area(z_unc), signed_area(z)
+    unconstrained solve did not flip (F: the real faces; a_unc: `_signed_areas` of z_unc
+    when the caller has them)."""
+    a_unc = _signed_areas(F, z_unc) if a_unc is None else a_unc
+    a_con = _signed_areas(F, z)
     area_ratio = np.abs(a_con).sum() / np.abs(a_unc).sum()
     flips, flips_unc = int((a_con <= 0).sum()), int((a_unc <= 0).sum())
     if area_ratio < 1e-2:

@@ -342,7 +342,11 @@ class MeshGeometry:
         # the pattern is symmetric: row i of the csr holds column i of the csc, whose
         # entries are the transposed ones, -conj(w) above the diagonal and -w below
         upper, lower = (-w, -np.conj(w)) if fmt == "csr" else (-np.conj(w), -w)
-        data[slot] = np.concatenate([upper, lower, diag])
+        k = len(edges)
+        # the three parts put in place one by one: no (2E + n) concatenation in between
+        data[slot[:k]] = upper
+        data[slot[k:2 * k]] = lower
+        data[slot[2 * k:]] = diag
         # own index arrays: an in-place index operation on one matrix (eliminate_zeros)
         # must not change the pattern of the next
         return compressed_matrix(fmt, data, indices.copy(), indptr.copy(), (self.n, self.n))
