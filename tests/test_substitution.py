@@ -416,3 +416,34 @@ def test_rows_last_solves_several_pin_positions_at_once(name):
     for z, one in zip(quad.solve_pins(zcs), zcs):
         ref = quad.solve(zc=one)
         assert np.linalg.norm(z - ref) <= 1e-12 * np.linalg.norm(ref)
+
+
+@pytest.mark.parametrize("name", ["line crossing kept region", "pinned vertex on a line"])
+def test_rows_last_reuses_the_previous_cut_and_elimination(name):
+    """``refactoring(..., previous=)`` (a reweighting round: the same pattern, pins and rows,
+    other values): H's free blocks come from the earlier `FreeCut` and the rows' elimination
+    is the earlier one, and both give exactly what a fresh set-up computes (a gather of the
+    same values, an elimination of the same rows), so the solves agree bit for bit; other
+    pins or another pattern make a new cut."""
+    import scipy.sparse as sp
+    from constrained_unwrap.solvers.constrained import FreeCut
+    H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
+    first = ConstrainedQuadratic.refactoring(None, H, pins, C, W, src, border=True)
+    Vj, F = grid(NX, NY, jitter=0.3, seed=0)          # `problem`'s energy mesh
+    geom = MeshGeometry(Vj, F)
+    weight = np.random.default_rng(1).uniform(0.1, 10.0, geom.m)
+    H2 = conformal_energy_matrix(geom, weight)         # the next round's weights
+    assert np.array_equal(H2.indices, sp.csr_matrix(H).indices)
+    again = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True,
+                                             previous=first)
+    fresh = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True)
+    assert again.bordered and again.cut is first.cut
+    assert again._border[4] is first._border[4]
+    for a, b in ((again.Hff, fresh.Hff), (again.Hfb, fresh.Hfb)):
+        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+        assert np.array_equal(a.data, b.data)
+    assert np.array_equal(again.solve(r, zc, d), fresh.solve(r, zc, d))
+    other = ConstrainedQuadratic.refactoring(None, H2, pins[:1], C, W, src, border=True,
+                                             previous=first)
+    assert other.cut is not first.cut
+    assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
