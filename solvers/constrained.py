@@ -168,7 +168,8 @@ class ConstrainedQuadratic:
 
     Attributes callers read: substituted (the rows eliminated), bordered (the rows-last
     path), use_kkt (the complex rows in a KKT matrix, not among `line_rows`' columns), k,
-    kr, fi, bi, free, factor.
+    kr, fi, bi, free, factor, cut (the `FreeCut` of H's blocks when made with ``previous``,
+    else None).
     """
 
     def __init__(self, H, pinned, C=None, W=None, sources=(), factor=None,
@@ -183,11 +184,16 @@ class ConstrainedQuadratic:
         self.fi = np.flatnonzero(self.free)
         H = sp.csr_matrix(H)
         previous = getattr(self, "_previous_arg", None)
-        cut = None if previous is None else previous.cut
-        if cut is None or not cut.matches(H, self.bi):
-            cut = FreeCut(H, self.bi)
-        self.cut = cut
-        self.Hff, self.Hfb = cut.blocks(H)
+        self.cut = None
+        if previous is None:      # a one-off system: the direct cut costs less than a FreeCut
+            rows = H[self.fi]
+            self.Hff = rows[:, self.fi].tocsc()
+            self.Hfb = rows[:, self.bi].tocsc()
+        else:                     # a round: the cut of the previous one, or one to pass on
+            cut = getattr(previous, "cut", None)
+            self.cut = cut if cut is not None and cut.matches(H, self.bi) else \
+                FreeCut(H, self.bi)
+            self.Hff, self.Hfb = self.cut.blocks(H)
         C = sp.csr_matrix((0, self.N), dtype=np.complex128) if C is None else sp.csr_matrix(C)
         if W is None:
             W = np.zeros((self.N, 0), dtype=np.complex128)
@@ -262,9 +268,10 @@ class ConstrainedQuadratic:
             when the reduced matrix is factored anew instead of a new minimum degree order;
             None: computed.
         previous : an earlier `ConstrainedQuadratic` on a matrix of the same pattern (a
-            reweighting round): its `FreeCut` cuts H's free blocks when the pins are the
-            same, and on the rows-last path its elimination of the rows serves when the
-            rows restricted to the row vertices are the same. None: both made anew."""
+            reweighting round): its `FreeCut` (`cut`) cuts H's free blocks when the pins
+            are the same, else one is made for the next round; on the rows-last path its
+            elimination of the rows serves when the rows restricted to the row vertices
+            are the same. None: both made anew, H's blocks cut directly (no `cut`)."""
         quad = cls.__new__(cls)
         quad._previous_arg = previous
         quad._reduced_arg = reduced_factor

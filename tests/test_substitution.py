@@ -434,16 +434,19 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
     weight = np.random.default_rng(1).uniform(0.1, 10.0, geom.m)
     H2 = conformal_energy_matrix(geom, weight)         # the next round's weights
     assert np.array_equal(H2.indices, sp.csr_matrix(H).indices)
+    second = ConstrainedQuadratic.refactoring(None, H, pins, C, W, src, border=True,
+                                              previous=first)
     again = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True,
-                                             previous=first)
+                                             previous=second)
     fresh = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True)
-    assert again.bordered and again.cut is first.cut
-    assert again._border[4] is first._border[4]
-    for a, b in ((again.Hff, fresh.Hff), (again.Hfb, fresh.Hfb)):
+    assert first.cut is None and second.cut is not None     # made for the rounds to come
+    assert again.bordered and again.cut is second.cut
+    assert second._border[4] is first._border[4] and again._border[4] is first._border[4]
+    for a, b in ((again.Hff, fresh.Hff), (again.Hfb, fresh.Hfb), (second.Hff, first.Hff)):
         assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
         assert np.array_equal(a.data, b.data)
     assert np.array_equal(again.solve(r, zc, d), fresh.solve(r, zc, d))
     other = ConstrainedQuadratic.refactoring(None, H2, pins[:1], C, W, src, border=True,
-                                             previous=first)
-    assert other.cut is not first.cut
+                                             previous=again)
+    assert other.cut is not None and other.cut is not again.cut
     assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
