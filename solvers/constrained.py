@@ -279,6 +279,7 @@ class ConstrainedQuadratic:
         quad._border_arg = border
         quad._ordering_arg = ordering
         quad.__init__(*args, **kwargs)
+        quad._previous_arg = None      # taken what it needed: no chain of earlier rounds kept
         return quad
 
     def reweighted(self, H, K) -> "ConstrainedQuadratic":
