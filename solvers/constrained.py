@@ -102,7 +102,7 @@ def _trailing_holds(factor, A, L, pivots) -> bool:
 class FreeCut:
     """H's blocks on the free vertices, H_ff (nf,nf) and H_fb (nf,k) csc, cut out of any
     matrix of one csr pattern by one gather of its values each: the cut's index work (two
-    fancy-index passes and a transposition, a tenth of a numeric refactorization at 200k
+    fancy-index passes and a transposition, a sixth of a numeric refactorization at 200k
     vertices) is done once per pattern and pins, on the entries' positions.
 
     H : (N,N) csr with canonical (sorted, no duplicate) indices; pinned : (k,) int."""
