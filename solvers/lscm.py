@@ -236,6 +236,13 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
         if z is None:
             return None
         linalg._record("dense")
+    elif linalg._automatic() and linalg.backend() == "cholmod":
+        arrays = _one_loop_energy_arrays(d)
+        timings["assemble"] = time.perf_counter() - t2
+        z = _cholmod_pinned_solve(arrays, d.n, p, q, dist, timings)
+        if z is None:
+            return None
+        linalg._record("cholmod")
     else:
         H = _one_loop_energy(d)
         t3 = time.perf_counter()
@@ -281,6 +288,13 @@ def _one_loop_energy(d):
     -(c1 + c2)/4 (a sum of two terms in either order) and the area terms +-i/4 of the
     boundary halfedges (0 on interior edges), on the diagonal the edges' sums in the order
     of their other vertex, as the edge list's bincount adds them."""
+    data, indices, indptr, _ = _one_loop_energy_arrays(d)
+    return compressed_matrix("csr", data, indices, indptr, (d.n, d.n))
+
+
+def _one_loop_energy_arrays(d):
+    """(data, indices, indptr, rows) of `_one_loop_energy`'s csr H, int64 indices, and
+    rows (nnz,) the row of every entry."""
     n, m3, b = d.n, 3 * d.m, d.boundary_mask
     q = -0.25 * d.cotangents
     # halfedge t -> h: H[t, h] = -c/4 + i/4 plus its twin's -c/4 - i/4; the boundary
@@ -296,7 +310,8 @@ def _one_loop_energy(d):
     cols = keys - rows * n
     diag = np.bincount(rows, weights=-vals.real, minlength=n)
     # the diagonal entry of row r goes after the row's columns below r
-    k = np.arange(n)
+    k1 = np.arange(n + 1)
+    k = k1[:n]
     diag_at = np.searchsorted(keys, k * (n + 1)) + k
     at = np.arange(len(keys)) + rows + (cols > rows)
     data = np.empty(len(keys) + n, dtype=np.complex128)
@@ -305,7 +320,10 @@ def _one_loop_energy(d):
     indices = np.empty(len(data), dtype=np.int64)
     indices[at] = cols
     indices[diag_at] = k
-    return compressed_matrix("csr", data, indices, indptr + np.arange(n + 1), (n, n))
+    every_row = np.empty(len(data), dtype=np.int64)
+    every_row[at] = rows
+    every_row[diag_at] = k
+    return data, indices, indptr + k1, every_row
 
 
 def _one_loop_energy_dense(d):
@@ -350,6 +368,61 @@ def _dense_pinned_solve(Ht, p, q, dist, timings):
         return None
     z = np.empty(n, dtype=np.complex128)
     z[fi] = x
+    z[p], z[q] = 0.0, dist
+    timings["solve"] = time.perf_counter() - t1
+    return z
+
+
+def _cholmod_pinned_solve(arrays, n, p, q, dist, timings):
+    """(n,) complex layout with z_p = 0, z_q = dist by CHOLMOD's Cholesky of H_ff, the
+    numbers of `PinnedQuadratic(H, [p, q]).unconstrained` bit for bit: the same lower
+    triangle of H_ff (conj of H's csr upper triangle, in CCS order) to the same symbolic
+    analysis (AMD) and supernodal factor, the same right-hand side 0 - H_fb zc summed per
+    row in column order. arrays : `_one_loop_energy_arrays`. None when H has a non-finite
+    entry, CHOLMOD stops (not positive definite, out of memory) or the solution is not
+    finite: the general path then reports it (or falls back to SuperLU, with its note)."""
+    import cvxopt
+    t0 = time.perf_counter()
+    data, indices, _, row = arrays
+    lo, hi = min(p, q), max(p, q)
+    new = np.arange(n)                          # free vertices renumbered, pins -1
+    new[lo:] -= 1
+    new[hi:] -= 1
+    new[p] = new[q] = -1
+    nf = n - 2
+    rf, cf = new.take(row), new.take(indices)
+    upper = (rf >= 0) & (cf >= rf)              # both free: H_ff's csc lower triangle
+    values = data[upper]
+    if not np.logical_and.reduce(np.isfinite(values)):
+        return None
+    S = cvxopt.spmatrix(values.conj(), cf[upper], rf[upper], (nf, nf))
+    cholmod, _ = linalg.cholmod_import()
+    try:
+        with linalg._CHOLMOD_LOCK:
+            cholmod.options["supernodal"] = 2
+            cholmod.options["nmethods"] = 0
+            Fc = cholmod.symbolic(S, uplo="L")
+            cholmod.numeric(S, Fc)
+    except (ArithmeticError, MemoryError):
+        return None
+    t1 = time.perf_counter()
+    timings["factor"] = t1 - t0
+    # `PinnedQuadratic._pinned_sum` with zc = (0, dist): H_fp 0 and H_fq dist per row
+    fb = (rf >= 0) & (cf < 0)
+    zc = np.zeros(n, dtype=np.complex128)
+    zc[q] = dist
+    prod = data[fb] * zc.take(indices[fb])
+    rows = rf[fb]
+    pinned = (np.bincount(rows, weights=prod.real, minlength=nf)
+              + 1j * np.bincount(rows, weights=prod.imag, minlength=nf))
+    B = cvxopt.matrix(np.zeros(nf, dtype=np.complex128) - pinned)
+    with linalg._CHOLMOD_LOCK:
+        cholmod.solve(Fc, B)                    # B is overwritten with the solution
+    x = np.asarray(B).reshape(-1)
+    if not np.logical_and.reduce(np.isfinite(x)):
+        return None
+    z = np.empty(n, dtype=np.complex128)
+    z[new >= 0] = x
     z[p], z[q] = 0.0, dist
     timings["solve"] = time.perf_counter() - t1
     return z
