@@ -263,7 +263,6 @@ def _one_loop_pins(V, d):
     """(a, b, distance) of `pins.farthest_boundary_pair` on `mesh.OneLoopDisc` d (the same
     operations), or None when the sweep leaves a vertex unreached (another piece) or finds
     no second vertex."""
-    from scipy.sparse.csgraph import dijkstra
     bnd, m, n = d.boundary, d.m, d.n
     P = d.tails                               # corners 1, 2, 0 of every face
     areas = 0.5 * d.double_areas
@@ -273,13 +272,50 @@ def _one_loop_pins(V, d):
     Vb = V.take(bnd, axis=0)
     start = bnd[row_norms(Vb - centroid).argmax()]
     a = bnd[row_norms(Vb - V[start]).argmax()]
-    G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
-    da = dijkstra(G, directed=True, indices=np.array([a]), min_only=True)
+    if n < SWEEP_IN_PYTHON_BELOW:
+        da = _small_sweep(d, int(a))
+    else:
+        from scipy.sparse.csgraph import dijkstra
+        G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
+        da = dijkstra(G, directed=True, indices=np.array([a]), min_only=True)
     b = bnd[da[bnd].argmax()]
     dist = float(da[b])
     if a == b or not (np.logical_and.reduce(np.isfinite(da)) and dist > 0):
         return None
     return int(a), int(b), dist
+
+
+# Vertices below which the pins' sweep runs on Python lists and heapq rather than scipy's
+# dijkstra, whose fixed cost (graph validation, argument checks: about 55 us) is more than
+# the whole sweep on a small island (README, "Small islands").
+SWEEP_IN_PYTHON_BELOW = 64
+
+
+def _small_sweep(d, a: int) -> np.ndarray:
+    """(n,) shortest edge-path distances from vertex a over `mesh.OneLoopDisc` d's symmetric
+    edge graph (inf where unreached): scipy's `dijkstra(..., min_only=True)` bit for bit.
+    Both relax d(u) + w(u, v) from settled vertices only, and floating-point addition of a
+    non-negative w is monotone in d(u), so each computes the least left-to-right path sum
+    over all paths, whatever order the heap breaks ties in."""
+    from heapq import heappop, heappush
+    n = d.n
+    cols = (d.keys % n).tolist()
+    w = d.graph_lengths.tolist()
+    ptr = d.indptr.tolist()
+    dist = [np.inf] * n
+    dist[a] = 0.0
+    heap = [(0.0, a)]
+    while heap:
+        du, u = heappop(heap)
+        if du > dist[u]:
+            continue                    # a stale entry: u was settled nearer
+        for j in range(ptr[u], ptr[u + 1]):
+            nd = du + w[j]
+            v = cols[j]
+            if nd < dist[v]:
+                dist[v] = nd
+                heappush(heap, (nd, v))
+    return np.array(dist)
 
 
 def _one_loop_energy(d):

@@ -448,3 +448,53 @@ def test_one_loop_path_through_solve_island(monkeypatch):
     UV, info = solve_island("LSCM", V, F)
     UV0, info0 = _general(monkeypatch, V, F)
     assert np.array_equal(UV, UV0) and info.backend == info0.backend == "dense"
+
+
+@pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
+def test_small_sweep_is_scipys_dijkstra(mesh, size):
+    # the heapq sweep of the smallest islands gives scipy's distances bit for bit, from
+    # any source (ties broken otherwise change no value), and inf where a piece is apart
+    from scipy.sparse.csgraph import dijkstra
+    from constrained_unwrap.solvers.mesh import compressed_matrix, one_loop_disc
+    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
+    geom = MeshGeometry(V, F)
+    d = one_loop_disc(geom.V, geom.F)
+    n = d.n
+    G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
+    for a in (0, int(d.boundary[-1]), n // 2):
+        expected = dijkstra(G, directed=True, indices=np.array([a]), min_only=True)
+        assert np.array_equal(lscm_module._small_sweep(d, a), expected)
+    # two copies of the graph side by side: the second is out of reach
+    from types import SimpleNamespace
+    rows, cols = d.keys // n, d.keys % n
+    two = SimpleNamespace(n=2 * n, keys=np.concatenate([rows * 2 * n + cols,
+                                                        (rows + n) * 2 * n + cols + n]),
+                          graph_lengths=np.tile(d.graph_lengths, 2),
+                          indptr=np.concatenate([d.indptr, d.indptr[1:] + d.indptr[-1]]))
+    got = lscm_module._small_sweep(two, 0)
+    assert np.array_equal(got[:n], lscm_module._small_sweep(d, 0)) and np.isinf(got[n:]).all()
+
+
+@pytest.mark.parametrize("size", [150, 300])
+def test_cholmod_pinned_solve_is_pinned_quadratics(size):
+    # CHOLMOD called on the lower triangle cut from the halfedge arrays: the numbers of
+    # PinnedQuadratic's factor and solve, bit for bit, for any two pins
+    pytest.importorskip("cvxopt")
+    from constrained_unwrap.solvers.mesh import one_loop_disc
+    V, F = _patch("lion.off", size)
+    geom = MeshGeometry(V, F)
+    d = one_loop_disc(geom.V, geom.F)
+    arrays = lscm_module._one_loop_energy_arrays(d)
+    H = lscm_module._one_loop_energy(d)
+    for p, q in ((0, d.n - 1), (d.n // 2, 3), (int(d.boundary[0]), int(d.boundary[-1]))):
+        z = lscm_module._cholmod_pinned_solve(arrays, d.n, p, q, 1.7, {})
+        z0 = PinnedQuadratic(H, [p, q]).unconstrained(zc=np.array([0.0, 1.7 + 0j]))
+        assert np.array_equal(z, z0)
+    # an indefinite or non-finite H steps aside (the general path reports it)
+    data, indices, indptr, rows = arrays
+    assert lscm_module._cholmod_pinned_solve((-data, indices, indptr, rows), d.n, 0, 1,
+                                             1.0, {}) is None
+    bad = data.copy()
+    bad[0] = np.nan
+    assert lscm_module._cholmod_pinned_solve((bad, indices, indptr, rows), d.n, 3, 1,
+                                             1.0, {}) is None
