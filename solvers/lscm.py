@@ -254,7 +254,9 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
         timings["solve"] = time.perf_counter() - t4
     UV = z.view(np.float64).reshape(-1, 2)       # column_stack([z.real, z.imag]), no copy
     warnings: list[str] = []
-    flipped = report_flips(UV, F, warnings, "LSCM")
+    flipped = _flip_count(z, F)
+    if flipped:                                  # the warning naming them, as before
+        flipped = report_flips(UV, F, warnings, "LSCM")
     return UV, SolveInfo("LSCM", time.perf_counter() - t0, np.array([p, q]), warnings,
                          timings, [], flipped)
 
@@ -462,6 +464,16 @@ def _cholmod_pinned_solve(arrays, n, p, q, dist, timings):
     z[p], z[q] = 0.0, dist
     timings["solve"] = time.perf_counter() - t1
     return z
+
+
+def _flip_count(z, F) -> int:
+    """The number of `metrics.flipped_triangles` of the layout z (n,) complex, F (m,3): the
+    same signed areas by the same operations (a complex difference is the two real ones)."""
+    Z = z.take(F)
+    e1, e2 = Z[:, 1] - Z[:, 0], Z[:, 2] - Z[:, 0]
+    area = e1.real * e2.imag - e1.imag * e2.real
+    sign = -1.0 if np.add.reduce(area) < 0 else 1.0
+    return len(area) - int(np.count_nonzero(sign * area > 0))
 
 
 def report_flips(UV, F, warnings, method) -> int:

@@ -726,8 +726,9 @@ class OneLoopDisc:
     """What `one_loop_disc` computed on an island that passed its checks: `MeshGeometry`'s
     quantities per halfedge, the same numbers by the same operations.
 
-    n, m : vertices, faces; tail, head : (3m,) int64 the halfedges (`MeshGeometry.halfedges`
-    as columns: block k, rows k m .. (k+1) m - 1, is the edge opposite corner k);
+    n, m : vertices, faces; corners : (6m,) int64 F's columns 0, 1, 2, 0, 1, 2; tail, head :
+    (3m,) int64 views of it, the halfedges (`MeshGeometry.halfedges` as columns: block k,
+    rows k m .. (k+1) m - 1, is the edge opposite corner k);
     forward, backward : (3m,) int64 the keys tail n + head and head n + tail; boundary_mask :
     (3m,) bool the halfedges without a twin; twin : (3m,) int64 the halfedge running the
     other way (itself on the boundary); tails : (3m,3) float64 the tails' positions;
@@ -740,7 +741,7 @@ class OneLoopDisc:
     boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`).
     """
 
-    __slots__ = ("n", "m", "tail", "head", "forward", "backward", "boundary_mask", "twin",
+    __slots__ = ("n", "m", "corners", "tail", "head", "forward", "backward", "boundary_mask", "twin",
                  "tails", "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
                  "graph_order", "graph_lengths", "boundary")
 
@@ -767,13 +768,17 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     # island's set-up
     if not _max(np.abs(V), axis=None) < ONE_LOOP_MAX_COORDINATE:
         return None
-    Ft = np.ascontiguousarray(F.T)
-    tail = np.concatenate([Ft[1], Ft[2], Ft[0]])
-    head = np.concatenate([Ft[2], Ft[0], Ft[1]])
+    # corners 0, 1, 2, 0, 1, 2 of every face, block by block: the tails are blocks 1-3,
+    # the heads blocks 2-4 (views, one copy)
+    Ft = F.T.ravel()
+    corners = np.concatenate([Ft, Ft])
+    tail, head = corners[m:4 * m], corners[2 * m:5 * m]
+    forward = tail * n + head
+    backward = head * n + tail
     # the halfedges of one edge next to each other (`_undirected`'s keys, min n + max; which
     # of a pair comes first does not matter here)
-    along = tail < head
-    key = np.where(along, tail * n + head, head * n + tail)
+    along = forward < backward              # tail < head
+    key = np.minimum(forward, backward)
     order = key.argsort()
     ordered = key[order]
     pair = ordered[1:] == ordered[:-1]
@@ -795,9 +800,8 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     boundary = np.empty(3 * m, dtype=bool)
     boundary.fill(True)
     boundary[first] = boundary[second] = False
-    forward = tail * n + head
-    backward = head * n + tail
     d = OneLoopDisc()
+    d.corners = corners
     d.n, d.m, d.tail, d.head = n, m, tail, head
     d.forward, d.backward, d.boundary_mask = forward, backward, boundary
     d.twin = twin
@@ -847,20 +851,24 @@ def _one_loop_faces(d: OneLoopDisc, V: np.ndarray) -> bool:
     operands in the same operations); False for a zero-area face (`check_disc_like`'s
     threshold, on the mean of the same lengths)."""
     m = d.m
-    P = d.tails = V.take(d.tail, axis=0)            # blocks: corners 1, 2, 0
-    E = d.vectors = np.concatenate([P[m:], P[:m]]) - P
-    a, b = E[2 * m:], -E[m:2 * m]
-    a2, b2 = np.concatenate((a, a), 1), np.concatenate((b, b), 1)
-    # np.cross's components k: a[k+1] b[k+2] - a[k+2] b[k+1]
-    double = d.double_areas = row_norms(a2[:, 1:4] * b2[:, 2:5] - a2[:, 2:5] * b2[:, 1:4])
+    P = V.take(d.corners[m:5 * m], axis=0)        # blocks: corners 1, 2, 0, 1
+    d.tails = P[:3 * m]
+    E = d.vectors = P[m:] - d.tails
+    # np.cross(a, b) of a = E[2m:], b = -e, e = E[m:2m], in columns wrapped around: its
+    # components k, a[k+1] b[k+2] - a[k+2] b[k+1], are a[k+2] e[k+1] - a[k+1] e[k+2]
+    # exactly (negation is exact, rounding symmetric)
+    W = np.concatenate((E, E[:, :2]), 1)
+    a2, e2 = W[2 * m:], W[m:2 * m]
+    double = d.double_areas = row_norms(a2[:, 2:5] * e2[:, 1:4] - a2[:, 1:4] * e2[:, 2:5])
     length = d.lengths = row_norms(E)
     if np.minimum.reduce(double) <= \
             1e-14 * max(float(np.add.reduce(length)) / len(length), 1e-300) ** 2:
         return False
-    # the angle at corner k lies between -E[k+2] and E[k+1]: cot = dot / (2A)
-    dots = np.einsum("ij,ij->i", -np.concatenate([E[2 * m:], E[:2 * m]]),
-                     np.concatenate([E[m:], E[:m]]))
-    d.cotangents = (dots.reshape(3, m) / double).ravel()
+    # the angle at corner k lies between -E[k+2] and E[k+1]: cot = dot / (2A), the sum of
+    # the negated products the negated sum
+    E2 = np.concatenate((E, E))
+    dots = np.einsum("ij,ij->i", E2[2 * m:5 * m], E2[m:4 * m])
+    d.cotangents = (dots.reshape(3, m) / -double).ravel()
     return True
 
 

@@ -498,3 +498,19 @@ def test_cholmod_pinned_solve_is_pinned_quadratics(size):
     bad[0] = np.nan
     assert lscm_module._cholmod_pinned_solve((bad, indices, indptr, rows), d.n, 3, 1,
                                              1.0, {}) is None
+
+
+def test_flip_count_is_flipped_triangles():
+    # the lean path's count of flipped and zero-area triangles: metrics' on any layout,
+    # mirrored or not
+    from constrained_unwrap.solvers.metrics import flipped_triangles
+    V, F = grid(6, 6, jitter=0.3)
+    rng = np.random.default_rng(5)
+    z0 = V[:, 0] + 1j * V[:, 1]
+    for z in (z0, np.conj(z0), z0 + 0.08 * (rng.standard_normal(len(z0))
+                                            + 1j * rng.standard_normal(len(z0))),
+              np.where(np.arange(len(z0)) % 7 == 0, 0.5 + 0.5j, z0)):
+        UV = np.column_stack([z.real, z.imag])
+        expected = int(np.count_nonzero(flipped_triangles(F, UV)))
+        assert lscm_module._flip_count(z, F) == expected
+    assert expected > 0
