@@ -854,12 +854,13 @@ def _one_loop_faces(d: OneLoopDisc, V: np.ndarray) -> bool:
     P = V.take(d.corners[m:5 * m], axis=0)        # blocks: corners 1, 2, 0, 1
     d.tails = P[:3 * m]
     E = d.vectors = P[m:] - d.tails
-    # np.cross(a, b) of a = E[2m:], b = -e, e = E[m:2m], in columns wrapped around: its
-    # components k, a[k+1] b[k+2] - a[k+2] b[k+1], are a[k+2] e[k+1] - a[k+1] e[k+2]
-    # exactly (negation is exact, rounding symmetric)
-    W = np.concatenate((E, E[:, :2]), 1)
-    a2, e2 = W[2 * m:], W[m:2 * m]
-    double = d.double_areas = row_norms(a2[:, 2:5] * e2[:, 1:4] - a2[:, 1:4] * e2[:, 2:5])
+    # np.cross(a, b) of a = E[2m:], b = -e, e = E[m:2m]: its components k, a[k+1] b[k+2] -
+    # a[k+2] b[k+1], are a[k+2] e[k+1] - a[k+1] e[k+2] exactly (negation is exact, rounding
+    # symmetric), column by column (strided views: no copies); their norm as `row_norms`
+    a0, a1, a2 = E[2 * m:, 0], E[2 * m:, 1], E[2 * m:, 2]
+    e0, e1, e2 = E[m:2 * m, 0], E[m:2 * m, 1], E[m:2 * m, 2]
+    c0, c1, c2 = a2 * e1 - a1 * e2, a0 * e2 - a2 * e0, a1 * e0 - a0 * e1
+    double = d.double_areas = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     length = d.lengths = row_norms(E)
     if np.minimum.reduce(double) <= \
             1e-14 * max(float(np.add.reduce(length)) / len(length), 1e-300) ** 2:
