@@ -779,7 +779,7 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     # of a pair comes first does not matter here)
     along = forward < backward              # tail < head
     key = np.minimum(forward, backward)
-    order = key.argsort()
+    order = _key_order(key, n)
     ordered = key[order]
     pair = ordered[1:] == ordered[:-1]
     if _any(pair[1:] & pair[:-1]):
@@ -808,6 +808,23 @@ def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None
     if not (_one_loop_walk(d) and _one_loop_faces(d, V) and _one_loop_graph(d)):
         return None
     return d
+
+
+# Keys above which `_key_order` sorts by two radix passes: numpy's quicksort of int64 slows
+# down sharply past a few thousand entries on this machine (CPU us, quicksort / radix: 30 /
+# 47 at 2949 keys, 205 / 98 at 5982).
+RADIX_SORT_ABOVE = 4096
+
+
+def _key_order(keys: np.ndarray, n: int) -> np.ndarray:
+    """A permutation sorting vertex-pair keys i n + j (int64, 0 <= i, j < n); equal keys in
+    any order. Many keys of a graph below 2^16 vertices: numpy's stable sort of uint16 (a
+    radix sort) by j, then by i."""
+    if len(keys) <= RADIX_SORT_ABOVE or n >= 2 ** 16:
+        return keys.argsort()
+    i = keys // n
+    order = (keys - i * n).astype(np.uint16).argsort(kind="stable")
+    return order[i.astype(np.uint16).take(order).argsort(kind="stable")]
 
 
 def _undirected_of_sorted(n: int, order, ordered, pair):
@@ -881,7 +898,7 @@ def _one_loop_graph(d: OneLoopDisc) -> bool:
     b = d.boundary_mask
     # (i, j) of every halfedge and (j, i) of the boundary ones: each pair once
     keys = np.concatenate([d.forward, d.backward[b]])
-    order = d.graph_order = keys.argsort()
+    order = d.graph_order = _key_order(keys, n)
     d.keys = keys[order]
     d.graph_lengths = np.concatenate([d.lengths, d.lengths[b]])[order]
     d.indptr = d.keys.searchsorted(np.arange(0, n * n + 1, n))

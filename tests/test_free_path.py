@@ -305,7 +305,7 @@ def _general(monkeypatch, V, F, **kwargs):
 
 
 ONE_LOOP_CASES = [("grid", None), ("lion.off", 50), ("lion.off", 150),
-                  ("camelhead.off", 300), ("lion.off", 500)]
+                  ("camelhead.off", 300), ("lion.off", 500), ("lion.off", 1000)]
 
 
 @pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
@@ -514,3 +514,16 @@ def test_flip_count_is_flipped_triangles():
         expected = int(np.count_nonzero(flipped_triangles(F, UV)))
         assert lscm_module._flip_count(z, F) == expected
     assert expected > 0
+
+
+def test_key_order_sorts_vertex_pair_keys():
+    # both ways (quicksort below RADIX_SORT_ABOVE keys, two radix passes above) sort
+    from constrained_unwrap.solvers import mesh
+    rng = np.random.default_rng(2)
+    for count in (50, mesh.RADIX_SORT_ABOVE + 1, 3 * mesh.RADIX_SORT_ABOVE):
+        n = 1500
+        keys = rng.integers(0, n, count) * n + rng.integers(0, n, count)
+        keys[::3] = keys[1::3][:len(keys[::3])]            # pairs of equal keys
+        order = mesh._key_order(keys, n)
+        assert np.array_equal(np.sort(order), np.arange(count))
+        assert np.array_equal(keys[order], np.sort(keys))
