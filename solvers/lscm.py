@@ -85,10 +85,11 @@ def conformal_energy_matrix(geom: MeshGeometry, face_weight=None, cotangents=Non
 
 
 
-# Islands of fewer vertices take `free_one_loop_lscm` when they can: its one sort and
-# per-halfedge arrays cost less than `MeshGeometry`'s passes on small islands and a little
-# more on large ones; the crossover is measured in the README ("One-loop islands").
-ONE_LOOP_BELOW = 2048
+# Islands of fewer vertices take `free_one_loop_lscm` when they can: its sorts (radix
+# passes on uint16 vertex indices, `mesh._key_order`) and per-halfedge arrays cost less than
+# `MeshGeometry`'s passes up to 60k vertices (README, "One-loop islands"); from 2^16
+# vertices on its sorts are numpy's quicksort and it loses (664 against 617 ms at 100k).
+ONE_LOOP_BELOW = 2 ** 16
 
 
 @dataclass(frozen=True)

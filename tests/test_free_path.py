@@ -527,3 +527,20 @@ def test_key_order_sorts_vertex_pair_keys():
         order = mesh._key_order(keys, n)
         assert np.array_equal(np.sort(order), np.arange(count))
         assert np.array_equal(keys[order], np.sort(keys))
+
+
+@pytest.mark.parametrize("mesh", ["lion.off", "camelhead.off"])
+def test_one_loop_path_on_whole_meshes_is_the_general_paths(mesh, monkeypatch):
+    # the lean path below ONE_LOOP_BELOW vertices: 8k-11k vertices, radix-sorted keys,
+    # CHOLMOD's factor of the same H_ff; the same layout, pins and flips bit for bit
+    V, F = real_mesh(mesh)
+    calls = []
+    lean = lscm_module.free_one_loop_lscm
+    monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
+                        lambda *a: calls.append(1) or lean(*a))
+    UV, info = lscm(V, F)
+    assert calls and len(V) < lscm_module.ONE_LOOP_BELOW
+    UV0, info0 = _general(monkeypatch, V, F)
+    assert np.array_equal(UV, UV0) and np.array_equal(info.pins, info0.pins)
+    assert (info.flipped, info.backend, info.warnings) == \
+        (info0.flipped, info0.backend, info0.warnings)
