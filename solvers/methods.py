@@ -80,8 +80,11 @@ def normalising_scale(V: np.ndarray) -> float:
     float : s, 1.0 for an extent inside `SAFE_EXTENT` (or a zero extent, which the mesh
         checks report)
     """
-    # a quarter first: max - min of coordinates near +-1.8e308 would overflow
-    extent = float(np.max(np.ptp(0.25 * V, axis=0))) if len(V) else 0.0
+    # a quarter first: max - min of coordinates near +-1.8e308 would overflow; np.ptp and
+    # np.max's own reductions, called directly (their wrappers cost a small island 7 us)
+    Q = 0.25 * V
+    extent = float(np.maximum.reduce(np.maximum.reduce(Q, 0) - np.minimum.reduce(Q, 0))) \
+        if len(V) else 0.0
     if extent == 0.0 or SAFE_EXTENT[0] <= 4.0 * extent <= SAFE_EXTENT[1]:
         return 1.0
     return float(np.ldexp(1.0, -(int(np.frexp(extent)[1]) + 2)))
