@@ -38,7 +38,7 @@ from .errors import MeshError
 from .constrained import (CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored,
                           rows_last)
 from . import linalg
-from .mesh import MeshGeometry, compressed_matrix, one_loop_disc, row_norms
+from .mesh import MeshGeometry, compressed_matrix, filled_loops, one_loop_disc, row_norms
 from .assemble import (collinear_rows, constraint_rows, line_directions, lock_rows,
                        row_vertices)
 from .pins import geodesic_distance, island_pins, two_pins
@@ -145,7 +145,8 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     if rows is None and not opt.area_weighted and _no_pins(b) and _no_pins(bc):
         # free LSCM of a small one-loop island: the lean path when it applies
         geom = MeshGeometry(V, F) if geom is None else geom
-        out = free_one_loop_lscm(geom, t0) if geom.n < ONE_LOOP_BELOW else None
+        out = free_one_loop_lscm(geom, t0, opt.fill_holes) if geom.n < ONE_LOOP_BELOW \
+            else None
         if out is not None:
             return out
     timings = {}
@@ -202,7 +203,7 @@ def _no_pins(x) -> bool:
     return x is None or np.size(x) == 0
 
 
-def free_one_loop_lscm(geom: MeshGeometry, t0):
+def free_one_loop_lscm(geom: MeshGeometry, t0, fill_holes: bool = True):
     """Free LSCM (no pins given, no rows, unit weights) of an island with one boundary
     loop, or None when the island is not such a one or a check fails: the general path of
     `lscm` then runs and names every fault as before.
@@ -219,7 +220,11 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
     """
     timings = {}
     V, F = geom.V, geom.F
+    n_real, w = len(V), None
     d = one_loop_disc(V, F, geom)
+    if d is None and fill_holes:
+        d, w = _filled_disc(V, F, geom)
+        V = d.vertices if d is not None else V
     if d is None:
         return None
     t1 = time.perf_counter()
@@ -231,21 +236,22 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
     t2 = time.perf_counter()
     timings["pins"] = t2 - t1
     if d.n - 2 < linalg.DENSE_BELOW and linalg._automatic():
-        D = _one_loop_energy_dense(d)
+        D = _one_loop_energy_dense(d) if w is None else _dense_of(_one_loop_energy_arrays(d, w))
         timings["assemble"] = time.perf_counter() - t2
         z = _dense_pinned_solve(D, p, q, dist, timings)
         if z is None:
             return None
         linalg._record("dense")
     elif linalg._automatic() and linalg.backend() == "cholmod":
-        arrays = _one_loop_energy_arrays(d)
+        arrays = _one_loop_energy_arrays(d, w)
         timings["assemble"] = time.perf_counter() - t2
         z = _cholmod_pinned_solve(arrays, d.n, p, q, dist, timings)
         if z is None:
             return None
         linalg._record("cholmod")
     else:
-        H = _one_loop_energy(d)
+        data, indices, indptr, _ = _one_loop_energy_arrays(d, w)
+        H = compressed_matrix("csr", data, indices, indptr, (d.n, d.n))
         t3 = time.perf_counter()
         timings["assemble"] = t3 - t2
         plain = PinnedQuadratic(H, [p, q])
@@ -253,6 +259,7 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
         timings["factor"] = t4 - t3
         z = plain.unconstrained(zc=np.array([0.0, dist + 0j]))
         timings["solve"] = time.perf_counter() - t4
+    z = z[:n_real]                               # the hole fans' centres dropped
     UV = z.view(np.float64).reshape(-1, 2)       # column_stack([z.real, z.imag]), no copy
     warnings: list[str] = []
     flipped = _flip_count(z, F)
@@ -260,6 +267,31 @@ def free_one_loop_lscm(geom: MeshGeometry, t0):
         flipped = report_flips(UV, F, warnings, "LSCM")
     return UV, SolveInfo("LSCM", time.perf_counter() - t0, np.array([p, q]), warnings,
                          timings, [], flipped)
+
+
+def _filled_disc(V, F, geom):
+    """(d, w) for an island whose boundary is several loops: `mesh.OneLoopDisc` d of the
+    hole-filled mesh (`mesh.filled_loops`; d.vertices its positions) and w (m+k,) the face
+    weights of `lscm`'s general path (1 on the real faces, mean(A_real)/A_T on the fans'),
+    or (None, None) when the island is not such a one or a check fails. The zero-area
+    check is the real faces' against their own mean edge length, as the general path checks
+    the island before filling it (the fans are not checked there)."""
+    undirected = geom.__dict__.get("_undirected")     # left by one_loop_disc: manifold
+    filled = None if undirected is None else filled_loops(V, F, undirected)
+    d = None if filled is None else one_loop_disc(*filled)
+    if d is None:
+        return None, None
+    m, mf = len(F), d.m
+    real = d.lengths.reshape(3, mf)[:, :m].ravel()
+    double = d.double_areas
+    if np.minimum.reduce(double[:m]) <= \
+            1e-14 * max(float(np.add.reduce(real)) / len(real), 1e-300) ** 2:
+        return None, None
+    areas = 0.5 * double
+    w = np.ones(mf)
+    w[m:] = areas[:m].mean() / areas[m:]
+    d.vertices = filled[0]
+    return d, w
 
 
 def _one_loop_pins(V, d):
@@ -331,18 +363,26 @@ def _one_loop_energy(d):
     return compressed_matrix("csr", data, indices, indptr, (d.n, d.n))
 
 
-def _one_loop_energy_arrays(d):
+def _one_loop_energy_arrays(d, w=None):
     """(data, indices, indptr, rows) of `_one_loop_energy`'s csr H, int64 indices, and
-    rows (nnz,) the row of every entry."""
+    rows (nnz,) the row of every entry. w : (m,) face weights or None (unit): then H is
+    `conformal_energy_matrix(geom, w)`'s, per edge -(w1 c1 + w2 c2)/4 and the area terms
+    +-(w_self - w_twin)/4 (either order: two terms)."""
     n, m3, b = d.n, 3 * d.m, d.boundary_mask
-    q = -0.25 * d.cotangents
+    c = d.cotangents if w is None else d.cotangents * np.tile(w, 3)
+    q = -0.25 * c
     # halfedge t -> h: H[t, h] = -c/4 + i/4 plus its twin's -c/4 - i/4; the boundary
     # halfedges' reversed pairs (h, t) = -c/4 - i/4
     vals = np.empty(len(d.keys), dtype=np.complex128)
     vals.real[:m3] = q + np.where(b, 0.0, q.take(d.twin))
-    vals.imag[:m3] = 0.25 * b
     vals.real[m3:] = q[b]
-    vals.imag[m3:] = -0.25
+    if w is None:
+        vals.imag[:m3] = 0.25 * b
+        vals.imag[m3:] = -0.25
+    else:
+        a = 0.25 * np.tile(w, 3)
+        vals.imag[:m3] = np.where(b, a, a - a.take(d.twin))
+        vals.imag[m3:] = -a[b]
     vals = vals[d.graph_order]
     keys, indptr = d.keys, d.indptr
     rows = keys // n
@@ -363,6 +403,16 @@ def _one_loop_energy_arrays(d):
     every_row[at] = rows
     every_row[diag_at] = k
     return data, indices, indptr + k1, every_row
+
+
+def _dense_of(arrays):
+    """(n,n) complex C-ordered H^T of `_one_loop_energy_arrays`' csr H (what
+    `_one_loop_energy_dense` writes for unit weights)."""
+    data, indices, indptr, rows = arrays
+    n = len(indptr) - 1
+    Ht = np.zeros(n * n, dtype=np.complex128)
+    Ht[indices * n + rows] = data
+    return Ht.reshape(n, n)
 
 
 def _one_loop_energy_dense(d):

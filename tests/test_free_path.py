@@ -544,3 +544,83 @@ def test_one_loop_path_on_whole_meshes_is_the_general_paths(mesh, monkeypatch):
     assert np.array_equal(UV, UV0) and np.array_equal(info.pins, info0.pins)
     assert (info.flipped, info.backend, info.warnings) == \
         (info0.flipped, info0.backend, info0.warnings)
+
+
+def _lean_and_general(monkeypatch, V, F, **kwargs):
+    calls = []
+    lean = lscm_module.free_one_loop_lscm
+    with monkeypatch.context() as m:
+        m.setattr(lscm_module, "free_one_loop_lscm",
+                  lambda *a: calls.append(a) or lean(*a))
+        out = lscm(V, F, **kwargs)
+    taken = bool(calls) and lean(*calls[0][:1], 0.0, *calls[0][2:]) is not None
+    return out, _general(monkeypatch, V, F, **kwargs), taken
+
+
+@pytest.mark.parametrize("mesh", ["halftunnel.off", "grid-holes"])
+def test_islands_with_holes_take_the_lean_path_bit_for_bit(mesh, monkeypatch):
+    # the holes filled by the same fans (mesh.filled_loops), the fans weighted as the
+    # general path weights them: the same layout, pins, flips and backend, on CHOLMOD's
+    # path (halftunnel, 831 vertices), the dense one (the grid, 100) and, forced, the
+    # other backends
+    V, F = _grid_with_holes() if mesh == "grid-holes" else real_mesh(mesh)
+    cases = [None] if mesh == "halftunnel.off" else [None, "sparse", "superlu"]
+    for case in cases:
+        with monkeypatch.context() as m:
+            if case == "sparse":
+                m.setattr(linalg, "DENSE_BELOW", 0)
+            if case == "superlu":
+                m.setenv(linalg.ENVIRONMENT_VARIABLE, "superlu")
+            (UV, info), (UV0, info0), taken = _lean_and_general(monkeypatch, V, F)
+        assert taken
+        assert np.array_equal(UV, UV0) and UV.shape == (len(V), 2)
+        assert np.array_equal(info.pins, info0.pins)
+        assert (info.flipped, info.backend, info.warnings) == \
+            (info0.flipped, info0.backend, info0.warnings)
+        assert set(info.timings) == set(info0.timings)
+        expected = {"sparse": "cholmod", "superlu": "superlu"}.get(case)
+        assert expected is None or info.backend == expected
+    # unfilled holes: the general path alone
+    (UV, _), (UV0, _), taken = _lean_and_general(monkeypatch, V, F, fill_holes=False)
+    assert not taken and np.array_equal(UV, UV0)
+
+
+@pytest.mark.parametrize("mesh", ["halftunnel.off", "grid-holes"])
+def test_filled_loops_are_filled_holes(mesh):
+    from constrained_unwrap.solvers.mesh import filled_loops, one_loop_disc
+    V, F = _grid_with_holes() if mesh == "grid-holes" else real_mesh(mesh)
+    geom = MeshGeometry(V, F)
+    assert one_loop_disc(geom.V, geom.F, geom) is None
+    Vf, Ff = filled_loops(geom.V, geom.F, geom.__dict__["_undirected"])
+    V0, F0 = MeshGeometry(V, F).filled_holes()
+    assert np.array_equal(Vf, V0) and np.array_equal(Ff, F0) and Ff.dtype == F0.dtype
+
+
+def _holes_faulty(kind):
+    V, F = _grid_with_holes()
+    if kind == "zero-area face":
+        V = V.copy()
+        V[F[0, 1]] = V[F[0, 0]]
+        return V, F
+    if kind == "handle":                       # the torus with a second hole
+        V, F = _torus_with_a_hole()
+        return V, F[1:]
+    if kind == "bow-tie":                      # a second grid touching at one corner
+        W = V + (V[0] - V[-1])
+        keep = np.arange(len(W)) != len(W) - 1
+        new = np.cumsum(keep) - 1 + len(V)
+        new[-1] = 0
+        return np.vstack([V, W[keep]]), np.vstack([F, new[F]])
+    raise ValueError(kind)
+
+
+@pytest.mark.parametrize("kind", ["zero-area face", "handle", "bow-tie"])
+def test_holes_path_leaves_faults_to_the_general_checks(kind, monkeypatch):
+    from constrained_unwrap.solvers.errors import MeshError
+    V, F = _holes_faulty(kind)
+    with pytest.raises(MeshError) as general:
+        _general(monkeypatch, V, F)
+    with pytest.raises(MeshError) as lean:
+        lscm(V, F)
+    assert str(lean.value) == str(general.value)
+    assert lscm_module.free_one_loop_lscm(MeshGeometry(V, F), 0.0) is None
