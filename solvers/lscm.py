@@ -143,7 +143,7 @@ def lscm(V, F, b=None, bc=None, rows=None, geom=None, **options):
     t0 = time.perf_counter()
     opt = LSCMSettings(**options)
     if rows is None and not opt.area_weighted and _no_pins(b) and _no_pins(bc):
-        # free LSCM of a small one-loop island: the lean path when it applies
+        # free LSCM of a disc-like island: the lean path when it applies
         geom = MeshGeometry(V, F) if geom is None else geom
         out = free_one_loop_lscm(geom, t0, opt.fill_holes) if geom.n < ONE_LOOP_BELOW \
             else None
@@ -204,19 +204,22 @@ def _no_pins(x) -> bool:
 
 
 def free_one_loop_lscm(geom: MeshGeometry, t0, fill_holes: bool = True):
-    """Free LSCM (no pins given, no rows, unit weights) of an island with one boundary
-    loop, or None when the island is not such a one or a check fails: the general path of
-    `lscm` then runs and names every fault as before.
+    """Free LSCM (no pins given, no rows, unit weights) of a disc-like island, or None
+    when a check fails: the general path of `lscm` then runs and names every fault as
+    before.
 
     The same numbers as the general path (`MeshGeometry`, `two_pins`,
     `conformal_energy_matrix`, `PinnedQuadratic`) by the same operations, bit for bit,
     without its objects: the checks in one pass over the halfedges (`mesh.one_loop_disc`),
     connectivity from the pins' shortest-path sweep, H's csr written from the halfedges.
-    Below `linalg.DENSE_BELOW` free vertices under the automatic backend choice H_ff is
-    written dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls). geom :
-    the island's MeshGeometry, of which only V and F are read (an island with holes leaves
-    its edges there for the general path: `mesh.one_loop_disc`); t0 the call's start
-    (perf_counter). Returns (UV (n,2), SolveInfo) like `lscm`.
+    An island with holes (fill_holes) is filled by the general path's fans first
+    (`mesh.filled_loops`, `_filled_disc`), its fans weighted as there. Below
+    `linalg.DENSE_BELOW` free vertices under the automatic backend choice H_ff is written
+    dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls), above it by
+    CHOLMOD directly (`_cholmod_pinned_solve`). geom : the island's MeshGeometry, of which
+    only V and F are read (an island that steps aside leaves its edges there for the
+    general path: `mesh.one_loop_disc`); t0 the call's start (perf_counter). Returns
+    (UV (n,2), SolveInfo) like `lscm`.
     """
     timings = {}
     V, F = geom.V, geom.F
