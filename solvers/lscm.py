@@ -38,7 +38,7 @@ from .errors import MeshError
 from .constrained import (CONSISTENCY_TOL, ConstrainedQuadratic, PinnedQuadratic, refactored,
                           rows_last)
 from . import linalg
-from .mesh import MeshGeometry, compressed_matrix, filled_loops, one_loop_disc, row_norms
+from .mesh import MeshGeometry, compressed_matrix, one_loop_disc, row_norms
 from .assemble import (collinear_rows, constraint_rows, line_directions, lock_rows,
                        row_vertices)
 from .pins import geodesic_distance, island_pins, two_pins
@@ -213,7 +213,7 @@ def free_one_loop_lscm(geom: MeshGeometry, t0, fill_holes: bool = True):
     without its objects: the checks in one pass over the halfedges (`mesh.one_loop_disc`),
     connectivity from the pins' shortest-path sweep, H's csr written from the halfedges.
     An island with holes (fill_holes) is filled by the general path's fans first
-    (`mesh.filled_loops`, `_filled_disc`), its fans weighted as there. Below
+    (`_filled_disc`), its fans weighted as there. Below
     `linalg.DENSE_BELOW` free vertices under the automatic backend choice H_ff is written
     dense and factored by LAPACK directly (`linalg.DenseFactor`'s calls), above it by
     CHOLMOD directly (`_cholmod_pinned_solve`). geom : the island's MeshGeometry, of which
@@ -239,7 +239,8 @@ def free_one_loop_lscm(geom: MeshGeometry, t0, fill_holes: bool = True):
     t2 = time.perf_counter()
     timings["pins"] = t2 - t1
     if d.n - 2 < linalg.DENSE_BELOW and linalg._automatic():
-        D = _one_loop_energy_dense(d) if w is None else _dense_of(_one_loop_energy_arrays(d, w))
+        D = (_one_loop_energy_dense(d) if w is None
+             else _dense_of(_one_loop_energy_arrays(d, w)))
         timings["assemble"] = time.perf_counter() - t2
         z = _dense_pinned_solve(D, p, q, dist, timings)
         if z is None:
@@ -274,13 +275,21 @@ def free_one_loop_lscm(geom: MeshGeometry, t0, fill_holes: bool = True):
 
 def _filled_disc(V, F, geom):
     """(d, w) for an island whose boundary is several loops: `mesh.OneLoopDisc` d of the
-    hole-filled mesh (`mesh.filled_loops`; d.vertices its positions) and w (m+k,) the face
-    weights of `lscm`'s general path (1 on the real faces, mean(A_real)/A_T on the fans'),
-    or (None, None) when the island is not such a one or a check fails. The zero-area
-    check is the real faces' against their own mean edge length, as the general path checks
-    the island before filling it (the fans are not checked there)."""
-    undirected = geom.__dict__.get("_undirected")     # left by one_loop_disc: manifold
-    filled = None if undirected is None else filled_loops(V, F, undirected)
+    hole-filled mesh (`MeshGeometry.filled_holes`, the general path's fans; d.vertices its
+    positions) and w (m+k,) the face weights of `lscm`'s general path (1 on the real faces,
+    mean(A_real)/A_T on the fans'), or (None, None) when the island is not such a one or a
+    check fails: a bow-tie vertex (`boundary_loops`), a handle (Euler's formula on the
+    filled mesh), a zero-area real face, checked against the real faces' mean edge length
+    as the general path checks the island before filling it (the fans are not checked
+    there). geom : the island's MeshGeometry, with the edges `one_loop_disc` leaves on a
+    manifold, oriented island (else this is not tried)."""
+    if "_undirected" not in geom.__dict__:
+        return None, None
+    try:
+        loops = geom.boundary_loops
+    except MeshError:                   # a bow-tie vertex: the general checks name it
+        return None, None
+    filled = geom.filled_holes() if len(loops) > 1 else None
     d = None if filled is None else one_loop_disc(*filled)
     if d is None:
         return None, None

@@ -738,12 +738,13 @@ class OneLoopDisc:
     of an edge once (graph_order: the argsort that made it of the halfedges' keys followed by
     the boundary halfedges' reversed ones), and indptr : (n+1,) its rows (the symmetric
     edge graph's csr), graph_lengths : (2E,) the edges' lengths in that order;
-    boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`).
+    boundary : (k,) int64 the sorted boundary vertices (`boundary_vertices`); vertices :
+    (n,3) the positions, set only on a hole-filled island (`lscm._filled_disc`).
     """
 
-    __slots__ = ("n", "m", "vertices", "corners", "tail", "head", "forward", "backward", "boundary_mask", "twin",
-                 "tails", "vectors", "lengths", "double_areas", "cotangents", "keys", "indptr",
-                 "graph_order", "graph_lengths", "boundary")
+    __slots__ = ("n", "m", "vertices", "corners", "tail", "head", "forward", "backward",
+                 "boundary_mask", "twin", "tails", "vectors", "lengths", "double_areas",
+                 "cotangents", "keys", "indptr", "graph_order", "graph_lengths", "boundary")
 
 
 def one_loop_disc(V: np.ndarray, F: np.ndarray, geom=None) -> OneLoopDisc | None:
@@ -825,55 +826,6 @@ def _key_order(keys: np.ndarray, n: int) -> np.ndarray:
     i = keys // n
     order = (keys - i * n).astype(np.uint16).argsort(kind="stable")
     return order[i.astype(np.uint16).take(order).argsort(kind="stable")]
-
-
-def filled_loops(V: np.ndarray, F: np.ndarray, undirected):
-    """`MeshGeometry.filled_holes` of a manifold, oriented island whose boundary is more
-    than one loop, from its `_undirected` (what `one_loop_disc` leaves when it steps aside):
-    (V (n+h,3), F (m+k,3)) the same arrays, or None when the boundary is not a set of
-    simple loops (a bow-tie vertex), the island has a handle (Euler's formula with that
-    many loops, one piece) or has no boundary: `MeshGeometry.check_disc_like` names those.
-    The loops as `boundary_loops` walks and orders them, the outer one as `outer_loop`
-    chooses it (the longest in 3D), every other closed by a fan around its centroid."""
-    n, m = len(V), len(F)
-    _, inverse, counts = undirected
-    Ft = F.T.ravel()
-    corners = np.concatenate([Ft, Ft])
-    on_boundary = counts.take(inverse) == 1
-    tails = corners[m:4 * m][on_boundary].tolist()
-    nxt = dict(zip(tails, corners[2 * m:5 * m][on_boundary].tolist()))
-    if not tails or len(nxt) != len(tails):      # no boundary, or a bow-tie vertex
-        return None
-    seen: set = set()
-    loops = []
-    for start in sorted(tails):
-        if start in seen:
-            continue
-        loop = [start]
-        seen.add(start)
-        v = nxt[start]
-        while v != start:
-            if v < 0 or v in seen:              # a bow-tie vertex
-                return None
-            seen.add(v)
-            loop.append(v)
-            v = nxt.get(v, -1)
-        loops.append(np.array(loop, dtype=np.int64))
-    # one piece of genus 0 with b loops: V - E + F = 2 - b, E = (3m + nb) / 2
-    if 2 * (n + m) - 3 * m - len(tails) != 4 - 2 * len(loops):
-        return None
-    loops.sort(key=lambda l: (-len(l), int(l.min())))
-    lengths = [row_norms(V.take(l, axis=0) - V.take(np.concatenate([l[1:], l[:1]]), axis=0))
-               .sum() for l in loops]
-    outer = int(np.argmax(lengths))
-    Vs, Fs = [V], [F]
-    for k, loop in enumerate(l for i, l in enumerate(loops) if i != outer):
-        Vs.append(V[loop].mean(axis=0)[None])
-        fan = np.empty((len(loop), 3), dtype=np.int64)
-        fan[:-1, 0], fan[-1, 0] = loop[1:], loop[0]
-        fan[:, 1], fan[:, 2] = loop, n + k
-        Fs.append(fan)
-    return np.vstack(Vs), np.vstack(Fs)
 
 
 def _undirected_of_sorted(n: int, order, ordered, pair):

@@ -559,7 +559,7 @@ def _lean_and_general(monkeypatch, V, F, **kwargs):
 
 @pytest.mark.parametrize("mesh", ["halftunnel.off", "grid-holes"])
 def test_islands_with_holes_take_the_lean_path_bit_for_bit(mesh, monkeypatch):
-    # the holes filled by the same fans (mesh.filled_loops), the fans weighted as the
+    # the holes filled by the same fans (MeshGeometry.filled_holes), the fans weighted as the
     # general path weights them: the same layout, pins, flips and backend, on CHOLMOD's
     # path (halftunnel, 831 vertices), the dense one (the grid, 100) and, forced, the
     # other backends
@@ -583,17 +583,6 @@ def test_islands_with_holes_take_the_lean_path_bit_for_bit(mesh, monkeypatch):
     # unfilled holes: the general path alone
     (UV, _), (UV0, _), taken = _lean_and_general(monkeypatch, V, F, fill_holes=False)
     assert not taken and np.array_equal(UV, UV0)
-
-
-@pytest.mark.parametrize("mesh", ["halftunnel.off", "grid-holes"])
-def test_filled_loops_are_filled_holes(mesh):
-    from constrained_unwrap.solvers.mesh import filled_loops, one_loop_disc
-    V, F = _grid_with_holes() if mesh == "grid-holes" else real_mesh(mesh)
-    geom = MeshGeometry(V, F)
-    assert one_loop_disc(geom.V, geom.F, geom) is None
-    Vf, Ff = filled_loops(geom.V, geom.F, geom.__dict__["_undirected"])
-    V0, F0 = MeshGeometry(V, F).filled_holes()
-    assert np.array_equal(Vf, V0) and np.array_equal(Ff, F0) and Ff.dtype == F0.dtype
 
 
 def _holes_faulty(kind):
