@@ -114,6 +114,15 @@ PROXY_EXPONENT = 3.5
 # face-50k 21 / 1.7593, 17 / 1.7582, 14 / 1.7582; face-200k 21 / 1.7606, 17 / 1.7578,
 # 15 / 1.7577. k = 2 and 3.5 (the continuation's) ended higher: face 1.7628 / 1.9378.
 REFINE_PROXY_EXPONENT = 1.0
+# Stopping rule of the free refinement (`ARAPSolver.refine` on an island without rows): the
+# mean decrease of E per iteration over the last REFINE_WINDOW iterations below
+# REFINE_TOLERANCE of E (the constrained islands keep `refine_symmetric_dirichlet`'s 5 and
+# 5e-4). The last iterations of the tighter rule each took 0.1-0.2 % off SD on the face
+# ladder (its tail: 1.7644, 1.7611, 1.7584, 1.7572, 1.7559 at face-200k), so stopping there
+# costs a few tenths of a per cent of SD against SLIM's 10 % margin; measured in the README
+# (ARAP benchmarks).
+REFINE_WINDOW = 3
+REFINE_TOLERANCE = 3e-3
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -864,8 +873,10 @@ class ARAPSolver:
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
+        stop = {} if self.rows is not None else {"tolerance": REFINE_TOLERANCE,
+                                                 "window": REFINE_WINDOW}
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
-                                          iterations=iterations, free_scale=free_scale)
+                                          iterations=iterations, free_scale=free_scale, **stop)
 
     def _refinement_proxy(self, a: np.ndarray, b: np.ndarray, free_scale: bool):
         """The refinement's proxy on an island without rows: the cotangent Laplacian with

@@ -406,6 +406,15 @@ class _HeldPhase:
         z[self.mi] = self.exact.solve(self._divergence_of(r)[self.mi] - self.held)
         return z
 
+    def positions(self) -> np.ndarray | None:
+        """(n,) position of each free vertex in the preconditioner's elimination order (held
+        vertices after them), or None when it was made without a given order."""
+        if self._ordering is None:
+            return None
+        positions = np.full(self.energy.n, len(self.mi), dtype=np.int64)
+        positions[self.mi[self._ordering]] = np.arange(len(self.mi))
+        return positions
+
     def _divergence_of(self, r: np.ndarray) -> np.ndarray:
         """B_w r for the current weights: with the rotations of the last solve (kept while
         only the weights change), updated on the faces whose weight changed."""
@@ -546,7 +555,8 @@ class _Window:
     O(window) instead of back-substitutions with the island's factor; the layout accepted
     is solved on the whole island (`_windowed_rounds`)."""
 
-    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, rings: int):
+    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, rings: int,
+                 positions: np.ndarray | None = None):
         import scipy.sparse as sp
         geom = energy.geom
         n, edges = geom.n, geom.edges
@@ -561,6 +571,7 @@ class _Window:
             (np.repeat(np.arange(m), 3).astype(np.float64),
              (energy.F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
         self.energy, self.frozen, self.rings = energy, frozen, rings
+        self.positions = positions
 
     def free_vertices(self, bad: np.ndarray) -> np.ndarray:
         """Sorted vertices within `rings` rings of the faces `bad` (m,) bool, not held."""
@@ -597,8 +608,18 @@ class _Window:
                + 1j * np.bincount(row[outer], weights=w[outer] * z[nbr[outer]].imag,
                                   minlength=k))
         z = z.copy()
-        z[free] = factor_positive_definite(M).solve(rhs)
+        z[free] = factor_positive_definite(M, ordering=self._ordering(free)).solve(rhs)
         return z
+
+    def _ordering(self, free: np.ndarray) -> np.ndarray | None:
+        """(k,) elimination order of the window's vertices `free` in the island's order
+        (`positions`): a subgraph eliminated in the whole graph's order fills no more than
+        the whole, and the window is not ordered again; None (the backend's own, dense
+        when small) without positions or below `linalg.DENSE_BELOW` vertices."""
+        from .linalg import DENSE_BELOW
+        if self.positions is None or len(free) < DENSE_BELOW:
+            return None
+        return np.argsort(self.positions[free], kind="stable")
 
     def _divergence(self, r, weight, free, local, k) -> np.ndarray:
         """(k,) complex B_w r on the free vertices, from the faces around them only."""
@@ -621,7 +642,7 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     the weights reached (`_HeldPhase.solve_exact`) and tested again, the rounds going on
     from there if it flips. Fills `result` (its weights change in place)."""
     weight = result.weight
-    window = _Window(energy, phase.frozen, settings.window)
+    window = _Window(energy, phase.frozen, settings.window, phase.positions())
     ew = energy.edge_weights(weight)
     bad = result.flipped
     while bad.any() and result.rounds < settings.rounds:

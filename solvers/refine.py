@@ -314,7 +314,7 @@ def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
                                m_real: int | None = None, iterations: int = 30,
                                tolerance: float = 5e-4, free_scale: bool = False,
                                callback: Callable[[np.ndarray], None] | None = None,
-                               ) -> tuple[np.ndarray, RefineInfo]:
+                               window: int = _WINDOW) -> tuple[np.ndarray, RefineInfo]:
     """Descend the symmetric Dirichlet energy from a flip-free map without flipping a face.
 
     Parameters
@@ -328,13 +328,14 @@ def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
         unconstrained one.
     m_real : real faces (default all).
     iterations : maximum iterations.
-    tolerance : stop when the last `_WINDOW` (5) iterations lowered E by less than this
+    tolerance : stop when the last `window` iterations lowered E by less than this
         fraction of E per iteration on average (single steps can be tiny when one triangle
         nears det J = 0, and recover the next time).
     free_scale : the island's constraints allow a uniform scaling about the centroid (none,
         or only scale-free ones such as `similar` features without pins): then the start and
         every iterate are also rescaled optimally, in closed form.
     callback : called with every accepted iterate z (n,) complex (progress, tests).
+    window : iterations the stopping test averages over (default `_WINDOW`, 5).
 
     Returns
     -------
@@ -405,7 +406,7 @@ def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
         info.steps.append(t)
         if callback is not None:
             callback(z)
-        if it >= _WINDOW and info.energies[-_WINDOW - 1] - e <= _WINDOW * tolerance * e:
+        if it >= window and info.energies[-window - 1] - e <= window * tolerance * e:
             info.converged = True
             break
     info.flipped = int((np.abs(b) >= np.abs(a)).sum())
