@@ -234,6 +234,7 @@ class ARAPSolver:
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
         self._positions = None          # `_vertex_positions`
+        self._spent_factor = None       # the global factor prevention refactored in place
 
     # --------------------------------------------------------------- phases
     def _vertex_positions(self) -> np.ndarray | None:
@@ -705,6 +706,12 @@ class ARAPSolver:
                                    window=self.window if self.rows is None else 0)
         if self.rows is not None:
             return self._watched_rounds(z, r, frozen, settings, factor)
+        if factor is not None:
+            # the exact solve of the accepted layout refactors the global factor in place:
+            # the global phase is not solved again, and the refinement's proxy refactors
+            # that factor once more (`_reusable_factor`)
+            settings = replace(settings, exact_in_place=True)
+            self._spent_factor, self._system = factor, None
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
@@ -889,8 +896,6 @@ class ARAPSolver:
         The global phase's factor is refactored in place (numeric only; its pattern is the
         same), so the global phase is rebuilt should it be needed again."""
         from .constrained import ConstrainedQuadratic
-        if self._system is None:
-            self._build_system()
         m = self.m_real
         alpha, beta = np.abs(a[:m]) ** 2, np.abs(b[:m]) ** 2
         scale = 1.0
@@ -903,10 +908,20 @@ class ARAPSolver:
         k = REFINE_PROXY_EXPONENT
         weight = self._base_weight.copy()
         weight[:m] *= 1.0 + 1.5 * (s1 ** -k + s2 ** -k)
-        old = self._system.factor
-        self._system = None
+        old = self._reusable_factor()
         return ConstrainedQuadratic(self.core.laplacian(weight), self.b,
                                     factor=lambda H, free: old.refactor(H))
+
+    def _reusable_factor(self):
+        """The factor of the global phase's pattern on an island without rows, to be
+        refactored in place: the global phase's own, or the one overlap prevention
+        refactored for its exact solves (`OverlapSettings.exact_in_place`); the global
+        phase is rebuilt should it be needed again."""
+        if self._system is None and self._spent_factor is None:
+            self._build_system()
+        factor = self._spent_factor if self._system is None else self._system.factor
+        self._system, self._spent_factor = None, None
+        return factor
 
     def _degenerate_note(self, faces: np.ndarray) -> str:
         """Report text for real faces of zero UV area (the refinement is skipped), naming

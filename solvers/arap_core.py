@@ -110,9 +110,14 @@ class ARAPEnergy:
     def edge_weight_change(self, faces: np.ndarray, dweight: np.ndarray) -> np.ndarray:
         """(E,) the change of `edge_weights` when the weights of `faces` (k,) change by
         `dweight` (k,): O(k) work plus the output, for rounds that stiffen a few faces."""
-        return np.bincount(self._corner_edges[faces].ravel(),
-                           weights=(dweight[:, None] * self._half_cotangents[faces]).ravel(),
-                           minlength=len(self.geom.edges))
+        edges, change = self.edge_weight_terms(faces, dweight)
+        return np.bincount(edges, weights=change, minlength=len(self.geom.edges))
+
+    def edge_weight_terms(self, faces: np.ndarray, dweight: np.ndarray):
+        """(edges (3k,), changes (3k,)): `edge_weight_change` as one term per corner of
+        `faces` (k,), an edge repeated where two of the faces share it."""
+        return (self._corner_edges[faces].ravel(),
+                (dweight[:, None] * self._half_cotangents[faces]).ravel())
 
     def divergence_change(self, r: np.ndarray, faces: np.ndarray,
                           dweight: np.ndarray) -> np.ndarray:
@@ -280,6 +285,10 @@ class OverlapSettings:
         accepted is confirmed by an exact solve for the weights reached (a factorization)
         instead of `final_cg_tolerance`. The window carries the round's local response, so
         one step per round does what three did without it
+    exact_in_place : (with `window`) that exact solve refactors the preconditioner's own
+        factor in place (the caller needs no factor of the unweighted matrix afterwards:
+        its symbolic analysis and memory are reused), and the rounds after it, should its
+        layout flip, are preconditioned by it
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -290,6 +299,7 @@ class OverlapSettings:
     round_cg: int = 0
     final_cg_tolerance: float = 1e-9
     window: int = 0
+    exact_in_place: bool = False
 
 
 @dataclass
@@ -332,10 +342,12 @@ class _HeldPhase:
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
+        self._factor = factor
         self._ordering = None if factor is None else factor.ordering
         self.exact = None    # the factor of `solve_exact`
         self.factor = None   # the round's factor with refactor
         self.ew = None
+        self.Lff = None                         # the free block for self.ew (csr)
         self._weight = None                     # the weights self.ew was made for
         self._divergence = None                 # (r, weights, B_w r) of the last solve
 
@@ -347,12 +359,14 @@ class _HeldPhase:
         import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
         self.weight = weight
+        terms = None
         if self.ew is None:
             ew = self.energy.edge_weights(weight)
         else:
             changed = np.flatnonzero(weight != self._weight)
-            ew = self.ew + self.energy.edge_weight_change(
-                changed, weight[changed] - self._weight[changed])
+            terms = self.energy.edge_weight_terms(changed, weight[changed] -
+                                                  self._weight[changed])
+            ew = self.ew + np.bincount(terms[0], weights=terms[1], minlength=len(self.ew))
         self.ew, self._weight = ew, weight.copy()
         self.held = _real_times_complex(self.held_block.assembled(ew), z_hold)
         mi = self.mi
@@ -365,7 +379,11 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
-        Lff = self.free_block.assembled(ew)
+        if terms is None or self.Lff is None:
+            self.Lff = self.free_block.assembled(ew)
+        else:
+            self.free_block.update(self.Lff, *terms)
+        Lff = self.Lff
         self.A = spla.LinearOperator(
             (nm, nm), dtype=np.complex128,
             matvec=lambda x: _real_times_complex(Lff, np.ravel(x)))
@@ -397,11 +415,21 @@ class _HeldPhase:
         current free block (refactored when called again; ordered as the preconditioner
         when it was given an order): for the layout a round accepts, one factorization
         instead of the conjugate-gradient steps from the rounds' residual down to
-        `final_cg_tolerance` (face-200k: 12 steps of 50 ms against 0.4 s)."""
+        `final_cg_tolerance` (face-200k: 12 steps of 50 ms against 0.4 s). With
+        `settings.exact_in_place` the preconditioner's factor is refactored (no second
+        symbolic analysis, no second factor in memory) and preconditions from then on."""
+        import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
-        M = self.free_block.assembled(self.ew).tocsc()
-        self.exact = (factor_positive_definite(M, ordering=self._ordering)
-                      if self.exact is None else self.exact.refactor(M))
+        M = (self.free_block.assembled(self.ew) if self.Lff is None else self.Lff).tocsc()
+        if self.exact is not None:
+            self.exact = self.exact.refactor(M)
+        elif self.settings.exact_in_place and self._factor is not None:
+            self.exact = self._factor.refactor(M)
+        else:
+            self.exact = factor_positive_definite(M, ordering=self._ordering)
+        if self.settings.exact_in_place and self.precond is not None:
+            self.precond = spla.LinearOperator(self.precond.shape, matvec=self.exact.solve,
+                                               dtype=np.complex128)
         z = z.copy()
         z[self.mi] = self.exact.solve(self._divergence_of(r)[self.mi] - self.held)
         return z
@@ -457,6 +485,16 @@ class _BlockGather:
                           shape=(len(rows), len(cols))).tocsr()
         self.order = M.data.astype(np.int64)
         self.indptr, self.indices, self.shape = M.indptr, M.indices, M.shape
+        # where each edge's entries (a, b) and (b, a) and each vertex's diagonal entry sit
+        # in the csr data (-1: not in the block), for `update`
+        where = np.empty(len(self.order), dtype=np.int64)
+        where[self.order] = np.arange(len(self.order))
+        half = len(edges)
+        self.at_edge = np.full((len(edges), 2), -1, dtype=np.int64)
+        entry = np.flatnonzero(keep)
+        self.at_edge[entry % half, entry // half] = where[:len(entry)]
+        self.at_diag = np.full(n, -1, dtype=np.int64)
+        self.at_diag[self.diag] = where[len(entry):]
 
     def assembled(self, ew: np.ndarray):
         """(len(rows), len(cols)) csr block for the edge weights ew (E,)."""
@@ -466,6 +504,17 @@ class _BlockGather:
             sums = np.bincount(self.edges.ravel(), weights=np.repeat(ew, 2), minlength=self.n)
             values = np.concatenate([values, sums[self.diag]])
         return sp.csr_matrix((values[self.order], self.indices, self.indptr), shape=self.shape)
+
+    def update(self, M, edges: np.ndarray, change: np.ndarray) -> None:
+        """Add `change` (k,) to the edge weights of `edges` (k,) (repeats add up) in the
+        block M (`assembled`) in place: O(k) instead of gathering every entry again."""
+        for side in (0, 1):
+            at = self.at_edge[edges, side]
+            keep = at >= 0
+            np.subtract.at(M.data, at[keep], change[keep])
+            at = self.at_diag[self.edges[edges, side]]
+            keep = at >= 0
+            np.add.at(M.data, at[keep], change[keep])
 
 
 def _converged(energies: list, tolerance: float) -> bool:
@@ -643,17 +692,15 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     from there if it flips. Fills `result` (its weights change in place)."""
     weight = result.weight
     window = _Window(energy, phase.frozen, settings.window, phase.positions())
-    ew = energy.edge_weights(weight)
     bad = result.flipped
     while bad.any() and result.rounds < settings.rounds:
-        before = weight[bad]
         weight[bad] *= settings.stiffen
         result.rounds += 1
-        ew = ew + energy.edge_weight_change(np.flatnonzero(bad), weight[bad] - before)
-        z = window.solve(z, r, weight, ew, bad)
+        # the window moves no held vertex: the round's weights are taken first
+        phase.reweight(weight, z[phase.hold])
+        z = window.solve(z, r, weight, phase.ew, bad)
         # the far field's share of the round: the held window boundary alone folds the
         # faces next to it (face: 404 flips -> 941 after a 4-ring round)
-        phase.reweight(weight, z[phase.hold])
         z = phase.solve(z, r, settings.round_cg)
         bad = energy.flipped(z)
         if result.rounds == settings.rounds or not bad.any():
