@@ -328,7 +328,8 @@ class _HeldPhase:
     weights: both blocks are kept assembled with a fixed pattern and their values
     recomputed per round by one gather from the edge weights (`_BlockGather`);
     a product with the assembled real block costs a third of the two incidence products
-    D^T (w * (D x)) it replaces."""
+    D^T (w * (D x)) it replaces. The windowed rounds update the free block's values on
+    the edges of the faces a round stiffened instead (`_BlockGather.update`)."""
 
     def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, factor, settings):
         import scipy.sparse.linalg as spla
@@ -355,7 +356,8 @@ class _HeldPhase:
         """Take the face weights of a new round with the held vertices at z_hold: the held
         vertices' share of the right-hand side, and with `refactor` the round's factor and
         divergence matrix (its solves all use them). The edge weights are updated on the
-        faces whose weight changed (a round stiffens few), not summed again."""
+        faces whose weight changed (a round stiffens few), not summed again, and in the
+        windowed rounds so is the free block (`_BlockGather.update`)."""
         import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
         self.weight = weight
@@ -379,7 +381,9 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
-        if terms is None or self.Lff is None:
+        if terms is None or self.Lff is None or not self.settings.window:
+            # the windowed rounds (free islands) update the block on the changed edges;
+            # the others gather it whole, as their results were measured with
             self.Lff = self.free_block.assembled(ew)
         else:
             self.free_block.update(self.Lff, *terms)
