@@ -716,7 +716,10 @@ class ARAPSolver:
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
             # the inexact rounds stiffened too little somewhere: every round solved to
-            # cg_tolerance, from the same start
+            # cg_tolerance, from the same start, preconditioned as they would have been
+            if settings.exact_in_place:
+                factor = factor.refactor(system.Hff)
+                self._spent_factor = factor
             res = prevent_overlaps(self.core, z, r, self.weight, frozen,
                                    replace(settings, round_cg=0, window=0), factor)
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations

@@ -301,6 +301,13 @@ class OverlapSettings:
     window: int = 0
     exact_in_place: bool = False
 
+    @property
+    def windowed(self) -> bool:
+        """Whether the rounds are `_windowed_rounds` (a window, inexact conjugate-gradient
+        rounds, no refactoring, no rotation iterations)."""
+        return (self.window > 0 and self.round_cg > 0 and not self.refactor
+                and not self.rotation_iterations)
+
 
 @dataclass
 class OverlapResult:
@@ -381,7 +388,7 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
-        if terms is None or self.Lff is None or not self.settings.window:
+        if terms is None or self.Lff is None or not self.settings.windowed:
             # the windowed rounds (free islands) update the block on the changed edges;
             # the others gather it whole, as their results were measured with
             self.Lff = self.free_block.assembled(ew)
@@ -561,8 +568,7 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
         mi = np.flatnonzero(~frozen)
         factor = factor_positive_definite(energy.laplacian(weight).tocsr()[mi][:, mi].tocsc())
     phase = _HeldPhase(energy, frozen, None if settings.refactor else factor, settings)
-    if (settings.window > 0 and settings.round_cg > 0 and not settings.refactor
-            and not settings.rotation_iterations):
+    if settings.windowed:
         _windowed_rounds(energy, phase, z, r, settings, result)
     else:
         _stiffening_rounds(energy, phase, z, r, settings, result)
