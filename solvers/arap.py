@@ -123,6 +123,11 @@ REFINE_PROXY_EXPONENT = 1.0
 # (ARAP benchmarks).
 REFINE_WINDOW = 3
 REFINE_TOLERANCE = 3e-3
+# Free islands (no rows, no pins) from this many vertices are solved in the renumbering of
+# `mesh.locality_order` (`arap`): the per-face products and gathers run 2-4x faster there
+# when the given order scatters neighbours (measured on the face ladder's decimated scans:
+# the whole solve 42.9 -> 33.8 CPU s at 800k, 7.4 -> 6.6 at 200k; README, ARAP benchmarks).
+LOCALITY_VERTICES = 100_000
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -235,6 +240,7 @@ class ARAPSolver:
         self.resumed = False            # `resume_prevention` ran the skipped rounds
         self._positions = None          # `_vertex_positions`
         self._spent_factor = None       # the global factor prevention refactored in place
+        self.face_labels = None         # (m_real,) the caller's number of each face
 
     # --------------------------------------------------------------- phases
     def _vertex_positions(self) -> np.ndarray | None:
@@ -933,8 +939,13 @@ class ARAPSolver:
         near = self._near(self.geom.F[faces])
         where = f", next to constraints {quoted(near)}" if near else ""
         return (f"distortion refinement skipped: {len(faces)} triangles have zero area in the "
-                f"ARAP layout (faces {listing(faces.tolist())}){where}; relax or shorten the "
-                "constraints there, or split the island with a seam")
+                f"ARAP layout (faces {listing(self._caller_faces(faces))}){where}; relax or "
+                "shorten the constraints there, or split the island with a seam")
+
+    def _caller_faces(self, faces: np.ndarray) -> list[int]:
+        """Real faces (k,) in the caller's numbering (`face_labels`), sorted."""
+        faces = np.asarray(faces)
+        return sorted((faces if self.face_labels is None else self.face_labels[faces]).tolist())
 
     def _near(self, corners: np.ndarray) -> list[str]:
         """Names of the constraints with a vertex among `corners` (k,3), in island order."""
@@ -1045,5 +1056,34 @@ class _RowsProxy:
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
     """One-shot ARAP parameterization. rows : `rows.IslandRows` or None; geom : MeshGeometry
     of (V, F) if already built; options : `ARAPSolver.solve`'s (iterations, tolerance,
-    refine, ...). Returns (UV, ARAPInfo)."""
+    refine, ...). Returns (UV, ARAPInfo). An island of at least LOCALITY_VERTICES vertices
+    without rows and pins is solved renumbered (`_renumbered`)."""
+    if rows is None and b is None and len(V) >= LOCALITY_VERTICES:
+        return _renumbered(V, F, geom, options)
     return ARAPSolver(V, F, b, bc, rows, geom=geom).solve(**options)
+
+
+def _renumbered(V, F, geom, options):
+    """`arap` of a free island in the renumbering of `mesh.locality_order`, its UV
+    (n,2) returned in the caller's numbering: the same problem, so the layout to
+    rounding. Faces a warning names are the caller's (`ARAPSolver.face_labels`); on a
+    MeshError the island is solved again as given, so that the error names the caller's
+    vertices and faces too (the checks that raise most of them come before any solve)."""
+    from .mesh import locality_order
+    geom = MeshGeometry(V, F) if geom is None else geom     # validates V and F
+    order, faces = locality_order(geom.V, geom.F)
+    # vertex 0 holds the translation and face 0 roots the rotation field's tree: kept first,
+    # the layout is the caller's (not turned and moved)
+    order = np.r_[0, order[order != 0]]
+    faces = np.r_[0, faces[faces != 0]]
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    try:
+        solver = ARAPSolver(geom.V[order], inverse[geom.F[faces]])
+        solver.face_labels = faces
+        UV_local, info = solver.solve(**options)
+    except MeshError:
+        return ARAPSolver(V, F, geom=geom).solve(**options)
+    UV = np.empty_like(UV_local)
+    UV[order] = UV_local
+    return UV, info

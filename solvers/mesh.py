@@ -74,6 +74,31 @@ def as_layout(V, F, UV) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return V, F, UV
 
 
+def locality_order(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vertex order (n,), face order (m,)): a renumbering in which neighbours are close in
+    memory. Vertices by the Morton (Z-order) code of their position on a 1024^3 grid of the
+    bounding box, faces by their smallest renumbered corner (both stable). The per-face
+    gathers and scatters of the solvers (sparse (m, n) products, z[F]) then hit the cache;
+    a file's own order can be far from that (a decimated scan: neighbours 3e5 positions
+    apart on average at 800k vertices).
+
+    V : (n,3) float64, F : (m,3) int64 (validated, `as_mesh`). Vertex order[k] is the
+    vertex numbered k; F renumbered is ``inverse[F[face_order]]`` with
+    ``inverse[order] = arange(n)``.
+    """
+    low = V.min(axis=0)
+    extent = float((V.max(axis=0) - low).max()) or 1.0
+    q = np.minimum(((V - low) * (1023.0 / extent)).astype(np.int64), 1023)
+    code = np.zeros(len(V), dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+    order = np.argsort(code, kind="stable")
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    return order, np.argsort(inverse[F].min(axis=1), kind="stable")
+
+
 def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z component of the cross product of 2D vectors: a_x b_y - a_y b_x.
 
