@@ -91,3 +91,59 @@ def test_the_refinement_is_not_throttled_by_the_flip_barrier():
     assert (np.diff(e) <= 0).all()
     assert m["flipped"] == 0
     assert m["symmetric_dirichlet_mean"] <= 1.10 * SLIM_FACE_SD
+
+
+def test_block_update_on_changed_edges_equals_the_gather(lion):
+    """The windowed rounds update the assembled free block on the edges of the faces they
+    stiffened (`_BlockGather.update`, an edge repeated where two faces share it): the
+    block must equal the one gathered from the summed edge weights, to rounding."""
+    core = lion.core
+    rng = np.random.default_rng(5)
+    n = core.n
+    free = np.setdiff1d(np.arange(n), rng.choice(n, size=40, replace=False))
+    gather = _BlockGather(core.geom.edges, free, free, n)
+    weight = rng.uniform(0.5, 4.0, size=core.m)
+    ew = core.edge_weights(weight)
+    block = gather.assembled(ew)
+    for _ in range(3):
+        faces = np.unique(rng.choice(core.m, size=200))
+        change = weight[faces] * rng.uniform(0.5, 3.0, size=len(faces))
+        edges, terms = core.edge_weight_terms(faces, change)
+        gather.update(block, edges, terms)
+        weight[faces] += change
+    expected = gather.assembled(core.edge_weights(weight))
+    assert abs(block - expected).max() <= ROUNDING * np.abs(expected.data).max()
+
+
+def test_renumbered_free_island_gives_the_callers_layout(monkeypatch):
+    """A free island solved in the locality renumbering (`arap._renumbered`) returns the
+    layout of the solve in the caller's numbering: the same problem with the same
+    translation vertex and rotation-field root, so equal to rounding (the relabelling
+    bound, 1e-9 of the layout's size), with the same rounds and refinement steps."""
+    from constrained_unwrap.solvers import arap as arap_module
+    V, F = real_mesh("lion.off")
+    UV, info = arap_module.arap(V, F)
+    monkeypatch.setattr(arap_module, "LOCALITY_VERTICES", 0)
+    UV_r, info_r = arap_module.arap(V, F)
+    size = np.abs(UV - UV.mean(axis=0)).max()
+    assert np.abs(UV_r - UV).max() <= 1e-9 * size
+    assert (info_r.flipped, info_r.reweight_rounds, info_r.refine.iterations) == \
+        (info.flipped, info.reweight_rounds, info.refine.iterations)
+
+
+def test_renumbered_island_errors_name_the_callers_faces(monkeypatch):
+    """A mesh error of a renumbered island names the caller's faces: the island is solved
+    again as given (`arap._renumbered`), so the message is the one without renumbering."""
+    from constrained_unwrap.solvers import arap as arap_module
+    from constrained_unwrap.solvers.errors import MeshError
+    V, F = real_mesh("lion.off")
+    V = V.copy()
+    a, _, c = F[1234]
+    V[c] = V[a]                 # face 1234 and its neighbour across (a, c) of zero area
+    with pytest.raises(MeshError) as direct:
+        arap_module.arap(V, F)
+    monkeypatch.setattr(arap_module, "LOCALITY_VERTICES", 0)
+    with pytest.raises(MeshError) as renumbered:
+        arap_module.arap(V, F)
+    assert "zero-area faces (first: face" in str(direct.value)
+    assert str(renumbered.value) == str(direct.value)
