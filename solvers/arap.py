@@ -125,9 +125,10 @@ REFINE_WINDOW = 3
 REFINE_TOLERANCE = 3e-3
 # Free islands (no rows, no pins) from this many vertices are solved in the renumbering of
 # `mesh.locality_order` (`arap`): the per-face products and gathers run 2-4x faster there
-# when the given order scatters neighbours (measured on the face ladder's decimated scans:
-# the whole solve 42.9 -> 33.8 CPU s at 800k, 7.4 -> 6.6 at 200k; README, ARAP benchmarks).
-LOCALITY_VERTICES = 100_000
+# when the given order scatters neighbours (the face ladder's decimated scans, whole solve
+# in one process: 800k 43.3 -> 36.3 CPU s, 200k 6.9 -> 5.7, 50k 1.47 -> 1.32; face.obj,
+# 26k, 0.56 -> 0.61 and lion, camelhead the same: below this size the arrays fit the cache).
+LOCALITY_VERTICES = 50_000
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
