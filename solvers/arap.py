@@ -39,6 +39,9 @@ the constrained conformal map (`conformal_start`), or, when that flips too and t
 island's one constraint is a hard line, from a flip-free layout with the line already
 straight (`slit_start`, `slit_embedding.py`). Flips that remain are reported naming the
 constraints next to them and why no flip-free start was taken.
+
+A large free island (no rows, no pins) is solved in a renumbering with memory locality and
+returned in the caller's numbering (`arap`, `mesh.locality_order`): the same problem.
 """
 from __future__ import annotations
 
