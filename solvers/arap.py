@@ -893,8 +893,8 @@ class ARAPSolver:
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
-        stop = {} if self.rows is not None else {"tolerance": REFINE_TOLERANCE,
-                                                 "window": REFINE_WINDOW}
+        stop = {} if self.rows is not None else {"tolerance": (REFINE_TOLERANCE,
+                                                               REFINE_WINDOW)}
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
                                           iterations=iterations, free_scale=free_scale, **stop)
 

@@ -312,9 +312,9 @@ def _optimal_scale(faces: _Faces, a, b) -> float:
 def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
                                proxy_solve: Callable[[np.ndarray], np.ndarray],
                                m_real: int | None = None, iterations: int = 30,
-                               tolerance: float = 5e-4, free_scale: bool = False,
+                               tolerance: float | tuple = 5e-4, free_scale: bool = False,
                                callback: Callable[[np.ndarray], None] | None = None,
-                               window: int = _WINDOW) -> tuple[np.ndarray, RefineInfo]:
+                               ) -> tuple[np.ndarray, RefineInfo]:
     """Descend the symmetric Dirichlet energy from a flip-free map without flipping a face.
 
     Parameters
@@ -328,14 +328,13 @@ def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
         unconstrained one.
     m_real : real faces (default all).
     iterations : maximum iterations.
-    tolerance : stop when the last `window` iterations lowered E by less than this
-        fraction of E per iteration on average (single steps can be tiny when one triangle
-        nears det J = 0, and recover the next time).
+    tolerance : fraction, or (fraction, window): stop when the last `window` (default
+        `_WINDOW`, 5) iterations lowered E by less than the fraction of E per iteration on
+        average (single steps can be tiny when one triangle nears det J = 0, and recover).
     free_scale : the island's constraints allow a uniform scaling about the centroid (none,
         or only scale-free ones such as `similar` features without pins): then the start and
         every iterate are also rescaled optimally, in closed form.
     callback : called with every accepted iterate z (n,) complex (progress, tests).
-    window : iterations the stopping test averages over (default `_WINDOW`, 5).
 
     Returns
     -------
@@ -347,6 +346,7 @@ def refine_symmetric_dirichlet(geom: MeshGeometry, z: np.ndarray,
     and no flip-free descent can start).
     """
     t_start = time.perf_counter()
+    tolerance, window = tolerance if isinstance(tolerance, tuple) else (tolerance, _WINDOW)
     m_real = geom.m if m_real is None else m_real
     faces = _Faces(geom, m_real)
     z = np.array(z, dtype=np.complex128)
