@@ -39,6 +39,9 @@ the constrained conformal map (`conformal_start`), or, when that flips too and t
 island's one constraint is a hard line, from a flip-free layout with the line already
 straight (`slit_start`, `slit_embedding.py`). Flips that remain are reported naming the
 constraints next to them and why no flip-free start was taken.
+
+A large free island (no rows, no pins) is solved in a renumbering with memory locality and
+returned in the caller's numbering (`arap`, `mesh.locality_order`): the same problem.
 """
 from __future__ import annotations
 
@@ -114,6 +117,21 @@ PROXY_EXPONENT = 3.5
 # face-50k 21 / 1.7593, 17 / 1.7582, 14 / 1.7582; face-200k 21 / 1.7606, 17 / 1.7578,
 # 15 / 1.7577. k = 2 and 3.5 (the continuation's) ended higher: face 1.7628 / 1.9378.
 REFINE_PROXY_EXPONENT = 1.0
+# Stopping rule of the free refinement (`ARAPSolver.refine` on an island without rows): the
+# mean decrease of E per iteration over the last REFINE_WINDOW iterations below
+# REFINE_TOLERANCE of E (the constrained islands keep `refine_symmetric_dirichlet`'s 5 and
+# 5e-4). The last iterations of the tighter rule each took 0.1-0.2 % off SD on the face
+# ladder (its tail: 1.7644, 1.7611, 1.7584, 1.7572, 1.7559 at face-200k), so stopping there
+# costs a few tenths of a per cent of SD against SLIM's 10 % margin; measured in the README
+# (ARAP benchmarks).
+REFINE_WINDOW = 3
+REFINE_TOLERANCE = 3e-3
+# Free islands (no rows, no pins) from this many vertices are solved in the renumbering of
+# `mesh.locality_order` (`arap`): the per-face products and gathers run 2-4x faster there
+# when the given order scatters neighbours (the face ladder's decimated scans, whole solve
+# in one process: 800k 43.3 -> 36.3 CPU s, 200k 6.9 -> 5.7, 50k 1.47 -> 1.32; face.obj,
+# 26k, 0.56 -> 0.61 and lion, camelhead the same: below this size the arrays fit the cache).
+LOCALITY_VERTICES = 50_000
 # A hard constraint whose UV size stays above this share of its 3D size is not collapsed
 # (`collapse_reference`): the rows-free layout is then not solved for the check.
 COLLAPSE_GATE = 1e-2
@@ -225,6 +243,8 @@ class ARAPSolver:
         self._prevention = None         # its `_PreventionState`, for `resume_prevention`
         self.resumed = False            # `resume_prevention` ran the skipped rounds
         self._positions = None          # `_vertex_positions`
+        self._spent_factor = None       # the global factor prevention refactored in place
+        self.face_labels = None         # (m_real,) the caller's number of each face
 
     # --------------------------------------------------------------- phases
     def _vertex_positions(self) -> np.ndarray | None:
@@ -696,11 +716,20 @@ class ARAPSolver:
                                    window=self.window if self.rows is None else 0)
         if self.rows is not None:
             return self._watched_rounds(z, r, frozen, settings, factor)
+        if factor is not None:
+            # the exact solve of the accepted layout refactors the global factor in place:
+            # the global phase is not solved again, and the refinement's proxy refactors
+            # that factor once more (`_reusable_factor`)
+            settings = replace(settings, exact_in_place=True)
+            self._spent_factor, self._system = factor, None
         res = prevent_overlaps(self.core, z, r, self.weight, frozen, settings, factor)
         rounds, cg_its = res.rounds, res.cg_iterations
         if res.flipped.any() and settings.round_cg:
             # the inexact rounds stiffened too little somewhere: every round solved to
-            # cg_tolerance, from the same start
+            # cg_tolerance, from the same start, preconditioned as they would have been
+            if settings.exact_in_place:
+                factor = factor.refactor(system.Hff)
+                self._spent_factor = factor
             res = prevent_overlaps(self.core, z, r, self.weight, frozen,
                                    replace(settings, round_cg=0, window=0), factor)
             rounds, cg_its = rounds + res.rounds, cg_its + res.cg_iterations
@@ -864,8 +893,10 @@ class ARAPSolver:
 
         def proxy_solve(g):
             return system.solve(r=-np.asarray(g))
+        stop = {} if self.rows is not None else {"tolerance": (REFINE_TOLERANCE,
+                                                               REFINE_WINDOW)}
         return refine_symmetric_dirichlet(self.geom, z, proxy_solve, self.m_real,
-                                          iterations=iterations, free_scale=free_scale)
+                                          iterations=iterations, free_scale=free_scale, **stop)
 
     def _refinement_proxy(self, a: np.ndarray, b: np.ndarray, free_scale: bool):
         """The refinement's proxy on an island without rows: the cotangent Laplacian with
@@ -878,8 +909,6 @@ class ARAPSolver:
         The global phase's factor is refactored in place (numeric only; its pattern is the
         same), so the global phase is rebuilt should it be needed again."""
         from .constrained import ConstrainedQuadratic
-        if self._system is None:
-            self._build_system()
         m = self.m_real
         alpha, beta = np.abs(a[:m]) ** 2, np.abs(b[:m]) ** 2
         scale = 1.0
@@ -892,10 +921,20 @@ class ARAPSolver:
         k = REFINE_PROXY_EXPONENT
         weight = self._base_weight.copy()
         weight[:m] *= 1.0 + 1.5 * (s1 ** -k + s2 ** -k)
-        old = self._system.factor
-        self._system = None
+        old = self._reusable_factor()
         return ConstrainedQuadratic(self.core.laplacian(weight), self.b,
                                     factor=lambda H, free: old.refactor(H))
+
+    def _reusable_factor(self):
+        """The factor of the global phase's pattern on an island without rows, to be
+        refactored in place: the global phase's own, or the one overlap prevention
+        refactored for its exact solves (`OverlapSettings.exact_in_place`); the global
+        phase is rebuilt should it be needed again."""
+        if self._system is None and self._spent_factor is None:
+            self._build_system()
+        factor = self._spent_factor if self._system is None else self._system.factor
+        self._system, self._spent_factor = None, None
+        return factor
 
     def _degenerate_note(self, faces: np.ndarray) -> str:
         """Report text for real faces of zero UV area (the refinement is skipped), naming
@@ -904,8 +943,13 @@ class ARAPSolver:
         near = self._near(self.geom.F[faces])
         where = f", next to constraints {quoted(near)}" if near else ""
         return (f"distortion refinement skipped: {len(faces)} triangles have zero area in the "
-                f"ARAP layout (faces {listing(faces.tolist())}){where}; relax or shorten the "
-                "constraints there, or split the island with a seam")
+                f"ARAP layout (faces {listing(self._caller_faces(faces))}){where}; relax or "
+                "shorten the constraints there, or split the island with a seam")
+
+    def _caller_faces(self, faces: np.ndarray) -> list[int]:
+        """Real faces (k,) in the caller's numbering (`face_labels`), sorted."""
+        faces = np.asarray(faces)
+        return sorted((faces if self.face_labels is None else self.face_labels[faces]).tolist())
 
     def _near(self, corners: np.ndarray) -> list[str]:
         """Names of the constraints with a vertex among `corners` (k,3), in island order."""
@@ -1016,5 +1060,34 @@ class _RowsProxy:
 def arap(V, F, b=None, bc=None, rows=None, geom=None, **options):
     """One-shot ARAP parameterization. rows : `rows.IslandRows` or None; geom : MeshGeometry
     of (V, F) if already built; options : `ARAPSolver.solve`'s (iterations, tolerance,
-    refine, ...). Returns (UV, ARAPInfo)."""
+    refine, ...). Returns (UV, ARAPInfo). An island of at least LOCALITY_VERTICES vertices
+    without rows and pins is solved renumbered (`_renumbered`)."""
+    if rows is None and b is None and len(V) >= LOCALITY_VERTICES:
+        return _renumbered(V, F, geom, options)
     return ARAPSolver(V, F, b, bc, rows, geom=geom).solve(**options)
+
+
+def _renumbered(V, F, geom, options):
+    """`arap` of a free island in the renumbering of `mesh.locality_order`, its UV
+    (n,2) returned in the caller's numbering: the same problem, so the layout to
+    rounding. Faces a warning names are the caller's (`ARAPSolver.face_labels`); on a
+    MeshError the island is solved again as given, so that the error names the caller's
+    vertices and faces too (the checks that raise most of them come before any solve)."""
+    from .mesh import locality_order
+    geom = MeshGeometry(V, F) if geom is None else geom     # validates V and F
+    order, faces = locality_order(geom.V, geom.F)
+    # vertex 0 holds the translation and face 0 roots the rotation field's tree: kept first,
+    # the layout is the caller's (not turned and moved)
+    order = np.r_[0, order[order != 0]]
+    faces = np.r_[0, faces[faces != 0]]
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    try:
+        solver = ARAPSolver(geom.V[order], inverse[geom.F[faces]])
+        solver.face_labels = faces
+        UV_local, info = solver.solve(**options)
+    except MeshError:
+        return ARAPSolver(V, F, geom=geom).solve(**options)
+    UV = np.empty_like(UV_local)
+    UV[order] = UV_local
+    return UV, info

@@ -110,9 +110,14 @@ class ARAPEnergy:
     def edge_weight_change(self, faces: np.ndarray, dweight: np.ndarray) -> np.ndarray:
         """(E,) the change of `edge_weights` when the weights of `faces` (k,) change by
         `dweight` (k,): O(k) work plus the output, for rounds that stiffen a few faces."""
-        return np.bincount(self._corner_edges[faces].ravel(),
-                           weights=(dweight[:, None] * self._half_cotangents[faces]).ravel(),
-                           minlength=len(self.geom.edges))
+        edges, change = self.edge_weight_terms(faces, dweight)
+        return np.bincount(edges, weights=change, minlength=len(self.geom.edges))
+
+    def edge_weight_terms(self, faces: np.ndarray, dweight: np.ndarray):
+        """(edges (3k,), changes (3k,)): `edge_weight_change` as one term per corner of
+        `faces` (k,), an edge repeated where two of the faces share it."""
+        return (self._corner_edges[faces].ravel(),
+                (dweight[:, None] * self._half_cotangents[faces]).ravel())
 
     def divergence_change(self, r: np.ndarray, faces: np.ndarray,
                           dweight: np.ndarray) -> np.ndarray:
@@ -280,6 +285,10 @@ class OverlapSettings:
         accepted is confirmed by an exact solve for the weights reached (a factorization)
         instead of `final_cg_tolerance`. The window carries the round's local response, so
         one step per round does what three did without it
+    exact_in_place : (with `window`) that exact solve refactors the preconditioner's own
+        factor in place (the caller needs no factor of the unweighted matrix afterwards:
+        its symbolic analysis and memory are reused), and the rounds after it, should its
+        layout flip, are preconditioned by it
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -290,6 +299,14 @@ class OverlapSettings:
     round_cg: int = 0
     final_cg_tolerance: float = 1e-9
     window: int = 0
+    exact_in_place: bool = False
+
+    @property
+    def windowed(self) -> bool:
+        """Whether the rounds are `_windowed_rounds` (a window, inexact conjugate-gradient
+        rounds, no refactoring, no rotation iterations)."""
+        return (self.window > 0 and self.round_cg > 0 and not self.refactor
+                and not self.rotation_iterations)
 
 
 @dataclass
@@ -318,7 +335,8 @@ class _HeldPhase:
     weights: both blocks are kept assembled with a fixed pattern and their values
     recomputed per round by one gather from the edge weights (`_BlockGather`);
     a product with the assembled real block costs a third of the two incidence products
-    D^T (w * (D x)) it replaces."""
+    D^T (w * (D x)) it replaces. The windowed rounds update the free block's values on
+    the edges of the faces a round stiffened instead (`_BlockGather.update`)."""
 
     def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, factor, settings):
         import scipy.sparse.linalg as spla
@@ -332,10 +350,12 @@ class _HeldPhase:
         self.precond = None if factor is None else spla.LinearOperator(
             (nm, nm), matvec=factor.solve, dtype=np.complex128)
         self.cg_iterations = 0
+        self._factor = factor
         self._ordering = None if factor is None else factor.ordering
         self.exact = None    # the factor of `solve_exact`
         self.factor = None   # the round's factor with refactor
         self.ew = None
+        self.Lff = None                         # the free block for self.ew (csr)
         self._weight = None                     # the weights self.ew was made for
         self._divergence = None                 # (r, weights, B_w r) of the last solve
 
@@ -343,16 +363,19 @@ class _HeldPhase:
         """Take the face weights of a new round with the held vertices at z_hold: the held
         vertices' share of the right-hand side, and with `refactor` the round's factor and
         divergence matrix (its solves all use them). The edge weights are updated on the
-        faces whose weight changed (a round stiffens few), not summed again."""
+        faces whose weight changed (a round stiffens few), not summed again, and in the
+        windowed rounds so is the free block (`_BlockGather.update`)."""
         import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
         self.weight = weight
+        terms = None
         if self.ew is None:
             ew = self.energy.edge_weights(weight)
         else:
             changed = np.flatnonzero(weight != self._weight)
-            ew = self.ew + self.energy.edge_weight_change(
-                changed, weight[changed] - self._weight[changed])
+            terms = self.energy.edge_weight_terms(changed, weight[changed] -
+                                                  self._weight[changed])
+            ew = self.ew + np.bincount(terms[0], weights=terms[1], minlength=len(self.ew))
         self.ew, self._weight = ew, weight.copy()
         self.held = _real_times_complex(self.held_block.assembled(ew), z_hold)
         mi = self.mi
@@ -365,7 +388,13 @@ class _HeldPhase:
             self.B = self.energy.divergence_matrix(weight)[mi]
             return
         nm = len(mi)
-        Lff = self.free_block.assembled(ew)
+        if terms is None or self.Lff is None or not self.settings.windowed:
+            # the windowed rounds (free islands) update the block on the changed edges;
+            # the others gather it whole, as their results were measured with
+            self.Lff = self.free_block.assembled(ew)
+        else:
+            self.free_block.update(self.Lff, *terms)
+        Lff = self.Lff
         self.A = spla.LinearOperator(
             (nm, nm), dtype=np.complex128,
             matvec=lambda x: _real_times_complex(Lff, np.ravel(x)))
@@ -397,14 +426,33 @@ class _HeldPhase:
         current free block (refactored when called again; ordered as the preconditioner
         when it was given an order): for the layout a round accepts, one factorization
         instead of the conjugate-gradient steps from the rounds' residual down to
-        `final_cg_tolerance` (face-200k: 12 steps of 50 ms against 0.4 s)."""
+        `final_cg_tolerance` (face-200k: 12 steps of 50 ms against 0.4 s). With
+        `settings.exact_in_place` the preconditioner's factor is refactored (no second
+        symbolic analysis, no second factor in memory) and preconditions from then on."""
+        import scipy.sparse.linalg as spla
         from .linalg import factor_positive_definite
-        M = self.free_block.assembled(self.ew).tocsc()
-        self.exact = (factor_positive_definite(M, ordering=self._ordering)
-                      if self.exact is None else self.exact.refactor(M))
+        M = (self.free_block.assembled(self.ew) if self.Lff is None else self.Lff).tocsc()
+        if self.exact is not None:
+            self.exact = self.exact.refactor(M)
+        elif self.settings.exact_in_place and self._factor is not None:
+            self.exact = self._factor.refactor(M)
+        else:
+            self.exact = factor_positive_definite(M, ordering=self._ordering)
+        if self.settings.exact_in_place and self.precond is not None:
+            self.precond = spla.LinearOperator(self.precond.shape, matvec=self.exact.solve,
+                                               dtype=np.complex128)
         z = z.copy()
         z[self.mi] = self.exact.solve(self._divergence_of(r)[self.mi] - self.held)
         return z
+
+    def positions(self) -> np.ndarray | None:
+        """(n,) position of each free vertex in the preconditioner's elimination order (held
+        vertices after them), or None when it was made without a given order."""
+        if self._ordering is None:
+            return None
+        positions = np.full(self.energy.n, len(self.mi), dtype=np.int64)
+        positions[self.mi[self._ordering]] = np.arange(len(self.mi))
+        return positions
 
     def _divergence_of(self, r: np.ndarray) -> np.ndarray:
         """B_w r for the current weights: with the rotations of the last solve (kept while
@@ -448,6 +496,16 @@ class _BlockGather:
                           shape=(len(rows), len(cols))).tocsr()
         self.order = M.data.astype(np.int64)
         self.indptr, self.indices, self.shape = M.indptr, M.indices, M.shape
+        # where each edge's entries (a, b) and (b, a) and each vertex's diagonal entry sit
+        # in the csr data (-1: not in the block), for `update`
+        where = np.empty(len(self.order), dtype=np.int64)
+        where[self.order] = np.arange(len(self.order))
+        half = len(edges)
+        self.at_edge = np.full((len(edges), 2), -1, dtype=np.int64)
+        entry = np.flatnonzero(keep)
+        self.at_edge[entry % half, entry // half] = where[:len(entry)]
+        self.at_diag = np.full(n, -1, dtype=np.int64)
+        self.at_diag[self.diag] = where[len(entry):]
 
     def assembled(self, ew: np.ndarray):
         """(len(rows), len(cols)) csr block for the edge weights ew (E,)."""
@@ -457,6 +515,17 @@ class _BlockGather:
             sums = np.bincount(self.edges.ravel(), weights=np.repeat(ew, 2), minlength=self.n)
             values = np.concatenate([values, sums[self.diag]])
         return sp.csr_matrix((values[self.order], self.indices, self.indptr), shape=self.shape)
+
+    def update(self, M, edges: np.ndarray, change: np.ndarray) -> None:
+        """Add `change` (k,) to the edge weights of `edges` (k,) (repeats add up) in the
+        block M (`assembled`) in place: O(k) instead of gathering every entry again."""
+        for side in (0, 1):
+            at = self.at_edge[edges, side]
+            keep = at >= 0
+            np.subtract.at(M.data, at[keep], change[keep])
+            at = self.at_diag[self.edges[edges, side]]
+            keep = at >= 0
+            np.add.at(M.data, at[keep], change[keep])
 
 
 def _converged(energies: list, tolerance: float) -> bool:
@@ -499,8 +568,7 @@ def prevent_overlaps(energy: ARAPEnergy, z: np.ndarray, r: np.ndarray, weight: n
         mi = np.flatnonzero(~frozen)
         factor = factor_positive_definite(energy.laplacian(weight).tocsr()[mi][:, mi].tocsc())
     phase = _HeldPhase(energy, frozen, None if settings.refactor else factor, settings)
-    if (settings.window > 0 and settings.round_cg > 0 and not settings.refactor
-            and not settings.rotation_iterations):
+    if settings.windowed:
         _windowed_rounds(energy, phase, z, r, settings, result)
     else:
         _stiffening_rounds(energy, phase, z, r, settings, result)
@@ -546,7 +614,8 @@ class _Window:
     O(window) instead of back-substitutions with the island's factor; the layout accepted
     is solved on the whole island (`_windowed_rounds`)."""
 
-    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, rings: int):
+    def __init__(self, energy: ARAPEnergy, frozen: np.ndarray, rings: int,
+                 positions: np.ndarray | None = None):
         import scipy.sparse as sp
         geom = energy.geom
         n, edges = geom.n, geom.edges
@@ -561,6 +630,7 @@ class _Window:
             (np.repeat(np.arange(m), 3).astype(np.float64),
              (energy.F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
         self.energy, self.frozen, self.rings = energy, frozen, rings
+        self.positions = positions
 
     def free_vertices(self, bad: np.ndarray) -> np.ndarray:
         """Sorted vertices within `rings` rings of the faces `bad` (m,) bool, not held."""
@@ -597,8 +667,18 @@ class _Window:
                + 1j * np.bincount(row[outer], weights=w[outer] * z[nbr[outer]].imag,
                                   minlength=k))
         z = z.copy()
-        z[free] = factor_positive_definite(M).solve(rhs)
+        z[free] = factor_positive_definite(M, ordering=self._ordering(free)).solve(rhs)
         return z
+
+    def _ordering(self, free: np.ndarray) -> np.ndarray | None:
+        """(k,) elimination order of the window's vertices `free` in the island's order
+        (`positions`): a subgraph eliminated in the whole graph's order fills no more than
+        the whole, and the window is not ordered again; None (the backend's own, dense
+        when small) without positions or below `linalg.DENSE_BELOW` vertices."""
+        from .linalg import DENSE_BELOW
+        if self.positions is None or len(free) < DENSE_BELOW:
+            return None
+        return np.argsort(self.positions[free], kind="stable")
 
     def _divergence(self, r, weight, free, local, k) -> np.ndarray:
         """(k,) complex B_w r on the free vertices, from the faces around them only."""
@@ -621,18 +701,16 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     the weights reached (`_HeldPhase.solve_exact`) and tested again, the rounds going on
     from there if it flips. Fills `result` (its weights change in place)."""
     weight = result.weight
-    window = _Window(energy, phase.frozen, settings.window)
-    ew = energy.edge_weights(weight)
+    window = _Window(energy, phase.frozen, settings.window, phase.positions())
     bad = result.flipped
     while bad.any() and result.rounds < settings.rounds:
-        before = weight[bad]
         weight[bad] *= settings.stiffen
         result.rounds += 1
-        ew = ew + energy.edge_weight_change(np.flatnonzero(bad), weight[bad] - before)
-        z = window.solve(z, r, weight, ew, bad)
+        # the window moves no held vertex: the round's weights are taken first
+        phase.reweight(weight, z[phase.hold])
+        z = window.solve(z, r, weight, phase.ew, bad)
         # the far field's share of the round: the held window boundary alone folds the
         # faces next to it (face: 404 flips -> 941 after a 4-ring round)
-        phase.reweight(weight, z[phase.hold])
         z = phase.solve(z, r, settings.round_cg)
         bad = energy.flipped(z)
         if result.rounds == settings.rounds or not bad.any():
