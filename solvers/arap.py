@@ -982,7 +982,8 @@ class _RowsProxy:
         weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -PROXY_EXPONENT + s2 ** -PROXY_EXPONENT)
         rows = sv.rows
         ew = sv.core.edge_weights(weight)
-        L = sv.geom.edge_matrix(ew)
+        # csr: the form `reweighted` keeps (a csc one was converted at every update)
+        L = sv.geom.edge_matrix(ew, fmt="csr")
         if self.system is not None and self.reduction is not None:
             # the same rows and elimination every time: the reduced matrix gathered from
             # the edge weights, the last reduced factor refactored (its symbolic analysis
@@ -990,11 +991,10 @@ class _RowsProxy:
             self.system = self.system.reweighted(L, self.reduction.matrix(ew))
             return
         previous = None if self.system is None else self.system.reduced_factor
-        # the global phase's system has the same rows, pins and pattern: its order serves
-        ordering = None if sv._system is None or sv._system.reduced_factor is None else \
-            sv._system.reduced_factor.ordering
+        # refactored at every update: the reduced matrix's own order (its factor's
+        # supernodes whole) pays for its extra ordering time within a few updates
         self.system = ConstrainedQuadratic.refactoring(
-            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering=ordering)
+            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering="reduced")
         if self.system.real_split:
             self.reduction = EdgeReduction(self.system, sv.geom.edges)
 

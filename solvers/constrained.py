@@ -266,7 +266,9 @@ class ConstrainedQuadratic:
         ordering : the elimination order of the reduced unknowns of a system with the same
             rows, pins and pattern (`linalg.Factor.ordering` of its reduced factor), used
             when the reduced matrix is factored anew instead of a new minimum degree order;
-            None: computed.
+            None: computed from the vertex graph; "reduced": the minimum degree order of the
+            reduced matrix's own graph (`_matrix_ordering`: costlier to compute, cheaper to
+            refactor, for a system refactored many times).
         previous : an earlier `ConstrainedQuadratic` on a matrix of the same pattern (a
             reweighting round): its `FreeCut` (`cut`) cuts H's free blocks when the pins
             are the same, else one is made for the next round; on the rows-last path its
@@ -368,8 +370,11 @@ class ConstrainedQuadratic:
             self._reduced = previous.refactor(K)
         else:
             given = getattr(self, "_ordering_arg", None)
-            order = given if given is not None and len(given) == K.shape[0] else \
-                self._reduced_ordering(el, real)
+            if isinstance(given, str) and given == "reduced":
+                order = self._matrix_ordering(K)
+            else:
+                order = given if given is not None and len(given) == K.shape[0] else \
+                    self._reduced_ordering(el, real)
             self._reduced = factor_positive_definite(K, ordering=order)
         return True
 
@@ -541,6 +546,22 @@ class ConstrainedQuadratic:
             return None
         dependents = np.diff(sp.csc_matrix(el.T).indptr) - 1
         return reduced_order(order, el.kept, len(self.fi), real, dependents)
+
+    @staticmethod
+    def _matrix_ordering(K):
+        """The minimum degree order of the reduced matrix K's own graph (`substitution.
+        vertex_order` of K) for CHOLMOD, or None (SuperLU keeps its own). On the real
+        unknowns of a real-weighted H (u and v coupled only by the rows) it keeps each
+        coordinate's columns together, where the vertex order doubled interleaves u and v
+        of a vertex, whose columns share no row, and splits the factor's supernodes:
+        face-200k with the bench line, 18.1e6 entries in 274576 supernodes against 20.2e6
+        in 531441, a numeric refactorization 0.32 instead of 0.37 CPU s, for 0.47 s more
+        ordering once."""
+        from .linalg import backend
+        from .substitution import vertex_order
+        if backend() != "cholmod" or K.shape[0] < 2:
+            return None
+        return vertex_order(K)
 
     @property
     def reduced_factor(self):
