@@ -68,6 +68,14 @@ CONTINUATION_ITERATIONS = 30
 # Iterations of the continuation itself (`refine.descend_onto_rows`, reweighted proxy; it
 # goes on descending once on the rows)
 CONTINUATION_STEPS = 60
+# The continuation's stop rule once on the rows (`descend_onto_rows`' refine_tolerance: the
+# last 5 iterations lowered the energy by less than this share of it per iteration; the
+# refinement after it stops at 5 iterations either way). Measured (iterations, SD mean;
+# 5e-4 -> 1.5e-3): lion 32 / 1.7827 -> 24 / 1.7907, camelhead's demo line 26 / 1.8839 ->
+# 18 / 1.8951, whole chain 60 / 2.0053 -> 41 / 2.0376, demo set 43 / 1.8957 -> 34 / 1.9054,
+# whole chain + circle + rectangle 60 / 2.0274 -> 51 / 2.0493, face-50k 54 / 2.0218 ->
+# 40 / 2.0420, face-200k 38 / 1.9334 -> 32 / 1.9432 (2e-3: the whole chain lost 1.9 %).
+CONTINUATION_TOLERANCE = 1.5e-3
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations
 # (measured with the uniform-weight slit layout: face-200k's 1.1e-10 after the move ended
@@ -582,7 +590,8 @@ class ARAPSolver:
                           f"det J {thinnest:.2g})")
         try:
             z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
-                                        iterations=CONTINUATION_STEPS)
+                                        iterations=CONTINUATION_STEPS,
+                                        refine_tolerance=CONTINUATION_TOLERANCE)
         except MeshError as exc:
             # a metric too ill-conditioned to factor (weights ~ s2^-4 next to a sliver)
             return None, f"the row continuation from the straight-line layout failed: {exc}"
@@ -990,9 +999,17 @@ class _RowsProxy:
             # kept); the old system is not used after
             self.system = self.system.reweighted(L, self.reduction.matrix(ew))
             return
+        first = sv._system
+        if self.system is None and first is not None and first.real_split:
+            # the global phase's system has the same rows, pins and pattern: its
+            # elimination serves (no second substitution), its reduced matrix's pattern
+            # is the one gathered here; refactored at every update, the first factor is
+            # made in the reduced matrix's own order (its supernodes whole), which pays
+            # for the extra ordering time within a few updates
+            self.reduction = EdgeReduction(first, sv.geom.edges)
+            self.system = first.reweighted(L, self.reduction.matrix(ew), fresh=True)
+            return
         previous = None if self.system is None else self.system.reduced_factor
-        # refactored at every update: the reduced matrix's own order (its factor's
-        # supernodes whole) pays for its extra ordering time within a few updates
         self.system = ConstrainedQuadratic.refactoring(
             previous, L, sv.b, rows.C, rows.W, rows.sources, ordering="reduced")
         if self.system.real_split:

@@ -284,12 +284,14 @@ class ConstrainedQuadratic:
         quad._previous_arg = None      # taken what it needed: no chain of earlier rounds kept
         return quad
 
-    def reweighted(self, H, K) -> "ConstrainedQuadratic":
+    def reweighted(self, H, K, fresh: bool = False) -> "ConstrainedQuadratic":
         """This problem (substituted, real split) with the quadratic H (N,N) instead, the
         same rows, pins and elimination, and its reduced matrix K = T^T H_r T (p,p) csc
         given (`EdgeReduction`: a gather instead of the products and a new elimination).
         The reduced factor is refactored in place (its symbolic analysis kept when K has
-        its pattern), so this problem must not be used after."""
+        its pattern), so this problem must not be used after; fresh=True: K factored anew
+        in its own order (`_matrix_ordering`, for a series of reweightings that follow),
+        this problem left as it is."""
         import copy
         import scipy.sparse as sp
         if not self.real_split:
@@ -302,7 +304,11 @@ class ConstrainedQuadratic:
         new._Hff = new._Hfb = new._Hs = None
         new._H, new._factor_arg, new._factor, new._plain = sp.csr_matrix(H), None, None, None
         new._pinned = None
-        new._reduced = self._reduced.refactor(K)
+        if fresh:
+            from .linalg import factor_positive_definite
+            new._reduced = factor_positive_definite(K, ordering=self._matrix_ordering(K))
+        else:
+            new._reduced = self._reduced.refactor(K)
         return new
 
     @property
