@@ -450,3 +450,40 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
                                              previous=again)
     assert other.cut is not None and other.cut is not again.cut
     assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
+
+
+def test_fresh_reweighting_keeps_the_original_and_orders_the_reduced_matrix():
+    """`ConstrainedQuadratic.reweighted(..., fresh=True)` (the continuation's first metric
+    from the global phase's system, `arap._RowsProxy`): on lion with the ARAP bench set it
+    solves as a system built from scratch on the new weights (REL_TOL), leaves the original
+    system's factor and solve as they were (bit for bit), and factors the reduced matrix in
+    its own minimum degree order, whose factor holds fewer entries than the vertex order
+    doubled (u and v of a vertex interleaved) that the original uses."""
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root / "benchmarks"))
+    import arap_bench
+    from constrained_unwrap.solvers.arap import ARAPSolver
+    from constrained_unwrap.solvers.constrained import EdgeReduction
+    from constrained_unwrap.solvers.linalg import backend
+    V, F = real_mesh("lion.off")
+    sv = ARAPSolver(V, F, rows=compile_island(V, F, arap_bench.constraint_set(V, F)))
+    sv.initial_rotations()
+    rows, geom = sv.rows, sv.geom
+    rng = np.random.default_rng(1)
+    system = ConstrainedQuadratic(geom.edge_matrix(sv.core.edge_weights(sv._base_weight)),
+                                  sv.b, rows.C, rows.W, rows.sources)
+    g = rng.standard_normal(geom.n) + 1j * rng.standard_normal(geom.n)
+    before = system.solve(r=g)
+    reduction = EdgeReduction(system, geom.edges)
+    ew2 = sv.core.edge_weights(sv._base_weight * 2.0 ** rng.integers(0, 5, geom.m))
+    L2 = geom.edge_matrix(ew2, fmt="csr")
+    new = system.reweighted(L2, reduction.matrix(ew2), fresh=True)
+    assert new.reduced_factor is not system.reduced_factor
+    fresh = ConstrainedQuadratic(L2, sv.b, rows.C, rows.W, rows.sources).solve(r=g)
+    x = new.solve(r=g)
+    assert np.abs(x - fresh).max() <= REL_TOL * np.abs(fresh).max()
+    assert np.array_equal(system.solve(r=g), before)
+    if backend() == "cholmod":
+        assert 0 < new.reduced_factor.nnz < system.reduced_factor.nnz
