@@ -70,11 +70,10 @@ CONTINUATION_ITERATIONS = 30
 CONTINUATION_STEPS = 60
 # The continuation's stop rule once on the rows (`descend_onto_rows`' refine_tolerance: the
 # last 5 iterations lowered the energy by less than this share of it per iteration; the
-# refinement after it stops at 5 iterations either way). Measured (iterations, SD mean;
-# 5e-4 -> 1.5e-3): lion 32 / 1.7827 -> 24 / 1.7907, camelhead's demo line 26 / 1.8839 ->
-# 18 / 1.8951, whole chain 60 / 2.0053 -> 41 / 2.0376, demo set 43 / 1.8957 -> 34 / 1.9054,
-# whole chain + circle + rectangle 60 / 2.0274 -> 51 / 2.0493, face-50k 54 / 2.0218 ->
-# 40 / 2.0420, face-200k 38 / 1.9334 -> 32 / 1.9432 (2e-3: the whole chain lost 1.9 %).
+# refinement after it stops at 5 iterations either way). Against 5e-4: a quarter to a third
+# fewer iterations (each one refactorization), SD mean 0.4-1.9 % higher on the flip-free
+# benchmark's cases (README, *The continuation's metric*); 2e-3 raised camelhead's whole
+# chain's by 2.1 %.
 CONTINUATION_TOLERANCE = 1.5e-3
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations

@@ -559,10 +559,10 @@ class ConstrainedQuadratic:
         vertex_order` of K) for CHOLMOD, or None (SuperLU keeps its own). On the real
         unknowns of a real-weighted H (u and v coupled only by the rows) it keeps each
         coordinate's columns together, where the vertex order doubled interleaves u and v
-        of a vertex, whose columns share no row, and splits the factor's supernodes:
-        face-200k with the bench line, 18.1e6 entries in 274576 supernodes against 20.2e6
-        in 531441, a numeric refactorization 0.32 instead of 0.37 CPU s, for 0.47 s more
-        ordering once."""
+        of a vertex, whose columns share no row, and splits the factor's supernodes
+        (face-200k with the bench line: half as many supernodes, 10 % fewer entries, a
+        numeric refactorization 14 % faster; its ordering takes 2.5 times the vertex
+        graph's)."""
         from .linalg import backend
         from .substitution import vertex_order
         if backend() != "cholmod" or K.shape[0] < 2:
