@@ -71,6 +71,13 @@ CONTINUATION_ITERATIONS = 30
 # Iterations of the continuation itself (`refine.descend_onto_rows`, reweighted proxy; it
 # goes on descending once on the rows)
 CONTINUATION_STEPS = 60
+# The continuation's stop rule once on the rows (`descend_onto_rows`' refine_tolerance: the
+# last 5 iterations lowered the energy by less than this share of it per iteration; the
+# refinement after it stops at 5 iterations either way). Against 5e-4: a quarter to a third
+# fewer iterations (each one refactorization), SD mean 0.4-1.9 % higher on the flip-free
+# benchmark's cases (README, *The continuation's metric*); 2e-3 raised camelhead's whole
+# chain's by 2.1 %.
+CONTINUATION_TOLERANCE = 1.5e-3
 # The continuation start is not tried from a straight-line layout whose thinnest triangle
 # has det J (3D to UV) below this: its slivers outlast the continuation's iterations
 # (measured with the uniform-weight slit layout: face-200k's 1.1e-10 after the move ended
@@ -602,7 +609,8 @@ class ARAPSolver:
                           f"det J {thinnest:.2g})")
         try:
             z, info = descend_onto_rows(self.geom, w, _RowsProxy(self), self.m_real,
-                                        iterations=CONTINUATION_STEPS)
+                                        iterations=CONTINUATION_STEPS,
+                                        refine_tolerance=CONTINUATION_TOLERANCE)
         except MeshError as exc:
             # a metric too ill-conditioned to factor (weights ~ s2^-4 next to a sliver)
             return None, f"the row continuation from the straight-line layout failed: {exc}"
@@ -1026,19 +1034,27 @@ class _RowsProxy:
         weight[: sv.m_real] *= 1.0 + 1.5 * (s1 ** -PROXY_EXPONENT + s2 ** -PROXY_EXPONENT)
         rows = sv.rows
         ew = sv.core.edge_weights(weight)
-        L = sv.geom.edge_matrix(ew)
+        # csr: the form `reweighted` keeps (a csc one was converted at every update)
+        L = sv.geom.edge_matrix(ew, fmt="csr")
         if self.system is not None and self.reduction is not None:
             # the same rows and elimination every time: the reduced matrix gathered from
             # the edge weights, the last reduced factor refactored (its symbolic analysis
             # kept); the old system is not used after
             self.system = self.system.reweighted(L, self.reduction.matrix(ew))
             return
+        first = sv._system
+        if self.system is None and first is not None and first.real_split:
+            # the global phase's system has the same rows, pins and pattern: its
+            # elimination serves (no second substitution), its reduced matrix's pattern
+            # is the one gathered here; refactored at every update, the first factor is
+            # made in the reduced matrix's own order (its supernodes whole), which pays
+            # for the extra ordering time within a few updates
+            self.reduction = EdgeReduction(first, sv.geom.edges)
+            self.system = first.reweighted(L, self.reduction.matrix(ew), fresh=True)
+            return
         previous = None if self.system is None else self.system.reduced_factor
-        # the global phase's system has the same rows, pins and pattern: its order serves
-        ordering = None if sv._system is None or sv._system.reduced_factor is None else \
-            sv._system.reduced_factor.ordering
         self.system = ConstrainedQuadratic.refactoring(
-            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering=ordering)
+            previous, L, sv.b, rows.C, rows.W, rows.sources, ordering="reduced")
         if self.system.real_split:
             self.reduction = EdgeReduction(self.system, sv.geom.edges)
 

@@ -266,7 +266,9 @@ class ConstrainedQuadratic:
         ordering : the elimination order of the reduced unknowns of a system with the same
             rows, pins and pattern (`linalg.Factor.ordering` of its reduced factor), used
             when the reduced matrix is factored anew instead of a new minimum degree order;
-            None: computed.
+            None: computed from the vertex graph; "reduced": the minimum degree order of the
+            reduced matrix's own graph (`_matrix_ordering`: costlier to compute, cheaper to
+            refactor, for a system refactored many times).
         previous : an earlier `ConstrainedQuadratic` on a matrix of the same pattern (a
             reweighting round): its `FreeCut` (`cut`) cuts H's free blocks when the pins
             are the same, else one is made for the next round; on the rows-last path its
@@ -282,12 +284,14 @@ class ConstrainedQuadratic:
         quad._previous_arg = None      # taken what it needed: no chain of earlier rounds kept
         return quad
 
-    def reweighted(self, H, K) -> "ConstrainedQuadratic":
+    def reweighted(self, H, K, fresh: bool = False) -> "ConstrainedQuadratic":
         """This problem (substituted, real split) with the quadratic H (N,N) instead, the
         same rows, pins and elimination, and its reduced matrix K = T^T H_r T (p,p) csc
         given (`EdgeReduction`: a gather instead of the products and a new elimination).
         The reduced factor is refactored in place (its symbolic analysis kept when K has
-        its pattern), so this problem must not be used after."""
+        its pattern), so this problem must not be used after; fresh=True: K factored anew
+        in its own order (`_matrix_ordering`, for a series of reweightings that follow),
+        this problem left as it is."""
         import copy
         import scipy.sparse as sp
         if not self.real_split:
@@ -300,7 +304,11 @@ class ConstrainedQuadratic:
         new._Hff = new._Hfb = new._Hs = None
         new._H, new._factor_arg, new._factor, new._plain = sp.csr_matrix(H), None, None, None
         new._pinned = None
-        new._reduced = self._reduced.refactor(K)
+        if fresh:
+            from .linalg import factor_positive_definite
+            new._reduced = factor_positive_definite(K, ordering=self._matrix_ordering(K))
+        else:
+            new._reduced = self._reduced.refactor(K)
         return new
 
     @property
@@ -368,8 +376,11 @@ class ConstrainedQuadratic:
             self._reduced = previous.refactor(K)
         else:
             given = getattr(self, "_ordering_arg", None)
-            order = given if given is not None and len(given) == K.shape[0] else \
-                self._reduced_ordering(el, real)
+            if isinstance(given, str) and given == "reduced":
+                order = self._matrix_ordering(K)
+            else:
+                order = given if given is not None and len(given) == K.shape[0] else \
+                    self._reduced_ordering(el, real)
             self._reduced = factor_positive_definite(K, ordering=order)
         return True
 
@@ -541,6 +552,22 @@ class ConstrainedQuadratic:
             return None
         dependents = np.diff(sp.csc_matrix(el.T).indptr) - 1
         return reduced_order(order, el.kept, len(self.fi), real, dependents)
+
+    @staticmethod
+    def _matrix_ordering(K):
+        """The minimum degree order of the reduced matrix K's own graph (`substitution.
+        vertex_order` of K) for CHOLMOD, or None (SuperLU keeps its own). On the real
+        unknowns of a real-weighted H (u and v coupled only by the rows) it keeps each
+        coordinate's columns together, where the vertex order doubled interleaves u and v
+        of a vertex, whose columns share no row, and splits the factor's supernodes
+        (face-200k with the bench line: half as many supernodes, 10 % fewer entries, a
+        numeric refactorization 14 % faster; its ordering takes 2.5 times the vertex
+        graph's)."""
+        from .linalg import backend
+        from .substitution import vertex_order
+        if backend() != "cholmod" or K.shape[0] < 2:
+            return None
+        return vertex_order(K)
 
     @property
     def reduced_factor(self):
