@@ -407,7 +407,7 @@ class ConstrainedQuadratic:
             candidates.append(lambda: self.factor)
         if backend() == "cholmod":
             candidates.append(lambda: factor_positive_definite(
-                self.Hff, ordering=last_order(self.Hff, J)))
+                self.Hff, ordering=last_order(J)))
         for make in candidates:
             factor = make()
             pivots = factor.pivots() if isinstance(factor, CholmodFactor) else None
@@ -478,20 +478,29 @@ class ConstrainedQuadratic:
         """(nf,) complex free vertices on the rows-last path (`_border_setup`) for the
         linear term rhs (nf,) with the pins moved over and the rows' right-hand sides dd
         (k,), ee (kr,); or (nf,m) for m columns of each, by one pass over the factor."""
+        factor, q = self._border[:2]
+        w, y, _ = self._border_forward(factor.forward(rhs), dd, ee)
+        zf = factor.backward(w)
+        zf[q] = y          # the rows' values as solved (the back-substitution rounds them)
+        return zf
+
+    def _border_forward(self, w, dd, ee):
+        """(u, y, d) on the rows-last path from w = L^-1 P rhs (nf,) or (nf,m): the row
+        vertices' values y (t,) or (t,m) minimising ||L_tt^H y - w_t||^2 under the rows,
+        u = w with its last t rows replaced by L_tt^H y (then z_f = P^T L^-H u), and
+        d = L_tt^H y - w_t, the rows' share of the energy (||d||^2 above the free one)."""
         import scipy.linalg as sla
         factor, q, B, M, el, Q, R = self._border
         t, nf = len(q), len(self.fi)
-        w = factor.forward(rhs)
         dd, ee = np.asarray(dd), np.asarray(ee, dtype=np.float64)
         t0 = el.offset(np.concatenate([dd.real, dd.imag, ee]))
         wt = w[nf - t:]
         eta = sla.solve_triangular(R, Q.T @ (np.concatenate([wt.real, wt.imag]) - M @ t0))
         x = el.T @ eta + t0
         y = x[:t] + 1j * x[t:]
-        w[nf - t:] = B @ y
-        zf = factor.backward(w)
-        zf[q] = y          # the rows' values as solved (the back-substitution rounds them)
-        return zf
+        u = w.copy()
+        u[nf - t:] = B @ y
+        return u, y, u[nf - t:] - wt
 
     def solve_pins(self, zcs) -> list:
         """[(N,) complex minimiser for each pin position zc (len(bi),) of zcs], the other
@@ -503,6 +512,49 @@ class ConstrainedQuadratic:
         wz = self.Wb.conj().T @ Z
         zf = self._border_solve(-(self.Hfb @ Z), -(self.Cb @ Z), -np.real(wz))
         return [self.full(zf[:, j], Z[:, j]) for j in range(Z.shape[1])]
+
+    def pins_form(self, zcs, H=None):
+        """(E, combine) of the minimisers x_j of `solve_pins` for the pin positions zcs
+        (m of them, each (len(bi),)): E (m,m) real, E_jk = Re(x_j^H H x_k), and
+        combine(a) the (N,) minimiser sum_j a_j x_j of real weights a (m,)
+        (`lscm._rotated_solution`: x(psi) = cos psi x_1 + sin psi x_2).
+
+        On the rows-last path from the factor's side: with u_j, d_j of `_border_forward`
+        and w_j = L^-1 P rhs_j, x_j^H H x_k = d_j^H d_k - w_j^H w_k + zc_j^H H_bb zc_k (the
+        free energy plus the rows' share), so one forward pass (one column when the pin
+        sets are complex multiples of the first: w is complex-linear in them) and one
+        backward pass of the combination, no product with H. Otherwise from `solve_pins`
+        and H (N,N), by default this problem's."""
+        Z = np.column_stack([self._pins(zc) for zc in zcs])
+        if not self.bordered:
+            H = self._H if H is None else H
+            x = self.solve_pins(list(Z.T))
+            Hx = [H @ v for v in x]
+            E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
+            return E, lambda a: sum(aj * xj for aj, xj in zip(a, x))
+        factor, q = self._border[:2]
+        W = self._pin_forward(factor, Z)
+        wz = self.Wb.conj().T @ Z
+        u, y, d = self._border_forward(W, -(self.Cb @ Z), -np.real(wz))
+        Hbb = self._H[self.bi][:, self.bi]
+        E = np.real(d.conj().T @ d - W.conj().T @ W + Z.conj().T @ (Hbb @ Z))
+
+        def combine(a):
+            a = np.asarray(a, dtype=np.float64)
+            zf = factor.backward(u @ a)
+            zf[q] = y @ a
+            return self.full(zf, Z @ a)
+        return E, combine
+
+    def _pin_forward(self, factor, Z) -> np.ndarray:
+        """(nf,m) L^-1 P rhs_j for the pins' columns Z (k,m), rhs_j = -H_fb Z_j: one
+        forward pass of the first column when the others are complex multiples of it."""
+        first = Z[:, 0]
+        norm = np.vdot(first, first)
+        scale = np.array([np.vdot(first, c) / norm if norm else 0.0 for c in Z.T])
+        if norm and np.array_equal(first[:, None] * scale, Z):
+            return factor.forward(-(self.Hfb @ first))[:, None] * scale
+        return factor.forward(-(self.Hfb @ Z))
 
     def _hs_times(self, t) -> np.ndarray:
         """(2nf,) real_matrix(H_ff) @ t for t = [t_u; t_v] (real split). Without the split
@@ -905,18 +957,22 @@ def ordered(ordering):
     return lambda Hff, fi: factor_positive_definite(Hff, ordering=np.argsort(order[fi]))
 
 
-def last_order(Hff, last, order=None) -> np.ndarray | None:
-    """(nf,) int elimination order of H_ff (nf,nf): `order` (nf,), by default the AMD order
-    of its graph (`substitution.vertex_order`), with the positions `last` moved to the end
-    in their order there (the rows-last path: their Schur complement is then the factor's
-    last columns); None without cvxopt and `order`."""
-    from .substitution import vertex_order
-    order = vertex_order(Hff) if order is None else np.asarray(order, dtype=np.int64)
-    if order is None:
-        return None
-    is_last = np.zeros(Hff.shape[0], dtype=bool)
-    is_last[np.asarray(last, dtype=np.int64)] = True
-    return np.concatenate([order[~is_last[order]], order[is_last[order]]])
+def last_order(last, order=None):
+    """`linalg.factor_positive_definite`'s ``ordering=`` for H_ff (nf,nf) with the positions
+    `last` moved to the end in their order there (the rows-last path: their Schur complement
+    is then the factor's last columns): of `order` (nf,) when given, an (nf,) int array;
+    else a callable making the AMD order of H_ff's graph from the lower triangle CHOLMOD
+    is given (`linalg.amd_order`: the triangle built once for the order and the factor)."""
+    last = np.asarray(last, dtype=np.int64)
+
+    def moved(base):
+        is_last = np.zeros(len(base), dtype=bool)
+        is_last[last] = True
+        return np.concatenate([base[~is_last[base]], base[is_last[base]]])
+    if order is not None:
+        return moved(np.asarray(order, dtype=np.int64))
+    from .linalg import amd_order
+    return lambda lower: moved(amd_order(lower))
 
 
 def rows_last(vertices, ranks=None):
@@ -935,7 +991,7 @@ def rows_last(vertices, ranks=None):
         pos = pos[(pos < len(fi)) & (fi[np.minimum(pos, len(fi) - 1)] == vertices)]
         order = None if ranks is None else np.argsort(np.asarray(ranks)[fi])
         if backend() == "cholmod" and len(fi) >= DENSE_BELOW and len(pos):
-            order = last_order(Hff, pos, order)
+            order = last_order(pos, order)
         return factor_positive_definite(Hff, ordering=order)
     return make
 

@@ -253,6 +253,10 @@ def factor_positive_definite(A, ordering=None) -> Factor:
         minimum degree on A^T + A, CHOLMOD's AMD): `ordering[k]` is eliminated k-th; or
         None. For several matrices on one mesh graph an order computed once saves the
         ordering phase, which is a third of SuperLU's time on a 400k x 400k LinABF system.
+        Or a callable (lower) -> (n,) int computing the order for CHOLMOD from the lower
+        triangle it is given (a cvxopt spmatrix, `amd_order`): the triangle is then built
+        once for both (a third of the ordering's cost at 200k unknowns); other backends
+        use their own order then.
 
     Raises
     ------
@@ -263,7 +267,9 @@ def factor_positive_definite(A, ordering=None) -> Factor:
     """
     A = _checked(A)
     p = None
-    if ordering is not None:
+    if callable(ordering):
+        p = ordering
+    elif ordering is not None:
         p = np.asarray(ordering, dtype=np.int64)
         if p.shape != (A.shape[0],):
             raise ValueError(f"ordering has shape {p.shape}, matrix is {A.shape}")
@@ -276,18 +282,41 @@ def factor_positive_definite(A, ordering=None) -> Factor:
 
 
 def _sparse_factor(A, p) -> Factor:
-    """`factor_positive_definite` of checked A with ordering p (or None) by the backend in
-    use, CHOLMOD falling back to SuperLU with a note."""
+    """`factor_positive_definite` of checked A with ordering p (an array, a callable of
+    CHOLMOD's lower triangle, or None) by the backend in use, CHOLMOD falling back to
+    SuperLU with a note."""
     if backend() == "cholmod" and A.shape[0] > 0:
-        factor, note = _cholmod(A, p)
+        lower = _lower_of(A)
+        if callable(p):
+            p = _given_order(p(lower[0]), A.shape[0])
+        factor, note = _cholmod(A, p, lower)
         if factor is not None:
             _record("cholmod")
             return factor
     else:
         note = None
+        p = None if callable(p) else p
     factor = _superlu_for(A, p)
     _record("superlu", note)
     return factor
+
+
+def _given_order(order, n: int) -> np.ndarray | None:
+    """(n,) int64 of an order a callable ``ordering`` computed (None: the backend's)."""
+    if order is None:
+        return None
+    p = np.asarray(order, dtype=np.int64).ravel()
+    if p.shape != (n,):
+        raise ValueError(f"ordering has shape {p.shape}, matrix is ({n}, {n})")
+    return p
+
+
+def amd_order(lower) -> np.ndarray:
+    """(n,) int64 cvxopt's approximate minimum degree order of the graph of `lower`, the
+    (n,n) lower triangle of a symmetric pattern as a cvxopt spmatrix (its values unused):
+    the one `factor_positive_definite` hands a callable ``ordering``."""
+    import cvxopt.amd
+    return np.asarray(cvxopt.amd.order(lower, uplo="L"), dtype=np.int64).ravel()
 
 
 def _automatic() -> bool:
@@ -613,12 +642,13 @@ def _fallback_note(n: int, failure: str) -> str:
             "instead")
 
 
-def _cholmod(A, p) -> tuple[Factor | None, str | None]:
+def _cholmod(A, p, lower=None) -> tuple[Factor | None, str | None]:
     """(CHOLMOD factor of checked A with ordering p or AMD, None), or (None, the fallback
-    note) when CHOLMOD fails at run time. MeshError before a factor that would not fit."""
+    note) when CHOLMOD fails at run time. MeshError before a factor that would not fit.
+    lower : `_lower_of(A)` when the caller has it."""
     import cvxopt
     cholmod, _ = cholmod_import()
-    lower = _lower_of(A)
+    lower = _lower_of(A) if lower is None else lower
     S = lower[0]
     try:
         with _CHOLMOD_LOCK:

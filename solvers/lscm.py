@@ -693,13 +693,11 @@ def _rotated_solution(quad, H, zc, group):
     where the Schur path needs one back-substitution per row and a descent over psi.
     H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
     """
-    x = quad.solve_pins([zc, -1j * np.asarray(zc)])
-    Hx = [H @ v for v in x]
-    E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
+    E, combine = quad.pins_form([zc, -1j * np.asarray(zc)], H)
     _, vec = np.linalg.eigh((E + E.T) / 2)
     c, s = vec[:, 0]
     psi = float(np.arctan2(s, c))
-    return np.exp(1j * psi) * (c * x[0] + s * x[1]), {group: psi}
+    return np.exp(1j * psi) * combine([c, s]), {group: psi}
 
 
 def _locks_hold(z, lines, psi) -> bool:

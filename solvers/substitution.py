@@ -195,10 +195,11 @@ def vertex_order(H):
     except ImportError:
         return None
     import scipy.sparse as sp
+    from .linalg import amd_order
     low = sp.tril(sp.csr_matrix(H), format="coo")
     n = H.shape[0]
-    A = cvxopt.spmatrix(1.0, low.row.astype(np.int64), low.col.astype(np.int64), (n, n))
-    return np.asarray(cvxopt.amd.order(A, uplo="L"), dtype=np.int64).ravel()
+    return amd_order(cvxopt.spmatrix(1.0, low.row.astype(np.int64), low.col.astype(np.int64),
+                                     (n, n)))
 
 
 # A kept unknown on which more eliminated ones depend than this (a line's offset, a rigid
