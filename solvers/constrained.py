@@ -182,10 +182,15 @@ class ConstrainedQuadratic:
         if len(np.unique(self.bi)) != len(self.bi):
             raise ValueError("a vertex is pinned twice")
         self.fi = np.flatnonzero(self.free)
-        H = sp.csr_matrix(H)
+        given, H = H, sp.csr_matrix(H)
         previous = getattr(self, "_previous_arg", None)
         self.cut = None
-        if previous is None:      # a one-off system: the direct cut costs less than a FreeCut
+        same = (previous is not None and getattr(previous, "_given", None) is given
+                and np.array_equal(previous.bi, self.bi))
+        if same:                  # the previous problem's own H and pins: its blocks serve
+            self.Hff, self.Hfb = previous.Hff, previous.Hfb
+            self.cut = previous.cut
+        elif previous is None:    # a one-off system: the direct cut costs less than a FreeCut
             rows = H[self.fi]
             self.Hff = rows[:, self.fi].tocsc()
             self.Hfb = rows[:, self.bi].tocsc()
@@ -211,6 +216,7 @@ class ConstrainedQuadratic:
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
         self._H, self._schur_max_rows, self._plain = H, schur_max_rows, None
+        self._given = given       # the matrix object passed: a next problem on it shares H's cut
         # an earlier reduced factor to refactor (`refactoring`), else None
         self._reduced_arg, self._reduced = getattr(self, "_reduced_arg", None), None
         self._product_arg = getattr(self, "_product_arg", None)

@@ -423,8 +423,10 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
     """``refactoring(..., previous=)`` (a reweighting round: the same pattern, pins and rows,
     other values): H's free blocks come from the earlier `FreeCut` and the rows' elimination
     is the earlier one, and both give exactly what a fresh set-up computes (a gather of the
-    same values, an elimination of the same rows), so the solves agree bit for bit; other
-    pins or another pattern make a new cut."""
+    same values, an elimination of the same rows), so the solves agree bit for bit; on the
+    very matrix and pins of the previous one (the plain solve's H for the first constrained
+    solve) its blocks themselves serve, no cut made; other pins or another pattern make a
+    new cut."""
     import scipy.sparse as sp
     from constrained_unwrap.solvers.constrained import FreeCut
     H, pins, zc, C, d, W, src, r = problem(name, complex_energy=True)
@@ -438,15 +440,24 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
                                               previous=first)
     again = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True,
                                              previous=second)
+    H3 = conformal_energy_matrix(geom, weight[::-1].copy())
+    third = ConstrainedQuadratic.refactoring(None, H3, pins, C, W, src, border=True,
+                                             previous=again)
     fresh = ConstrainedQuadratic.refactoring(None, H2, pins, C, W, src, border=True)
-    assert first.cut is None and second.cut is not None     # made for the rounds to come
-    assert again.bordered and again.cut is second.cut
+    fresh3 = ConstrainedQuadratic.refactoring(None, H3, pins, C, W, src, border=True)
+    assert first.cut is None and second.cut is None         # the same H: its blocks shared
+    assert second.Hff is first.Hff and second.Hfb is first.Hfb
+    assert again.bordered and again.cut is not None          # made for the rounds to come
+    assert third.bordered and third.cut is again.cut
     assert second._border[4] is first._border[4] and again._border[4] is first._border[4]
-    for a, b in ((again.Hff, fresh.Hff), (again.Hfb, fresh.Hfb), (second.Hff, first.Hff)):
+    assert third._border[4] is first._border[4]
+    for a, b in ((again.Hff, fresh.Hff), (again.Hfb, fresh.Hfb), (third.Hff, fresh3.Hff),
+                 (third.Hfb, fresh3.Hfb)):
         assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
         assert np.array_equal(a.data, b.data)
     assert np.array_equal(again.solve(r, zc, d), fresh.solve(r, zc, d))
-    other = ConstrainedQuadratic.refactoring(None, H2, pins[:1], C, W, src, border=True,
-                                             previous=again)
-    assert other.cut is not None and other.cut is not again.cut
+    assert np.array_equal(third.solve(r, zc, d), fresh3.solve(r, zc, d))
+    other = ConstrainedQuadratic.refactoring(None, H3, pins[:1], C, W, src, border=True,
+                                             previous=third)
+    assert other.cut is not None and other.cut is not third.cut
     assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
