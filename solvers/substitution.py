@@ -38,6 +38,9 @@ DROP_TOL = 1e-14
 # beyond it `eliminate` returns None (a big kept region: the caller keeps its Schur/KKT
 # path). Measured: QR with pivoting of a real 2000 x 1000 block (2e9) 0.34 s, complex 0.96 s.
 MAX_COMPONENT_WORK = 2e9
+# Entries (rows x unknowns) up to which `eliminate` cuts its blocks from a dense copy of the
+# rows (8 MB): the rows-last path's rows on the row vertices' unknowns, not the whole island's.
+DENSE_ROWS_ENTRIES = 10 ** 6
 
 
 class Elimination:
@@ -70,11 +73,13 @@ def _components(A):
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
     m, n = A.shape
-    P = sp.csr_matrix((np.ones(len(A.indices)), A.indices, A.indptr), shape=(m, n))
-    G = sp.bmat([[None, P], [P.T, None]], format="csr")
+    # the bipartite graph rows -> columns, one direction only (undirected components read
+    # both): row r's columns are A's row r shifted past the m row nodes, csr as it is
+    indptr = np.concatenate([A.indptr, np.full(n, A.indptr[-1], dtype=A.indptr.dtype)])
+    G = sp.csr_matrix((np.ones(len(A.indices)), A.indices + m, indptr), shape=(m + n, m + n))
     _, label = connected_components(G, directed=False)
     col = label[m:].copy()
-    col[np.diff(sp.csc_matrix(P).indptr) == 0] = -1
+    col[np.bincount(A.indices, minlength=n) == 0] = -1
     return label[:m], col
 
 
@@ -97,6 +102,9 @@ def eliminate(A, max_work: float | None = None):
     max_work = MAX_COMPONENT_WORK if max_work is None else max_work
     m, n = A.shape
     rlab, clab = _components(A)
+    # rows on few unknowns (the rows-last path's: the row vertices only): the blocks are
+    # cut from one dense copy instead of two sparse fancy indexings each
+    dense = A.toarray() if m * n <= DENSE_ROWS_ENTRIES else None
     order_r, order_c = np.argsort(rlab, kind="stable"), np.argsort(clab, kind="stable")
     labels = np.unique(rlab)
     rsplit = np.searchsorted(rlab[order_r], labels)
@@ -110,7 +118,7 @@ def eliminate(A, max_work: float | None = None):
             continue                      # a row on no unknown (all its vertices pinned)
         if mc * nc * min(mc, nc) * (3 if np.iscomplexobj(A.data) else 1) > max_work:
             return None
-        block = A[rows][:, cols].toarray()
+        block = dense[np.ix_(rows, cols)] if dense is not None else A[rows][:, cols].toarray()
         Q, R, piv = sla.qr(block, mode="economic", pivoting=True)
         diag = np.abs(np.diag(R))
         r = int(np.count_nonzero(diag > RANK_TOL * diag[0])) if len(diag) else 0
@@ -170,10 +178,17 @@ def real_rows(Cf, Wf):
     c z: [Re c, -Im c] and [Im c, Re c]) and of the real rows Re(w^H z) of the columns
     Wf (nf,kr) ([Re w, Im w])."""
     import scipy.sparse as sp
-    Cf = sp.csr_matrix(Cf)
-    W = sparse_columns(Wf).T.tocsr()
-    return sp.vstack([sp.hstack([Cf.real, -Cf.imag]), sp.hstack([Cf.imag, Cf.real]),
-                      sp.hstack([W.real, W.imag])], format="csr")
+    C = sp.coo_matrix(Cf)
+    W = sparse_columns(Wf).tocoo()             # (nf,kr): row j of the result is its column j
+    k, nf = C.shape
+    kr = W.shape[1]
+    # the six blocks' triplets at once (every stored entry kept, zeros included: the
+    # pattern is the rows' structure), one sort into csr
+    rows = np.concatenate([C.row, C.row, k + C.row, k + C.row, 2 * k + W.col, 2 * k + W.col])
+    cols = np.concatenate([C.col, nf + C.col, C.col, nf + C.col, W.row, nf + W.row])
+    vals = np.concatenate([C.data.real, -C.data.imag, C.data.imag, C.data.real,
+                           W.data.real, W.data.imag]).astype(np.float64)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * k + kr, 2 * nf))
 
 
 def real_matrix(H):
