@@ -99,6 +99,32 @@ def _trailing_holds(factor, A, L, pivots) -> bool:
     return True
 
 
+def _positions(index, n: int) -> np.ndarray:
+    """(n,) int64: position of each of 0..n-1 in `index` (distinct), -1 elsewhere."""
+    where = np.full(n, -1, dtype=np.int64)
+    where[index] = np.arange(len(index))
+    return where
+
+
+def _vertex_part(M, axis: int, where, fmt: str):
+    """M's columns (axis 1) or rows (axis 0) v with where[v] >= 0, renumbered where[v], as
+    csc or csr: ``M[:, index]`` (``M[index]``) for the index `where` numbers, by one pass
+    over M's few entries (the rows' blocks) instead of scipy's fancy indexing, whose fixed
+    costs dominate on these; every stored entry kept."""
+    import scipy.sparse as sp
+    coo = sp.coo_matrix(M)
+    major = coo.col if axis == 1 else coo.row
+    new = where[major]
+    keep = new >= 0
+    count = int(where.max(initial=-1)) + 1
+    if axis == 1:
+        rows, cols, shape = coo.row[keep], new[keep], (M.shape[0], count)
+    else:
+        rows, cols, shape = new[keep], coo.col[keep], (count, M.shape[1])
+    part = sp.coo_matrix((coo.data[keep], (rows, cols)), shape=shape)
+    return part.tocsc() if fmt == "csc" else part.tocsr()
+
+
 class FreeCut:
     """H's blocks on the free vertices, H_ff (nf,nf) and H_fb (nf,k) csc, cut out of any
     matrix of one csr pattern by one gather of its values each: the cut's index work (two
@@ -209,9 +235,12 @@ class ConstrainedQuadratic:
         else:
             W = np.asarray(W)
         self.C, self.W = C, W
-        self.Cf = C[:, self.fi].tocsc()
-        self.Cb = C[:, self.bi].tocsc()
-        self.Wf, self.Wb = W[self.fi], W[self.bi]
+        parts = [_positions(index, self.N) for index in (self.fi, self.bi)]
+        self.Cf, self.Cb = (_vertex_part(C, 1, where, "csc") for where in parts)
+        if sp.issparse(W):
+            self.Wf, self.Wb = (_vertex_part(W, 0, where, "csr") for where in parts)
+        else:
+            self.Wf, self.Wb = W[self.fi], W[self.bi]
         self.sources = np.asarray(list(sources), dtype=object)
         self.k, self.kr = C.shape[0], W.shape[1]
         self._factor_arg, self._factor = factor, None
