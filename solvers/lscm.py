@@ -446,6 +446,14 @@ REWEIGHT_CLAMP = 10.0
 # and face-200k to the same layout, and three more on camelhead for 2.2 % (README,
 # "Benchmarks").
 REWEIGHT_MIN_FALL = 0.05
+# A round whose face weights would differ from the last ones by less than this (the
+# area-weighted mean of |log(w / w_last)|, `_weights_change`) is not run: the iteration is
+# at its fixed point up to a change that, on the benchmark meshes, moved the objective by
+# 4.2 % or less (weights change before the round -> its fall: lion 0.059 -> 1.8 %,
+# camelhead 0.043 -> 0.5 %, face 0.056 -> -1.5 %, face-50k 0.075 -> 8.8 % then 0.030 ->
+# -22.8 %, face-200k 0.039 -> 4.2 %), while each round costs one refactorization and one
+# constrained solve (README, "Constraints by substitution").
+REWEIGHT_MIN_CHANGE = 0.065
 
 
 def conformal_objective(geom, z, m_real, derivatives=None) -> float:
@@ -460,6 +468,12 @@ def conformal_objective(geom, z, m_real, derivatives=None) -> float:
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
 
 
+def _weights_change(areas, w, w_last) -> float:
+    """sum_T A_T |log(w_T / w_last_T)| / sum_T A_T over faces (m,): how far a round's
+    face weights w moved from the last round's w_last (both positive)."""
+    return float((areas * np.abs(np.log(w / w_last))).sum() / areas.sum())
+
+
 def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     """Iteratively reweighted constrained LSCM.
 
@@ -471,7 +485,9 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     pattern never changes: `constrained.refactored` of `factor`, the plain solve's factor,
     which is not used after) and one constrained solve. The rounds stop after the first one
     that does not lower the best objective by at least `REWEIGHT_MIN_FALL` (5 %) of it (a
-    round costs as much as the constrained solve itself), and the round with the smallest
+    round costs as much as the constrained solve itself), or before one whose weights
+    differ from the last round's by less than `REWEIGHT_MIN_CHANGE` (the fixed point
+    reached: the round would barely move), and the round with the smallest
     objective is kept, so the result is never worse than plain constrained LSCM by that
     measure.
 
@@ -488,6 +504,7 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     derivatives = geom.complex_derivatives(z)
     objectives = [conformal_objective(geom, z, m_real, derivatives)]
     best = (objectives[0], z, warnings)
+    w_last = None
     for _ in range(rounds):
         s2 = np.abs(derivatives[0][:m_real]) ** 2
         med = np.median(s2)
@@ -495,6 +512,10 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             break
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
+        if w_last is not None and _weights_change(
+                geom.areas[:m_real], w[:m_real], w_last) < REWEIGHT_MIN_CHANGE:
+            break
+        w_last = w[:m_real]
         H = conformal_energy_matrix(geom, w)
         if problem.z_free is None or _needs_reweighted_free(problem):
             # same pattern every round: one symbolic analysis for all of them

@@ -224,15 +224,33 @@ def _objectives(monkeypatch):
     return seen
 
 
+def _weight_changes(monkeypatch):
+    """The `lscm._weights_change` values the rounds computed (one before each round
+    after the first)."""
+    import constrained_unwrap.solvers.lscm as lscm_module
+    seen = []
+    original = lscm_module._weights_change
+
+    def spy(*args):
+        seen.append(original(*args))
+        return seen[-1]
+    monkeypatch.setattr(lscm_module, "_weights_change", spy)
+    return seen
+
+
 @pytest.mark.parametrize("rounds", [1, 6])
 def test_reweighting_stops_after_the_round_that_stops_falling(monkeypatch, camel, rounds):
     """Every round run but the last lowered the best objective by more than
-    REWEIGHT_MIN_FALL of it; the last one did not, or it was the last allowed; the round
-    kept is the best one (the final layout's objective is the minimum, to rounding)."""
-    from constrained_unwrap.solvers.lscm import (REWEIGHT_MIN_FALL, conformal_objective)
+    REWEIGHT_MIN_FALL of it and (from the second) had weights at least REWEIGHT_MIN_CHANGE
+    from the last round's; the last one did not fall so, or it was the last allowed, or the
+    next round's weights were within REWEIGHT_MIN_CHANGE; the round kept is the best one
+    (the final layout's objective is the minimum, to rounding)."""
+    from constrained_unwrap.solvers.lscm import (REWEIGHT_MIN_CHANGE, REWEIGHT_MIN_FALL,
+                                                  conformal_objective)
     from constrained_unwrap.solvers.mesh import MeshGeometry
     V, F, w = camel
     seen = _objectives(monkeypatch)
+    changes = _weight_changes(monkeypatch)
     UV, info, _ = _solve(V, F, [Constraint("line", "spine", vertices=w.chord(18))],
                          reweight_iterations=rounds)
     (objectives, z), = seen
@@ -241,9 +259,35 @@ def test_reweighting_stops_after_the_round_that_stops_falling(monkeypatch, camel
     for k in range(1, len(objectives) - 1):
         assert objectives[k] < best[k - 1] * (1 - REWEIGHT_MIN_FALL), objectives
     last = len(objectives) - 1
-    assert last == rounds or objectives[last] >= best[last - 1] * (1 - REWEIGHT_MIN_FALL)
+    ran = changes[:last - 1]            # the changes before rounds 2 .. last
+    assert all(c >= REWEIGHT_MIN_CHANGE for c in ran), changes
+    skipped = len(changes) == last and changes[-1] < REWEIGHT_MIN_CHANGE
+    assert last == rounds or skipped or \
+        objectives[last] >= best[last - 1] * (1 - REWEIGHT_MIN_FALL)
     q = conformal_objective(MeshGeometry(V, F), UV[:, 0] + 1j * UV[:, 1], len(F))
     assert abs(q - min(objectives)) <= 1e-9 * min(objectives), (q, objectives)
+
+
+def test_a_round_with_nearly_the_last_weights_would_not_have_paid(monkeypatch, camel):
+    """Camelhead with one line: the second round's weights are within
+    REWEIGHT_MIN_CHANGE of the first's (measured 0.011), so it is not run; run anyway
+    (the rule off) it does not lower the objective by REWEIGHT_MIN_FALL, so the rounds
+    keep the same layout either way."""
+    import constrained_unwrap.solvers.lscm as lscm_module
+    from constrained_unwrap.solvers.lscm import REWEIGHT_MIN_FALL
+    V, F, w = camel
+    cons = [Constraint("line", "spine", vertices=w.chord(18))]
+    seen = _objectives(monkeypatch)
+    changes = _weight_changes(monkeypatch)
+    UV, info, _ = _solve(V, F, cons)
+    assert changes[-1] < lscm_module.REWEIGHT_MIN_CHANGE
+    monkeypatch.setattr(lscm_module, "REWEIGHT_MIN_CHANGE", 0.0)
+    UV_all, info_all, _ = _solve(V, F, cons)
+    (short, _), (full, _) = seen
+    assert len(full) > len(short) and full[:len(short)] == pytest.approx(short, rel=1e-12)
+    assert min(full[len(short):]) >= min(short) * (1 - REWEIGHT_MIN_FALL), (short, full)
+    if min(full) == min(short):
+        assert np.abs(UV_all - UV).max() <= 1e-9 * np.ptp(UV)
 
 
 def test_a_constrained_solve_analyses_each_pattern_once(cholmod_calls, camel):
