@@ -190,7 +190,10 @@ def circle_relations(V, F, c: Constraint, geom=None) -> list[EdgeRelation]:
 
 
 def _surface_up(V, F, verts) -> np.ndarray:
-    touching = np.isin(F, verts).any(axis=1)
+    # a vertex mask gathered per corner: np.isin sorts the whole (m,3) face array
+    marked = np.zeros(len(V), dtype=bool)
+    marked[np.asarray(verts, dtype=np.int64)] = True
+    touching = marked[F].any(axis=1)
     return face_normals(V, F[touching]).sum(axis=0)
 
 

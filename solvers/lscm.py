@@ -439,7 +439,8 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
 REWEIGHT_CLAMP = 10.0
 # A reweighting round that lowers the scale-invariant objective by less than this fraction
 # ends the rounds (per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2): the
-# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %), and on the benchmark
+# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %; those last rounds are now
+# not run at all, `REWEIGHT_MIN_CHANGE`), and on the benchmark
 # meshes the round after one below 5 % rose or fell by at most 1 % (camelhead with a line
 # and a kept part: 0.5 % then 1.0, 0.7, 0.5 %), while every round costs one
 # refactorization and one constrained solve. It was 1e-3, which ran one round more on lion
@@ -451,8 +452,9 @@ REWEIGHT_MIN_FALL = 0.05
 # at its fixed point up to a change that, on the benchmark meshes, moved the objective by
 # 4.2 % or less (weights change before the round -> its fall: lion 0.059 -> 1.8 %,
 # camelhead 0.043 -> 0.5 %, face 0.056 -> -1.5 %, face-50k 0.075 -> 8.8 % then 0.030 ->
-# -22.8 %, face-200k 0.039 -> 4.2 %), while each round costs one refactorization and one
-# constrained solve (README, "Constraints by substitution").
+# -22.8 %, face-200k 0.039 -> 4.2 %: the one round run, face-50k's third, sits closest),
+# while each round costs one refactorization and one constrained solve (README,
+# "Benchmarks": flips and per-face measures with and without the rounds skipped).
 REWEIGHT_MIN_CHANGE = 0.065
 
 
