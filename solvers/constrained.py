@@ -569,10 +569,9 @@ class ConstrainedQuadratic:
             return E, lambda a: sum(aj * xj for aj, xj in zip(a, x))
         factor, q = self._border[:2]
         W = self._pin_forward(factor, Z)
-        wz = self.Wb.conj().T @ Z
+        wz = (self.Wb.T @ Z.conj()).conj()            # W_b^H Z without transposed copies
         u, y, d = self._border_forward(W, -(self.Cb @ Z), -np.real(wz))
-        Hbb = self._H[self.bi][:, self.bi]
-        E = np.real(d.conj().T @ d - W.conj().T @ W + Z.conj().T @ (Hbb @ Z))
+        E = np.real(d.conj().T @ d - W.conj().T @ W + Z.conj().T @ (self._pinned_block() @ Z))
 
         def combine(a):
             a = np.asarray(a, dtype=np.float64)
@@ -580,6 +579,19 @@ class ConstrainedQuadratic:
             zf[q] = y @ a
             return self.full(zf, Z @ a)
         return E, combine
+
+    def _pinned_block(self) -> np.ndarray:
+        """(k,k) dense H_bb, H on the pinned vertices, read from H's pinned rows (two
+        sparse fancy indexings cost more than the rest of a small island's pin solve)."""
+        H, bi = self._H, self.bi
+        where = _positions(bi, self.N)
+        out = np.zeros((len(bi), len(bi)), dtype=H.dtype)
+        for a, v in enumerate(bi):
+            lo, hi = H.indptr[v], H.indptr[v + 1]
+            cols = where[H.indices[lo:hi]]
+            keep = cols >= 0
+            np.add.at(out[a], cols[keep], H.data[lo:hi][keep])
+        return out
 
     def _pin_forward(self, factor, Z) -> np.ndarray:
         """(nf,m) L^-1 P rhs_j for the pins' columns Z (k,m), rhs_j = -H_fb Z_j: one
