@@ -113,6 +113,7 @@ def _vertex_part(M, axis: int, where, fmt: str):
     costs dominate on these; every stored entry kept."""
     import scipy.sparse as sp
     coo = sp.coo_matrix(M)
+    coo.sum_duplicates()                 # canonical: one entry per (row, column)
     major = coo.col if axis == 1 else coo.row
     new = where[major]
     keep = new >= 0
@@ -121,8 +122,13 @@ def _vertex_part(M, axis: int, where, fmt: str):
         rows, cols, shape = coo.row[keep], new[keep], (M.shape[0], count)
     else:
         rows, cols, shape = new[keep], coo.col[keep], (count, M.shape[1])
-    part = sp.coo_matrix((coo.data[keep], (rows, cols)), shape=shape)
-    return part.tocsc() if fmt == "csc" else part.tocsr()
+    # the compressed arrays directly (the few entries sorted by major, then minor index)
+    outer, inner = (cols, rows) if fmt == "csc" else (rows, cols)
+    order = np.lexsort((inner, outer))
+    indptr = np.zeros((shape[1] if fmt == "csc" else shape[0]) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(outer, minlength=len(indptr) - 1), out=indptr[1:])
+    return compressed_matrix(fmt, coo.data[keep][order], inner[order].astype(np.int64),
+                             indptr, shape)
 
 
 class FreeCut:
