@@ -62,15 +62,13 @@ def test_straightness_measure():
     assert straighten.straightness(UV, chain) == pytest.approx(10 * h / 11 / length, rel=1e-12)
 
 
-# Measured (README table): ours wins on camelhead and face on every count; on lion its
-# conformal mean is 1.517 against ANGLE_BASED + Straighten's 1.504 (it wins the 2-ring, the
-# flips and against CONFORMAL + Straighten): a strict expected failure, so a fix shows up.
-LION = pytest.param("lion.off", marks=pytest.mark.xfail(
-    strict=True, reason="conformal mean 1.517 vs ANGLE_BASED + Straighten 1.504"))
+# Measured (README table): ours wins on every count but area on all three (lion's conformal
+# mean 1.416 against ANGLE_BASED + Straighten's 1.504; it was 1.517 - 1.620, a strict
+# expected failure, before the reweighting rounds stopped at their fixed point).
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["camelhead.off", "face.obj", LION])
+@pytest.mark.parametrize("name", ["camelhead.off", "face.obj", "lion.off"])
 def test_ours_straight_and_less_distorted_than_straighten(bpy_scene, name):
     V, F = real_mesh(name)
     rows = straighten.compare(Path(name).stem, V, F, ours_straightened=False)
