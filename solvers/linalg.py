@@ -255,8 +255,7 @@ def factor_positive_definite(A, ordering=None) -> Factor:
         ordering phase, which is a third of SuperLU's time on a 400k x 400k LinABF system.
         Or a callable (lower) -> (n,) int computing the order for CHOLMOD from the lower
         triangle it is given (a cvxopt spmatrix, `amd_order`): the triangle is then built
-        once for both (a third of the ordering's cost at 200k unknowns); other backends
-        use their own order then.
+        once for the order and the factor; other backends use their own order then.
 
     Raises
     ------

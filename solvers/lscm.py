@@ -449,12 +449,10 @@ REWEIGHT_CLAMP = 10.0
 REWEIGHT_MIN_FALL = 0.05
 # A round whose face weights would differ from the last ones by less than this (the
 # area-weighted mean of |log(w / w_last)|, `_weights_change`) is not run: the iteration is
-# at its fixed point up to a change that, on the benchmark meshes, moved the objective by
-# 4.2 % or less (weights change before the round -> its fall: lion 0.059 -> 1.8 %,
-# camelhead 0.043 -> 0.5 %, face 0.056 -> -1.5 %, face-50k 0.075 -> 8.8 % then 0.030 ->
-# -22.8 %, face-200k 0.039 -> 4.2 %: the one round run, face-50k's third, sits closest),
-# while each round costs one refactorization and one constrained solve (README,
-# "Benchmarks": flips and per-face measures with and without the rounds skipped).
+# at its fixed point, and on the benchmark meshes such a round moved the objective by 4.2 %
+# or less (or rose), while the one round above it (face-50k's third, 0.075) fell by 8.8 %;
+# each round costs one refactorization and one constrained solve (README, "Benchmarks":
+# the weight changes, falls, flips and per-face measures with and without those rounds).
 REWEIGHT_MIN_CHANGE = 0.065
 
 
