@@ -623,13 +623,21 @@ def _line_solution(rows, free_groups, spin, is_lock, lock_edges, z, fi):
 REWEIGHT_CLAMP = 10.0
 # A reweighting round that lowers the scale-invariant objective by less than this fraction
 # ends the rounds (per face the objective is |b|^2/|a|^2 = ((s1 - s2)/(s1 + s2))^2): the
-# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %), and on the benchmark
+# falls shrink fast (lion 47, 22, 1.8 %; face-200k 43, 45, 4.2 %; those last rounds are now
+# not run at all, `REWEIGHT_MIN_CHANGE`), and on the benchmark
 # meshes the round after one below 5 % rose or fell by at most 1 % (camelhead with a line
 # and a kept part: 0.5 % then 1.0, 0.7, 0.5 %), while every round costs one
 # refactorization and one constrained solve. It was 1e-3, which ran one round more on lion
 # and face-200k to the same layout, and three more on camelhead for 2.2 % (README,
 # "Benchmarks").
 REWEIGHT_MIN_FALL = 0.05
+# A round whose face weights would differ from the last ones by less than this (the
+# area-weighted mean of |log(w / w_last)|, `_weights_change`) is not run: the iteration is
+# at its fixed point, and on the benchmark meshes such a round moved the objective by 4.2 %
+# or less (or rose), while the one round above it (face-50k's third, 0.075) fell by 8.8 %;
+# each round costs one refactorization and one constrained solve (README, "Benchmarks":
+# the weight changes, falls, flips and per-face measures with and without those rounds).
+REWEIGHT_MIN_CHANGE = 0.065
 
 
 def conformal_objective(geom, z, m_real, derivatives=None) -> float:
@@ -644,6 +652,12 @@ def conformal_objective(geom, z, m_real, derivatives=None) -> float:
     return float((geom.areas[:m_real] * q).sum()) if np.isfinite(q).all() else float("inf")
 
 
+def _weights_change(areas, w, w_last) -> float:
+    """sum_T A_T |log(w_T / w_last_T)| / sum_T A_T over faces (m,): how far a round's
+    face weights w moved from the last round's w_last (both positive)."""
+    return float((areas * np.abs(np.log(w / w_last))).sum() / areas.sum())
+
+
 def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     """Iteratively reweighted constrained LSCM.
 
@@ -655,7 +669,9 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     pattern never changes: `constrained.refactored` of `factor`, the plain solve's factor,
     which is not used after) and one constrained solve. The rounds stop after the first one
     that does not lower the best objective by at least `REWEIGHT_MIN_FALL` (5 %) of it (a
-    round costs as much as the constrained solve itself), and the round with the smallest
+    round costs as much as the constrained solve itself), or before one whose weights
+    differ from the last round's by less than `REWEIGHT_MIN_CHANGE` (the fixed point
+    reached: the round would barely move), and the round with the smallest
     objective is kept, so the result is never worse than plain constrained LSCM by that
     measure.
 
@@ -672,6 +688,7 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
     derivatives = geom.complex_derivatives(z)
     objectives = [conformal_objective(geom, z, m_real, derivatives)]
     best = (objectives[0], z, warnings)
+    w_last = None
     for _ in range(rounds):
         s2 = np.abs(derivatives[0][:m_real]) ** 2
         med = np.median(s2)
@@ -679,6 +696,10 @@ def _reweighted(problem, weight, z, warnings, timings, rounds, factor=None):
             break
         w = weight.copy()
         w[:m_real] *= np.clip(med / np.maximum(s2, 1e-300), 1 / REWEIGHT_CLAMP, REWEIGHT_CLAMP)
+        if w_last is not None and _weights_change(
+                geom.areas[:m_real], w[:m_real], w_last) < REWEIGHT_MIN_CHANGE:
+            break
+        w_last = w[:m_real]
         H = conformal_energy_matrix(geom, w)
         if problem.z_free is None or _needs_reweighted_free(problem):
             # same pattern every round: one symbolic analysis for all of them
@@ -877,13 +898,11 @@ def _rotated_solution(quad, H, zc, group):
     where the Schur path needs one back-substitution per row and a descent over psi.
     H : (N,N) the energy's matrix (soft penalties included); zc : the pins' UVs.
     """
-    x = quad.solve_pins([zc, -1j * np.asarray(zc)])
-    Hx = [H @ v for v in x]
-    E = np.array([[np.real(np.vdot(a, hb)) for hb in Hx] for a in x])
+    E, combine = quad.pins_form([zc, -1j * np.asarray(zc)], H)
     _, vec = np.linalg.eigh((E + E.T) / 2)
     c, s = vec[:, 0]
     psi = float(np.arctan2(s, c))
-    return np.exp(1j * psi) * (c * x[0] + s * x[1]), {group: psi}
+    return np.exp(1j * psi) * combine([c, s]), {group: psi}
 
 
 def _locks_hold(z, lines, psi) -> bool:
