@@ -159,7 +159,9 @@ def bloat_victim(task, out_dir):
 @pytest.mark.parametrize("function, options, message", [
     (kill_victim, [], "worker process died: killed by SIGKILL (kill -9, or the system's "
                       "out-of-memory killer)"),
-    (hang_victim, ["--timeout", "4"], "timed out after 4 s"),
+    # the limit is wall time and covers the healthy inputs' workers too (start-up, imports,
+    # solve): 4 s timed them out as well on a loaded 2-core machine (load 6)
+    (hang_victim, ["--timeout", "15"], "timed out after 15 s"),
     (bloat_victim, ["--max-memory", "2000"], "out of memory (limit --max-memory 2000 MB)"),
 ])
 def test_one_input_fails_the_others_go_on(tmp_path, monkeypatch, capsys, function, options,
