@@ -131,6 +131,41 @@ def _vertex_part(M, axis: int, where, fmt: str):
                              indptr, shape)
 
 
+def _free_blocks(H, fi, bi) -> tuple:
+    """(H_ff, H_fb): H's blocks on the free rows fi and the free (fi) and pinned (bi)
+    columns, csc, ``H[fi][:, fi].tocsc()`` and ``H[fi][:, bi].tocsc()`` entry for entry.
+
+    H : (N,N) csr; fi : (nf,) sorted int64; bi : (k,) int64 in the pins' order. With
+    canonical indices both come from one transposition of H (its csc: columns with sorted
+    rows) by index arithmetic: scipy's two fancy indexings and two conversions are most of
+    a one-off set-up on a small island."""
+    if not H.has_canonical_format:
+        rows = H[fi]
+        return rows[:, fi].tocsc(), rows[:, bi].tocsc()
+    Hc = H.tocsc()
+    N, itype = H.shape[0], Hc.indices.dtype
+    new = _positions(fi, N)
+    row = new[Hc.indices]
+    col = np.repeat(new, np.diff(Hc.indptr))
+    ff = (row >= 0) & (col >= 0)
+    indptr = np.zeros(len(fi) + 1, dtype=itype)
+    np.cumsum(np.bincount(col[ff], minlength=len(fi)), out=indptr[1:])
+    Hff = compressed_matrix("csc", Hc.data[ff], row[ff].astype(itype), indptr,
+                            (len(fi), len(fi)))
+    # the pinned columns in the pins' order, each column's free rows kept in order
+    start, stop = Hc.indptr[bi].astype(np.int64), Hc.indptr[bi + 1].astype(np.int64)
+    width = stop - start
+    at = np.repeat(start - np.cumsum(width) + width, width) + np.arange(int(width.sum()))
+    keep = row[at] >= 0
+    at = at[keep]
+    indptr = np.zeros(len(bi) + 1, dtype=itype)
+    np.cumsum(np.bincount(np.repeat(np.arange(len(bi)), width)[keep], minlength=len(bi)),
+              out=indptr[1:])
+    Hfb = compressed_matrix("csc", Hc.data[at], row[at].astype(itype), indptr,
+                            (len(fi), len(bi)))
+    return Hff, Hfb
+
+
 class FreeCut:
     """H's blocks on the free vertices, H_ff (nf,nf) and H_fb (nf,k) csc, cut out of any
     matrix of one csr pattern by one gather of its values each: the cut's index work (two
@@ -223,9 +258,7 @@ class ConstrainedQuadratic:
             self.Hff, self.Hfb = previous.Hff, previous.Hfb
             self.cut = previous.cut
         elif previous is None:    # a one-off system: the direct cut costs less than a FreeCut
-            rows = H[self.fi]
-            self.Hff = rows[:, self.fi].tocsc()
-            self.Hfb = rows[:, self.bi].tocsc()
+            self.Hff, self.Hfb = _free_blocks(H, self.fi, self.bi)
         else:                     # a round: the cut of the previous one, or one to pass on
             cut = getattr(previous, "cut", None)
             self.cut = cut if cut is not None and cut.matches(H, self.bi) else \

@@ -488,21 +488,18 @@ class MeshGeometry:
         """(unique sorted edges, halfedge -> edge index, faces per edge), via int64 keys
         (a 1-D unique is an order of magnitude faster than ``np.unique(axis=0)``)."""
         H = self.halfedges
-        key = np.minimum(H[:, 0], H[:, 1]) * self.n + np.maximum(H[:, 0], H[:, 1])
-        # np.unique(key, return_inverse=True, return_counts=True) written out: the same
-        # stable argsort and arrays, without its second gather and its flag copies (a fifth
-        # of its time)
-        order = np.argsort(key, kind="stable")
+        n = self.n
+        key = np.minimum(H[:, 0], H[:, 1]) * n + np.maximum(H[:, 0], H[:, 1])
+        # np.unique(key, return_inverse=True, return_counts=True) written out, without its
+        # second gather and flag copies; below 2^16 vertices sorted by `_key_order`'s radix
+        # passes (half the stable sort's time on a 10k-vertex island). The arrays do not
+        # depend on the order of equal keys (`_undirected_of_sorted`)
+        order = _key_order(key, n) if n < 2 ** 16 else np.argsort(key, kind="stable")
         ordered = key[order]
-        first = np.empty(len(key), dtype=bool)
-        first[:1] = True
-        np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
-        ukey = ordered[first]
-        inverse = np.empty(len(key), dtype=np.intp)
-        inverse[order] = np.cumsum(first) - 1
-        counts = np.diff(np.append(np.flatnonzero(first), len(key)))
-        uniq = np.column_stack([ukey // self.n, ukey % self.n])
-        return uniq, inverse, counts
+        if len(key) == 0:
+            return np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.intp), \
+                np.zeros(0, dtype=np.int64)
+        return _undirected_of_sorted(n, order, ordered, ordered[1:] == ordered[:-1])
 
     @cached_property
     def edges(self) -> np.ndarray:

@@ -463,6 +463,33 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
     assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
 
 
+@pytest.mark.parametrize("pins", ["two", "many", "last"])
+def test_free_blocks_are_scipys_cut(pins):
+    """`constrained._free_blocks` (a one-off system's H_ff and H_fb by index arithmetic on
+    H's csc) holds exactly the arrays of scipy's ``H[fi][:, fi].tocsc()`` and
+    ``H[fi][:, bi].tocsc()``: the same entries in the same order, the pins' columns in
+    their given order; also for a csr with unsorted indices (scipy's route)."""
+    from constrained_unwrap.solvers.constrained import _free_blocks
+    V, F = real_mesh("lion.off")
+    H = conformal_energy_matrix(MeshGeometry(V, F))
+    n = H.shape[0]
+    bi = {"two": np.array([17, 3]), "last": np.array([n - 1]),
+          "many": np.random.default_rng(4).choice(n, 60, replace=False)}[pins]
+    free = np.ones(n, dtype=bool)
+    free[bi] = False
+    fi = np.flatnonzero(free)
+    unsorted = H.copy()
+    unsorted.indices[:2], unsorted.data[:2] = unsorted.indices[1::-1], unsorted.data[1::-1]
+    unsorted.has_sorted_indices = False
+    for M in (H, unsorted):
+        rows = M[fi]
+        for got, ref in zip(_free_blocks(M, fi, bi), (rows[:, fi].tocsc(), rows[:, bi].tocsc())):
+            assert got.format == "csc" and got.shape == ref.shape
+            for name in ("data", "indices", "indptr"):
+                a, b = getattr(got, name), getattr(ref, name)
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
 def test_fresh_reweighting_keeps_the_original_and_orders_the_reduced_matrix():
     """`ConstrainedQuadratic.reweighted(..., fresh=True)` (the continuation's first metric
     from the global phase's system, `arap._RowsProxy`): on lion with the ARAP bench set it
