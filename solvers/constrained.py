@@ -254,9 +254,13 @@ class ConstrainedQuadratic:
         self.cut = None
         same = (previous is not None and getattr(previous, "_given", None) is given
                 and np.array_equal(previous.bi, self.bi))
+        # (factor, zc, L^-1 P rhs) of the previous problem's `unconstrained` on the same H
+        # and pins: `pins_form`'s forward pass when its first pin set is that zc
+        self._known_forward = None
         if same:                  # the previous problem's own H and pins: its blocks serve
             self.Hff, self.Hfb = previous.Hff, previous.Hfb
             self.cut = previous.cut
+            self._known_forward = getattr(previous, "_pins_forward", None)
         elif previous is None:    # a one-off system: the direct cut costs less than a FreeCut
             self.Hff, self.Hfb = _free_blocks(H, self.fi, self.bi)
         else:                     # a round: the cut of the previous one, or one to pass on
@@ -650,6 +654,9 @@ class ConstrainedQuadratic:
         norm = np.vdot(first, first)
         scale = np.array([np.vdot(first, c) / norm if norm else 0.0 for c in Z.T])
         if norm and np.array_equal(first[:, None] * scale, Z):
+            known = getattr(self, "_known_forward", None)
+            if known is not None and known[0] is factor and np.array_equal(known[1], first):
+                return known[2][:, None] * scale     # `unconstrained`'s, the same H_fb zc
             return factor.forward(-(self.Hfb @ first))[:, None] * scale
         return factor.forward(-(self.Hfb @ Z))
 
@@ -940,7 +947,15 @@ class ConstrainedQuadratic:
         zc = np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
         z = np.empty(self.N, dtype=np.complex128)
-        z[self.fi] = self.factor.solve(rhs - self.Hfb @ zc)
+        factor, b = self.factor, rhs - self.Hfb @ zc
+        if r is None and hasattr(factor, "forward"):
+            # in two halves (the same numbers as `solve`): a constrained problem on this H
+            # and pins (`refactoring(..., previous=)`) reuses the first in `pins_form`
+            w = factor.forward(b)
+            self._pins_forward = (factor, zc.copy(), w)
+            z[self.fi] = factor.backward(w)
+        else:
+            z[self.fi] = factor.solve(b)
         z[self.bi] = zc
         return z
 

@@ -124,3 +124,33 @@ def test_rounds_layout_equals_the_generic_path(monkeypatch):
     UV0, info0 = solve_island("LSCM", V, F, constraints=cons)
     assert info.reweight_rounds == info0.reweight_rounds > 0
     assert np.array_equal(UV, UV0)
+
+
+def test_plain_solve_shares_its_forward_pass_with_the_pins_form(monkeypatch):
+    """The plain constrained LSCM on lion (rows-last path): the pins' forward pass of the
+    first constrained solve (`ConstrainedQuadratic.pins_form`) is the one the free layout's
+    `unconstrained` made on the same factor, H_fb and pins (one forward pass in all), and
+    the layout is the one of a solve that runs it again, bit for bit (L^-1 P of the same
+    right-hand side; `unconstrained` in two halves is CHOLMOD's solve)."""
+    pytest.importorskip("cvxopt")
+    from arap_bench import constraint_set
+    from constrained_unwrap.solvers import constrained as C, linalg
+    from constrained_unwrap.solve import solve_island
+    V, F = real_mesh("lion.off")
+    cons = constraint_set(V, F)
+    calls = []
+    forward = linalg.CholmodFactor.forward
+    monkeypatch.setattr(linalg.CholmodFactor, "forward",
+                        lambda self, b: calls.append(1) or forward(self, b))
+    UV, info = solve_island("LSCM", V, F, constraints=cons, reweight_iterations=0)
+    shared = len(calls)
+    init = C.ConstrainedQuadratic.__init__
+
+    def forgetful(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._known_forward = None
+    monkeypatch.setattr(C.ConstrainedQuadratic, "__init__", forgetful)
+    calls.clear()
+    UV0, info0 = solve_island("LSCM", V, F, constraints=cons, reweight_iterations=0)
+    assert shared == 1 and len(calls) == 2
+    assert np.array_equal(UV, UV0) and info.flipped == info0.flipped
