@@ -112,22 +112,29 @@ def _vertex_part(M, axis: int, where, fmt: str):
     over M's few entries (the rows' blocks) instead of scipy's fancy indexing, whose fixed
     costs dominate on these; every stored entry kept."""
     import scipy.sparse as sp
-    coo = sp.coo_matrix(M)
-    coo.sum_duplicates()                 # canonical: one entry per (row, column)
-    major = coo.col if axis == 1 else coo.row
+    if sp.isspmatrix_csr(M) and M.has_canonical_format:
+        # one entry per (row, column) already: its triplets read off, no coo conversion
+        # (the entries are sorted below, so their order here does not matter)
+        row = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        col, data = M.indices, M.data
+    else:
+        coo = sp.coo_matrix(M)
+        coo.sum_duplicates()                 # canonical: one entry per (row, column)
+        row, col, data = coo.row, coo.col, coo.data
+    major = col if axis == 1 else row
     new = where[major]
     keep = new >= 0
     count = int(where.max(initial=-1)) + 1
     if axis == 1:
-        rows, cols, shape = coo.row[keep], new[keep], (M.shape[0], count)
+        rows, cols, shape = row[keep], new[keep], (M.shape[0], count)
     else:
-        rows, cols, shape = new[keep], coo.col[keep], (count, M.shape[1])
+        rows, cols, shape = new[keep], col[keep], (count, M.shape[1])
     # the compressed arrays directly (the few entries sorted by major, then minor index)
     outer, inner = (cols, rows) if fmt == "csc" else (rows, cols)
     order = np.lexsort((inner, outer))
     indptr = np.zeros((shape[1] if fmt == "csc" else shape[0]) + 1, dtype=np.int64)
     np.cumsum(np.bincount(outer, minlength=len(indptr) - 1), out=indptr[1:])
-    return compressed_matrix(fmt, coo.data[keep][order], inner[order].astype(np.int64),
+    return compressed_matrix(fmt, data[keep][order], inner[order].astype(np.int64),
                              indptr, shape)
 
 

@@ -463,6 +463,35 @@ def test_rows_last_reuses_the_previous_cut_and_elimination(name):
     assert not FreeCut(sp.csr_matrix(H), pins).matches(sp.csr_matrix(sp.eye(H.shape[0])), pins)
 
 
+def test_vertex_part_is_scipys_fancy_index():
+    """`constrained._vertex_part` of a canonical csr (its triplets read off) and of a coo
+    with duplicates (summed first) equals scipy's ``M[:, index]`` / ``M[index]``: the same
+    entries, sorted, explicit zeros kept."""
+    import scipy.sparse as sp
+    from constrained_unwrap.solvers.constrained import _positions, _vertex_part
+    rng = np.random.default_rng(2)
+    n = 40
+    dense = rng.standard_normal((7, n)) * (rng.random((7, n)) < 0.2)
+    M = sp.csr_matrix(dense)
+    M.data[::5] = 0.0                                   # explicit zeros stay stored
+    index = np.sort(rng.choice(n, 25, replace=False))
+    where = _positions(index, n)
+    dup = sp.coo_matrix((np.r_[M.tocoo().data, 1.0], (np.r_[M.tocoo().row, 0],
+                                                         np.r_[M.tocoo().col, index[0]])),
+                        shape=M.shape)
+    for A in (M, dup):
+        ref = sp.csr_matrix(A)
+        ref.sum_duplicates()
+        for got, want in ((_vertex_part(A, 1, where, "csc"), ref[:, index].tocsc()),
+                          (_vertex_part(A.T.tocsr() if A is M else A.T, 0, where, "csr"),
+                           ref.T.tocsr()[index])):
+            want.sort_indices()
+            assert got.shape == want.shape and got.nnz == want.nnz
+            assert np.array_equal(got.indptr, want.indptr)
+            assert np.array_equal(got.indices, want.indices)
+            assert np.array_equal(got.data, want.data)
+
+
 @pytest.mark.parametrize("pins", ["two", "many", "last"])
 def test_free_blocks_are_scipys_cut(pins):
     """`constrained._free_blocks` (a one-off system's H_ff and H_fb by index arithmetic on
