@@ -955,14 +955,17 @@ class ConstrainedQuadratic:
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
         z = np.empty(self.N, dtype=np.complex128)
         factor, b = self.factor, rhs - self.Hfb @ zc
-        if r is None and hasattr(factor, "forward"):
+        x = None
+        if r is None and hasattr(factor, "forward") and np.dtype(factor.dtype) == b.dtype:
             # in two halves (the same numbers as `solve`): a constrained problem on this H
             # and pins (`refactoring(..., previous=)`) reuses the first in `pins_form`
             w = factor.forward(b)
-            self._pins_forward = (factor, zc.copy(), w)
-            z[self.fi] = factor.backward(w)
-        else:
-            z[self.fi] = factor.solve(b)
+            x = factor.backward(w)
+            if np.logical_and.reduce(np.isfinite(x)):
+                self._pins_forward = (factor, zc.copy(), w)
+            else:
+                x = None                 # `solve` names the fault
+        z[self.fi] = factor.solve(b) if x is None else x
         z[self.bi] = zc
         return z
 
