@@ -112,23 +112,65 @@ def _vertex_part(M, axis: int, where, fmt: str):
     over M's few entries (the rows' blocks) instead of scipy's fancy indexing, whose fixed
     costs dominate on these; every stored entry kept."""
     import scipy.sparse as sp
-    coo = sp.coo_matrix(M)
-    coo.sum_duplicates()                 # canonical: one entry per (row, column)
-    major = coo.col if axis == 1 else coo.row
+    if sp.isspmatrix_csr(M) and M.has_canonical_format:
+        # one entry per (row, column) already: its triplets read off, no coo conversion
+        # (the entries are sorted below, so their order here does not matter)
+        row = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        col, data = M.indices, M.data
+    else:
+        coo = sp.coo_matrix(M)
+        coo.sum_duplicates()                 # canonical: one entry per (row, column)
+        row, col, data = coo.row, coo.col, coo.data
+    major = col if axis == 1 else row
     new = where[major]
     keep = new >= 0
     count = int(where.max(initial=-1)) + 1
     if axis == 1:
-        rows, cols, shape = coo.row[keep], new[keep], (M.shape[0], count)
+        rows, cols, shape = row[keep], new[keep], (M.shape[0], count)
     else:
-        rows, cols, shape = new[keep], coo.col[keep], (count, M.shape[1])
+        rows, cols, shape = new[keep], col[keep], (count, M.shape[1])
     # the compressed arrays directly (the few entries sorted by major, then minor index)
     outer, inner = (cols, rows) if fmt == "csc" else (rows, cols)
     order = np.lexsort((inner, outer))
     indptr = np.zeros((shape[1] if fmt == "csc" else shape[0]) + 1, dtype=np.int64)
     np.cumsum(np.bincount(outer, minlength=len(indptr) - 1), out=indptr[1:])
-    return compressed_matrix(fmt, coo.data[keep][order], inner[order].astype(np.int64),
+    return compressed_matrix(fmt, data[keep][order], inner[order].astype(np.int64),
                              indptr, shape)
+
+
+def _free_blocks(H, fi, bi) -> tuple:
+    """(H_ff, H_fb): H's blocks on the free rows fi and the free (fi) and pinned (bi)
+    columns, csc, ``H[fi][:, fi].tocsc()`` and ``H[fi][:, bi].tocsc()`` entry for entry.
+
+    H : (N,N) csr; fi : (nf,) sorted int64; bi : (k,) int64 in the pins' order. With
+    canonical indices both come from one transposition of H (its csc: columns with sorted
+    rows) by index arithmetic: scipy's two fancy indexings and two conversions are most of
+    a one-off set-up on a small island."""
+    if not H.has_canonical_format:
+        rows = H[fi]
+        return rows[:, fi].tocsc(), rows[:, bi].tocsc()
+    Hc = H.tocsc()
+    N, itype = H.shape[0], Hc.indices.dtype
+    new = _positions(fi, N)
+    row = new[Hc.indices]
+    col = np.repeat(new, np.diff(Hc.indptr))
+    ff = (row >= 0) & (col >= 0)
+    indptr = np.zeros(len(fi) + 1, dtype=itype)
+    np.cumsum(np.bincount(col[ff], minlength=len(fi)), out=indptr[1:])
+    Hff = compressed_matrix("csc", Hc.data[ff], row[ff].astype(itype), indptr,
+                            (len(fi), len(fi)))
+    # the pinned columns in the pins' order, each column's free rows kept in order
+    start, stop = Hc.indptr[bi].astype(np.int64), Hc.indptr[bi + 1].astype(np.int64)
+    width = stop - start
+    at = np.repeat(start - np.cumsum(width) + width, width) + np.arange(int(width.sum()))
+    keep = row[at] >= 0
+    at = at[keep]
+    indptr = np.zeros(len(bi) + 1, dtype=itype)
+    np.cumsum(np.bincount(np.repeat(np.arange(len(bi)), width)[keep], minlength=len(bi)),
+              out=indptr[1:])
+    Hfb = compressed_matrix("csc", Hc.data[at], row[at].astype(itype), indptr,
+                            (len(fi), len(bi)))
+    return Hff, Hfb
 
 
 class FreeCut:
@@ -219,13 +261,15 @@ class ConstrainedQuadratic:
         self.cut = None
         same = (previous is not None and getattr(previous, "_given", None) is given
                 and np.array_equal(previous.bi, self.bi))
+        # (factor, zc, L^-1 P rhs) of the previous problem's `unconstrained` on the same H
+        # and pins: `pins_form`'s forward pass when its first pin set is that zc
+        self._known_forward = None
         if same:                  # the previous problem's own H and pins: its blocks serve
             self.Hff, self.Hfb = previous.Hff, previous.Hfb
             self.cut = previous.cut
+            self._known_forward = getattr(previous, "_pins_forward", None)
         elif previous is None:    # a one-off system: the direct cut costs less than a FreeCut
-            rows = H[self.fi]
-            self.Hff = rows[:, self.fi].tocsc()
-            self.Hfb = rows[:, self.bi].tocsc()
+            self.Hff, self.Hfb = _free_blocks(H, self.fi, self.bi)
         else:                     # a round: the cut of the previous one, or one to pass on
             cut = getattr(previous, "cut", None)
             self.cut = cut if cut is not None and cut.matches(H, self.bi) else \
@@ -617,6 +661,9 @@ class ConstrainedQuadratic:
         norm = np.vdot(first, first)
         scale = np.array([np.vdot(first, c) / norm if norm else 0.0 for c in Z.T])
         if norm and np.array_equal(first[:, None] * scale, Z):
+            known = getattr(self, "_known_forward", None)
+            if known is not None and known[0] is factor and np.array_equal(known[1], first):
+                return known[2][:, None] * scale     # `unconstrained`'s, the same H_fb zc
             return factor.forward(-(self.Hfb @ first))[:, None] * scale
         return factor.forward(-(self.Hfb @ Z))
 
@@ -907,7 +954,18 @@ class ConstrainedQuadratic:
         zc = np.zeros(len(self.bi), dtype=np.complex128) if zc is None else np.asarray(zc)
         rhs = np.zeros(nf, dtype=np.complex128) if r is None else np.asarray(r)[self.fi]
         z = np.empty(self.N, dtype=np.complex128)
-        z[self.fi] = self.factor.solve(rhs - self.Hfb @ zc)
+        factor, b = self.factor, rhs - self.Hfb @ zc
+        x = None
+        if r is None and hasattr(factor, "forward") and np.dtype(factor.dtype) == b.dtype:
+            # in two halves (the same numbers as `solve`): a constrained problem on this H
+            # and pins (`refactoring(..., previous=)`) reuses the first in `pins_form`
+            w = factor.forward(b)
+            x = factor.backward(w)
+            if np.logical_and.reduce(np.isfinite(x)):
+                self._pins_forward = (factor, zc.copy(), w)
+            else:
+                x = None                 # `solve` names the fault
+        z[self.fi] = factor.solve(b) if x is None else x
         z[self.bi] = zc
         return z
 
