@@ -158,6 +158,10 @@ CONTINUATION_FIRST = True
 # window boundary folds its neighbours; step and ring counts are measured in the README.
 ROUND_CG = 1
 WINDOW_RINGS = 4
+# a free island's rounds that start with at most this fraction of its faces flipped (while
+# the flip count falls) take the window solve alone (`OverlapSettings.window_only`): the late
+# flips are local, and the island's step costs a back-substitution of its factor per round
+WINDOW_ONLY = 5e-4
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
 # stops after a block that did not halve the flip count when the flips sit next to a hard
 # line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
@@ -243,6 +247,7 @@ class ARAPSolver:
         self._system = None
         self.round_cg = ROUND_CG
         self.window = WINDOW_RINGS
+        self.window_only = WINDOW_ONLY
         self.continuation = None        # `refine.RowsInfo` of the continuation start
         self.flip_counts: list[int] = []  # flips after each block of `_watched_rounds`
         self.stalled = False            # `_watched_rounds` stopped early
@@ -423,7 +428,9 @@ class ARAPSolver:
                 z, refine_iterations = z_start, CONTINUATION_ITERATIONS
         if z_start is None:
             t2 = time.perf_counter()
-            z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen)
+            # a flip-free round's layout is start enough for the refinement
+            z, rounds, cg_its = self.prevent_overlaps(z, r, max_reweight, stiffen,
+                                                      exact=not refine or soft)
             timings["overlap prevention"] = time.perf_counter() - t2
         if refine and not soft and z_start is None and self.flipped(z).any():
             t3 = time.perf_counter()
@@ -679,7 +686,8 @@ class ARAPSolver:
         return frozen
 
     def prevent_overlaps(self, z: np.ndarray, r: np.ndarray, max_rounds: int = 30,
-                         stiffen: float = 2.0, cg_tolerance: float = 1e-5):
+                         stiffen: float = 2.0, cg_tolerance: float = 1e-5,
+                         exact: bool = True):
         """Overlap prevention (ch. 6.3, `arap_core.prevent_overlaps`): while triangles are
         flipped, multiply their weights by `stiffen` and solve the global phase again (at
         most `max_rounds` rounds; the weights stay in `self.weight`).
@@ -694,9 +702,10 @@ class ARAPSolver:
           factor (the global phase's own when it has the same free vertices), and a round
           only decides which triangles to stiffen: it solves the WINDOW_RINGS rings around
           its flips exactly (a small factor, the rest held), then takes `round_cg` steps
-          (ROUND_CG) on the island from there, and a layout without flips is solved
-          exactly for the weights reached and tested again before it is accepted
-          (`OverlapSettings.window`, `round_cg`). Should those rounds end with flips, the
+          (ROUND_CG) on the island from there (none while few flips are left and their
+          number falls: WINDOW_ONLY), and a layout without flips is solved exactly for
+          the weights reached and tested again before it is accepted, unless `exact` is
+          False (`OverlapSettings.window`, `round_cg`, `window_only`). Should those rounds end with flips, the
           prevention runs again from the same start with every round solved to
           `cg_tolerance`; an
           island with constraint rows has every round solved to `cg_tolerance` from the
@@ -704,6 +713,10 @@ class ARAPSolver:
         The rotations stay those of the last iteration. Known limit: flips held by the
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.
+
+        exact : False when only a flip-free start is needed (the refinement follows): on a
+            free island the first round's layout without flips is returned as it is, not
+            solved exactly for the weights reached (`OverlapSettings.accept_flip_free`)
 
         Returns (z, rounds, cg_iterations); max_rounds <= 0 returns z as given.
         """
@@ -721,7 +734,8 @@ class ARAPSolver:
         settings = OverlapSettings(rounds=max_rounds, stiffen=stiffen,
                                    cg_tolerance=cg_tolerance,
                                    round_cg=self.round_cg if self.rows is None else 0,
-                                   window=self.window if self.rows is None else 0)
+                                   window=self.window if self.rows is None else 0,
+                                   window_only=self.window_only, accept_flip_free=not exact)
         if self.rows is not None:
             return self._watched_rounds(z, r, frozen, settings, factor)
         if factor is not None:

@@ -289,6 +289,14 @@ class OverlapSettings:
         factor in place (the caller needs no factor of the unweighted matrix afterwards:
         its symbolic analysis and memory are reused), and the rounds after it, should its
         layout flip, are preconditioned by it
+    accept_flip_free : (with `window`) a round's layout without flips is returned as it is,
+        not solved exactly first: for a caller that only needs a flip-free start (the
+        refinement); the exact solve stays for the last round when it leaves flips
+    window_only : (with `window`) a round that starts with at most this fraction of the
+        faces flipped skips its conjugate-gradient step (the window alone decides), while
+        the previous round lowered the flip count; one that did not takes the step. The
+        few flips left late are local, and the step on the island costs a back-substitution
+        of the island's factor per round
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -300,6 +308,8 @@ class OverlapSettings:
     final_cg_tolerance: float = 1e-9
     window: int = 0
     exact_in_place: bool = False
+    accept_flip_free: bool = False
+    window_only: float = 0.0
 
     @property
     def windowed(self) -> bool:
@@ -698,22 +708,38 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     the flipped faces, solves the window around them exactly (`_Window`), then takes
     `settings.round_cg` conjugate-gradient steps on the whole island from there; when no
     face is left flipped (or the rounds run out), the whole island is solved exactly for
-    the weights reached (`_HeldPhase.solve_exact`) and tested again, the rounds going on
-    from there if it flips. Fills `result` (its weights change in place)."""
+    the weights reached (`_HeldPhase.solve_exact`; not with `settings.accept_flip_free`
+    unless the last round flips) and tested again, the rounds going on from there if it
+    flips. Rounds with few flips left may skip the step on the island
+    (`settings.window_only`, `_window_only`). Fills `result` (its weights change in place)."""
     weight = result.weight
     window = _Window(energy, phase.frozen, settings.window, phase.positions())
     bad = result.flipped
+    counts = [int(bad.sum())]
     while bad.any() and result.rounds < settings.rounds:
         weight[bad] *= settings.stiffen
         result.rounds += 1
         # the window moves no held vertex: the round's weights are taken first
         phase.reweight(weight, z[phase.hold])
         z = window.solve(z, r, weight, phase.ew, bad)
-        # the far field's share of the round: the held window boundary alone folds the
-        # faces next to it (face: 404 flips -> 941 after a 4-ring round)
-        z = phase.solve(z, r, settings.round_cg)
+        if not _window_only(counts, settings.window_only * len(weight)):
+            # the far field's share of the round: the held window boundary alone folds
+            # the faces next to it (face: 404 flips -> 941 after a 4-ring round)
+            z = phase.solve(z, r, settings.round_cg)
         bad = energy.flipped(z)
-        if result.rounds == settings.rounds or not bad.any():
+        counts.append(int(bad.sum()))
+        last = result.rounds == settings.rounds
+        if (last and bad.any()) or (not bad.any() and not settings.accept_flip_free):
             z = phase.solve_exact(z, r)
             bad = energy.flipped(z)
     result.z, result.r, result.flipped = z, r, bad
+
+
+def _window_only(counts: list, few: float) -> bool:
+    """Whether a round whose predecessors left `counts` flips (counts[-1] the last) skips
+    the step on the island: at most `few` flips, and the last round lowered their number
+    (the held window boundary can fold as many faces as it unfolds: face with every round
+    of at most 26 flips window-only stayed at 6 flips for 6 rounds)."""
+    if counts[-1] > few:
+        return False
+    return len(counts) < 2 or counts[-1] < counts[-2]
