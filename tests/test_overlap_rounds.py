@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from constrained_unwrap.solvers.arap import ARAPSolver
-from constrained_unwrap.solvers.arap_core import OverlapSettings, _HeldPhase, _Window
+from constrained_unwrap.solvers.arap_core import (OverlapSettings, _HeldPhase, _Window,
+                                                  _window_only)
 from constrained_unwrap.solvers.linalg import factor_positive_definite
 from constrained_unwrap.solvers.mesh import MeshGeometry
 from constrained_unwrap.solvers.metrics import distortion, jacobians
@@ -140,6 +141,34 @@ def test_inexact_rounds_end_flip_free_with_fewer_solves(name):
     out0, rounds0, cg0 = s0.prevent_overlaps(z0, r0)
     assert not s0.flipped(out0).any()
     assert cg < cg0
+
+
+def test_window_only_rounds_while_few_flips_fall():
+    """A round skips the step on the island at most at `few` flips, and only while the
+    previous round lowered their number."""
+    assert _window_only([40], 50) and _window_only([90, 40], 50)
+    assert not _window_only([60], 50) and not _window_only([30, 40], 50)
+    assert not _window_only([40, 40], 50)
+
+
+@pytest.mark.parametrize("name", ["lion.off", "halftunnel.off"])
+def test_flip_free_round_accepted_as_it_is_or_solved_exactly(name):
+    """With exact=False the rounds return their first flip-free layout (no exact solve);
+    with exact=True the same rounds' layout is the held minimiser for the weights reached
+    (factored directly: 1e-12 of the layout's size, the rounding of two direct solves).
+    Both flip-free, and window-only rounds take fewer island steps than rounds."""
+    results = {}
+    for exact in (True, False):
+        s, z, r = _after_iterations(name)
+        s.window_only = 1.0                     # every round whose flips fell: window only
+        out, rounds, cg = s.prevent_overlaps(z, r, exact=exact)
+        assert rounds > 0 and not s.flipped(out).any() and cg < rounds
+        results[exact] = (s, out, r)
+    for exact, (s, out, r) in results.items():
+        phase = _HeldPhase(s.core, s._frozen(), None, OverlapSettings())
+        held = _held_minimiser(s.core, phase, out, r, s.weight)
+        gap = np.abs(out - held).max() / np.abs(held - held.mean()).max()
+        assert (gap <= 1e-12) if exact else (gap > 1e-9)
 
 
 def test_flips_left_by_inexact_rounds_fall_back_to_exact_rounds():
