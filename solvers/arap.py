@@ -158,10 +158,12 @@ CONTINUATION_FIRST = True
 # window boundary folds its neighbours; step and ring counts are measured in the README.
 ROUND_CG = 1
 WINDOW_RINGS = 4
-# a free island's rounds that start with at most this fraction of its faces flipped (while
-# the flip count falls) take the window solve alone (`OverlapSettings.window_only`): the late
-# flips are local, and the island's step costs a back-substitution of its factor per round
-WINDOW_ONLY = 5e-4
+# a free island's rounds that start with at most this fraction of its faces flipped and at
+# most this many faces (while the flip count falls) take the window solve alone
+# (`OverlapSettings.window_only`): the late flips are local, and the island's step costs a
+# back-substitution of its factor per round; the fraction and the count are measured in the
+# README's ARAP benchmarks
+WINDOW_ONLY = (5e-4, 200)
 # Overlap prevention on an island with hard rows runs in blocks of this many rounds; it
 # stops after a block that did not halve the flip count when the flips sit next to a hard
 # line crushed below COMPRESSION_NOTE of its 3D length (`_compression_note`). A block
@@ -705,11 +707,10 @@ class ARAPSolver:
           (ROUND_CG) on the island from there (none while few flips are left and their
           number falls: WINDOW_ONLY), and a layout without flips is solved exactly for
           the weights reached and tested again before it is accepted, unless `exact` is
-          False (`OverlapSettings.window`, `round_cg`, `window_only`). Should those rounds end with flips, the
-          prevention runs again from the same start with every round solved to
-          `cg_tolerance`; an
-          island with constraint rows has every round solved to `cg_tolerance` from the
-          start (flips held by its constrained vertices can outlast every round).
+          False (`OverlapSettings.window`, `round_cg`, `window_only`). Should those
+          rounds end with flips, the prevention runs again from the same start with every
+          round solved to `cg_tolerance`; an island with constraint rows has every round
+          solved to `cg_tolerance` from the start (flips held by its constrained vertices can outlast every round).
         The rotations stay those of the last iteration. Known limit: flips held by the
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.

@@ -292,11 +292,13 @@ class OverlapSettings:
     accept_flip_free : (with `window`) a round's layout without flips is returned as it is,
         not solved exactly first: for a caller that only needs a flip-free start (the
         refinement); the exact solve stays for the last round when it leaves flips
-    window_only : (with `window`) a round that starts with at most this fraction of the
-        faces flipped skips its conjugate-gradient step (the window alone decides), while
-        the previous round lowered the flip count; one that did not takes the step. The
-        few flips left late are local, and the step on the island costs a back-substitution
-        of the island's factor per round
+    window_only : (fraction, most) (with `window`): a round that starts with at most this
+        fraction of the faces flipped, and at most `most` faces (0: no such bound), skips
+        its conjugate-gradient step (the window alone decides), while the previous round
+        lowered the flip count; one that did not takes the step. The few flips left late
+        are local, and the step on the island costs a back-substitution of the island's
+        factor per round; many windows together hold so much boundary that they fold
+        about as many faces as they unfold
     """
     rounds: int = 30
     stiffen: float = 2.0
@@ -309,7 +311,7 @@ class OverlapSettings:
     window: int = 0
     exact_in_place: bool = False
     accept_flip_free: bool = False
-    window_only: float = 0.0
+    window_only: tuple = (0.0, 0)
 
     @property
     def windowed(self) -> bool:
@@ -722,7 +724,9 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
         # the window moves no held vertex: the round's weights are taken first
         phase.reweight(weight, z[phase.hold])
         z = window.solve(z, r, weight, phase.ew, bad)
-        if not _window_only(counts, settings.window_only * len(weight)):
+        fraction, most = settings.window_only
+        few = fraction * len(weight) if most <= 0 else min(fraction * len(weight), most)
+        if not _window_only(counts, few):
             # the far field's share of the round: the held window boundary alone folds
             # the faces next to it (face: 404 flips -> 941 after a 4-ring round)
             z = phase.solve(z, r, settings.round_cg)

@@ -160,7 +160,7 @@ def test_flip_free_round_accepted_as_it_is_or_solved_exactly(name):
     results = {}
     for exact in (True, False):
         s, z, r = _after_iterations(name)
-        s.window_only = 1.0                     # every round whose flips fell: window only
+        s.window_only = (1.0, 0)                # every round whose flips fell: window only
         out, rounds, cg = s.prevent_overlaps(z, r, exact=exact)
         assert rounds > 0 and not s.flipped(out).any() and cg < rounds
         results[exact] = (s, out, r)
