@@ -710,7 +710,8 @@ class ARAPSolver:
           False (`OverlapSettings.window`, `round_cg`, `window_only`). Should those
           rounds end with flips, the prevention runs again from the same start with every
           round solved to `cg_tolerance`; an island with constraint rows has every round
-          solved to `cg_tolerance` from the start (flips held by its constrained vertices can outlast every round).
+          solved to `cg_tolerance` from the start (flips held by its constrained vertices
+          can outlast every round).
         The rotations stay those of the last iteration. Known limit: flips held by the
         constrained vertices stay; `solve` then tries the conformal start and, for one hard
         line, the slit start, and reports what remains.

@@ -718,14 +718,14 @@ def _windowed_rounds(energy: ARAPEnergy, phase: _HeldPhase, z: np.ndarray, r: np
     window = _Window(energy, phase.frozen, settings.window, phase.positions())
     bad = result.flipped
     counts = [int(bad.sum())]
+    fraction, most = settings.window_only
+    few = fraction * len(weight) if most <= 0 else min(fraction * len(weight), most)
     while bad.any() and result.rounds < settings.rounds:
         weight[bad] *= settings.stiffen
         result.rounds += 1
         # the window moves no held vertex: the round's weights are taken first
         phase.reweight(weight, z[phase.hold])
         z = window.solve(z, r, weight, phase.ew, bad)
-        fraction, most = settings.window_only
-        few = fraction * len(weight) if most <= 0 else min(fraction * len(weight), most)
         if not _window_only(counts, few):
             # the far field's share of the round: the held window boundary alone folds
             # the faces next to it (face: 404 flips -> 941 after a 4-ring round)
