@@ -308,11 +308,23 @@ ONE_LOOP_CASES = [("grid", None), ("lion.off", 50), ("lion.off", 150),
                   ("camelhead.off", 300), ("lion.off", 500), ("lion.off", 1000)]
 
 
+def _case(mesh, size):
+    """(V, F) of one ONE_LOOP_CASES entry: the jittered 6x6 grid or a patch of a real mesh."""
+    return grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
+
+
+def _case_disc(mesh, size):
+    """(MeshGeometry, mesh.OneLoopDisc) of one ONE_LOOP_CASES entry."""
+    from constrained_unwrap.solvers.mesh import one_loop_disc
+    geom = MeshGeometry(*_case(mesh, size))
+    return geom, one_loop_disc(geom.V, geom.F)
+
+
 @pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
 def test_one_loop_layout_is_the_general_paths_bit_for_bit(mesh, size, monkeypatch):
     # the same operations on the same operands: identical layouts on the dense path
     # (49, 86 vertices) and on CHOLMOD's (185-528)
-    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
+    V, F = _case(mesh, size)
     calls = []
     lean = lscm_module.free_one_loop_lscm
     monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
@@ -331,10 +343,7 @@ def test_one_loop_layout_is_the_general_paths_bit_for_bit(mesh, size, monkeypatc
 
 @pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
 def test_one_loop_arrays_are_mesh_geometrys(mesh, size):
-    from constrained_unwrap.solvers.mesh import one_loop_disc
-    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
-    geom = MeshGeometry(V, F)
-    d = one_loop_disc(geom.V, geom.F)
+    geom, d = _case_disc(mesh, size)
     m = geom.m
     assert np.array_equal(d.vectors.reshape(3, m, 3).transpose(1, 0, 2), geom.edge_vectors)
     assert np.array_equal(d.double_areas, geom.double_areas)
@@ -455,10 +464,8 @@ def test_small_sweep_is_scipys_dijkstra(mesh, size):
     # the heapq sweep of the smallest islands gives scipy's distances bit for bit, from
     # any source (ties broken otherwise change no value), and inf where a piece is apart
     from scipy.sparse.csgraph import dijkstra
-    from constrained_unwrap.solvers.mesh import compressed_matrix, one_loop_disc
-    V, F = grid(6, 6, jitter=0.3) if mesh == "grid" else _patch(mesh, size)
-    geom = MeshGeometry(V, F)
-    d = one_loop_disc(geom.V, geom.F)
+    from constrained_unwrap.solvers.mesh import compressed_matrix
+    geom, d = _case_disc(mesh, size)
     n = d.n
     G = compressed_matrix("csr", d.graph_lengths, d.keys % n, d.indptr, (n, n))
     for a in (0, int(d.boundary[-1]), n // 2):
