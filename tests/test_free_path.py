@@ -320,18 +320,26 @@ def _case_disc(mesh, size):
     return geom, one_loop_disc(geom.V, geom.F)
 
 
+def _lean_and_general(monkeypatch, V, F, **kwargs):
+    """((UV, info) of lscm, (UV, info) of the general path, whether the lean path gave
+    lscm's result) for the same island."""
+    calls = []
+    lean = lscm_module.free_one_loop_lscm
+    with monkeypatch.context() as m:
+        m.setattr(lscm_module, "free_one_loop_lscm",
+                  lambda *a: calls.append(a) or lean(*a))
+        out = lscm(V, F, **kwargs)
+    taken = bool(calls) and lean(*calls[0][:1], 0.0, *calls[0][2:]) is not None
+    return out, _general(monkeypatch, V, F, **kwargs), taken
+
+
 @pytest.mark.parametrize("mesh,size", ONE_LOOP_CASES)
 def test_one_loop_layout_is_the_general_paths_bit_for_bit(mesh, size, monkeypatch):
     # the same operations on the same operands: identical layouts on the dense path
     # (49, 86 vertices) and on CHOLMOD's (185-528)
     V, F = _case(mesh, size)
-    calls = []
-    lean = lscm_module.free_one_loop_lscm
-    monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
-                        lambda *a: calls.append(1) or lean(*a))
-    UV, info = lscm(V, F)
-    assert calls and len(V) < lscm_module.ONE_LOOP_BELOW
-    UV0, info0 = _general(monkeypatch, V, F)
+    (UV, info), (UV0, info0), taken = _lean_and_general(monkeypatch, V, F)
+    assert taken and len(V) < lscm_module.ONE_LOOP_BELOW
     assert np.array_equal(UV, UV0)
     assert np.array_equal(info.pins, info0.pins) and info.pins.dtype == info0.pins.dtype
     assert (info.flipped, info.backend, info.warnings) == \
@@ -408,6 +416,18 @@ def _faulty(kind):
     raise ValueError(kind)
 
 
+def _assert_general_error(monkeypatch, V, F):
+    """lscm raises the general path's MeshError, message for message, and the lean path
+    steps aside (None)."""
+    from constrained_unwrap.solvers.errors import MeshError
+    with pytest.raises(MeshError) as general:
+        _general(monkeypatch, V, F)
+    with pytest.raises(MeshError) as lean:
+        lscm(V, F)
+    assert str(lean.value) == str(general.value)
+    assert lscm_module.free_one_loop_lscm(MeshGeometry(V, F), 0.0) is None
+
+
 FAULTS = ["non-manifold edge", "orientation", "loose vertex", "zero-area face", "two pieces",
           "closed", "bow-tie", "handle", "overflow", "underflow"]
 
@@ -416,14 +436,7 @@ FAULTS = ["non-manifold edge", "orientation", "loose vertex", "zero-area face", 
 def test_one_loop_path_leaves_faults_to_the_general_checks(kind, monkeypatch):
     # every fault the general checks name makes the lean path step aside (the disc check
     # or, for a second piece, the pins' sweep), so lscm raises the general path's error
-    from constrained_unwrap.solvers.errors import MeshError
-    V, F = _faulty(kind)
-    with pytest.raises(MeshError) as general:
-        _general(monkeypatch, V, F)
-    with pytest.raises(MeshError) as lean:
-        lscm(V, F)
-    assert str(lean.value) == str(general.value)
-    assert lscm_module.free_one_loop_lscm(MeshGeometry(V, F), 0.0) is None
+    _assert_general_error(monkeypatch, *_faulty(kind))
 
 
 def test_one_loop_path_only_for_free_unit_weight_islands(monkeypatch):
@@ -541,27 +554,11 @@ def test_one_loop_path_on_whole_meshes_is_the_general_paths(mesh, monkeypatch):
     # the lean path below ONE_LOOP_BELOW vertices: 8k-11k vertices, radix-sorted keys,
     # CHOLMOD's factor of the same H_ff; the same layout, pins and flips bit for bit
     V, F = real_mesh(mesh)
-    calls = []
-    lean = lscm_module.free_one_loop_lscm
-    monkeypatch.setattr(lscm_module, "free_one_loop_lscm",
-                        lambda *a: calls.append(1) or lean(*a))
-    UV, info = lscm(V, F)
-    assert calls and len(V) < lscm_module.ONE_LOOP_BELOW
-    UV0, info0 = _general(monkeypatch, V, F)
+    (UV, info), (UV0, info0), taken = _lean_and_general(monkeypatch, V, F)
+    assert taken and len(V) < lscm_module.ONE_LOOP_BELOW
     assert np.array_equal(UV, UV0) and np.array_equal(info.pins, info0.pins)
     assert (info.flipped, info.backend, info.warnings) == \
         (info0.flipped, info0.backend, info0.warnings)
-
-
-def _lean_and_general(monkeypatch, V, F, **kwargs):
-    calls = []
-    lean = lscm_module.free_one_loop_lscm
-    with monkeypatch.context() as m:
-        m.setattr(lscm_module, "free_one_loop_lscm",
-                  lambda *a: calls.append(a) or lean(*a))
-        out = lscm(V, F, **kwargs)
-    taken = bool(calls) and lean(*calls[0][:1], 0.0, *calls[0][2:]) is not None
-    return out, _general(monkeypatch, V, F, **kwargs), taken
 
 
 @pytest.mark.parametrize("mesh", ["halftunnel.off", "grid-holes"])
@@ -612,11 +609,4 @@ def _holes_faulty(kind):
 
 @pytest.mark.parametrize("kind", ["zero-area face", "handle", "bow-tie"])
 def test_holes_path_leaves_faults_to_the_general_checks(kind, monkeypatch):
-    from constrained_unwrap.solvers.errors import MeshError
-    V, F = _holes_faulty(kind)
-    with pytest.raises(MeshError) as general:
-        _general(monkeypatch, V, F)
-    with pytest.raises(MeshError) as lean:
-        lscm(V, F)
-    assert str(lean.value) == str(general.value)
-    assert lscm_module.free_one_loop_lscm(MeshGeometry(V, F), 0.0) is None
+    _assert_general_error(monkeypatch, *_holes_faulty(kind))
