@@ -542,12 +542,12 @@ class ConstrainedQuadratic:
             return False
         factor, t, pivots = found
         L = factor.trailing(t)
-        if L is not None and not _trailing_holds(factor, self.Hff, L, pivots):
+        if L is None or not _trailing_holds(factor, self.Hff, L, pivots):
             return False
         q = pivots[len(pivots) - t:]
-        A = real_rows(self.Cf[:, q], self.Wf[q]) if L is not None else None
-        el = None if A is None else self._previous_elimination(q, A)
-        el = eliminate(A) if el is None and A is not None else el
+        A = real_rows(self.Cf[:, q], self.Wf[q])
+        el = self._previous_elimination(q, A)
+        el = eliminate(A) if el is None else el
         if el is None or el.T.shape[1] == 0:
             return False
         B = L.conj().T

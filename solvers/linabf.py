@@ -63,7 +63,7 @@ import numpy as np
 
 from .constrained import MAX_SOFT_WEIGHT
 from .errors import ConstraintError, MeshError, listing, quoted
-from .linalg import records_backend
+from .linalg import amd_order, records_backend
 from .mesh import MeshGeometry
 
 # A 3D angle below this (radians) makes the island unusable: the linearised sine law at an
@@ -309,14 +309,12 @@ def _amd_order(geom: MeshGeometry) -> np.ndarray:
     """(n,) position of each vertex in AMD's order of the vertex graph (lower triangle and
     diagonal: the pattern of every vertex matrix on the mesh)."""
     import cvxopt
-    amd = _amd()
-    if amd is None:
+    if _amd() is None:
         raise ValueError("vertex order 'amd' needs cvxopt, which does not import")
     E, n = geom.edges, geom.n          # E[:, 0] < E[:, 1]: (E1, E0) is strictly lower
     rows = np.r_[E[:, 1], np.arange(n)].astype(np.int64)
     cols = np.r_[E[:, 0], np.arange(n)].astype(np.int64)
-    p = np.asarray(amd.order(cvxopt.spmatrix(1.0, rows, cols, (n, n)), uplo="L"),
-                   dtype=np.int64).ravel()
+    p = amd_order(cvxopt.spmatrix(1.0, rows, cols, (n, n)))
     pos = np.empty(n, dtype=np.int64)
     pos[p] = np.arange(n)
     return pos

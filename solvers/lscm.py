@@ -381,7 +381,8 @@ def _one_loop_energy_arrays(d, w=None):
     `conformal_energy_matrix(geom, w)`'s, per edge -(w1 c1 + w2 c2)/4 and the area terms
     +-(w_self - w_twin)/4 (either order: two terms)."""
     n, m3, b = d.n, 3 * d.m, d.boundary_mask
-    c = d.cotangents if w is None else d.cotangents * np.tile(w, 3)
+    w3 = None if w is None else np.tile(w, 3)           # per halfedge, corner-major
+    c = d.cotangents if w is None else d.cotangents * w3
     q = -0.25 * c
     # halfedge t -> h: H[t, h] = -c/4 + i/4 plus its twin's -c/4 - i/4; the boundary
     # halfedges' reversed pairs (h, t) = -c/4 - i/4
@@ -392,7 +393,7 @@ def _one_loop_energy_arrays(d, w=None):
         vals.imag[:m3] = 0.25 * b
         vals.imag[m3:] = -0.25
     else:
-        a = 0.25 * np.tile(w, 3)
+        a = 0.25 * w3
         vals.imag[:m3] = np.where(b, a, a - a.take(d.twin))
         vals.imag[m3:] = -a[b]
     vals = vals[d.graph_order]
