@@ -277,16 +277,13 @@ class ARAPSolver:
         return self._positions
 
     def _build_system(self):
-        from .constrained import ConstrainedQuadratic
-        from .linalg import factor_positive_definite
+        from .constrained import ConstrainedQuadratic, ordered
         geom = self.geom
         L = self.core.laplacian(self.weight)
         rows = self.rows
         if rows is None:
             positions = self._vertex_positions()
-            factor = None if positions is None else (
-                lambda H, free: factor_positive_definite(
-                    H, ordering=np.argsort(positions[free], kind="stable")))
+            factor = None if positions is None else ordered(positions)
             self._system = ConstrainedQuadratic(L, self.b, factor=factor)
             return
         H = L if rows.penalty is None else (L + rows.penalty).tocsr()
@@ -932,7 +929,7 @@ class ARAPSolver:
         most of the 21 iterations at face-200k), the weighted one moves those faces less.
         The global phase's factor is refactored in place (numeric only; its pattern is the
         same), so the global phase is rebuilt should it be needed again."""
-        from .constrained import ConstrainedQuadratic
+        from .constrained import ConstrainedQuadratic, refactored
         m = self.m_real
         alpha, beta = np.abs(a[:m]) ** 2, np.abs(b[:m]) ** 2
         scale = 1.0
@@ -947,7 +944,7 @@ class ARAPSolver:
         weight[:m] *= 1.0 + 1.5 * (s1 ** -k + s2 ** -k)
         old = self._reusable_factor()
         return ConstrainedQuadratic(self.core.laplacian(weight), self.b,
-                                    factor=lambda H, free: old.refactor(H))
+                                    factor=refactored(old))
 
     def _reusable_factor(self):
         """The factor of the global phase's pattern on an island without rows, to be
